@@ -1,0 +1,194 @@
+"""The forward camera: pybullet's TinyRenderer over a pool of cylinder bodies in a client of its own.
+
+Rendering cost grows with every body drawn (measured on 2 cores: ~2 ms for 60 cylinders,
+~13 ms for 750), so the forest never enters pybullet whole. Each frame:
+
+1. the cylinders within ``range_m`` of the lens whose bearing falls inside the field of
+   view are found in numpy;
+2. of those, only the ones that some pixel column can actually see are kept: cylinders
+   are vertical and equally tall, and the camera is level, so a nearer cylinder hides a
+   farther one over the whole column it covers. One horizontal ray per column (with a
+   small silhouette margin for the renderer's tessellation) decides visibility;
+3. pool bodies are moved onto the visible cylinders; spare bodies are made fully
+   transparent, which TinyRenderer skips at no cost;
+4. background pixels (depth at the far plane) become sky or ground by the direction of
+   their ray: an infinite flat ground of one colour, with no clipping line at 30 m.
+
+``tests/sim/test_camera.py`` checks that the culled image equals a render of every
+cylinder in range, pixel for pixel.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+
+from deepflight.sim.config import CameraConfig
+from deepflight.sim.forest import Forest
+
+_LIGHT_DIR = [0.4, 0.3, 1.0]
+# Renderer silhouettes deviate from the true circle by the tessellation; with one ray
+# through each column's sample point these margins keep every cylinder that could cover a
+# pixel (checked against full renders of ~1200 random views).
+_HIT_MARGIN = 1.10
+_OCCLUDER_MARGIN = 0.90
+
+
+def look_at(x: float, y: float, z: float, yaw: float, cfg: CameraConfig):
+    """Lens position and unit forward vector for a level body at (x, y, z, yaw)."""
+    fx, fy = math.cos(yaw), math.sin(yaw)
+    return (x + cfg.forward_offset_m * fx, y + cfg.forward_offset_m * fy, z), (fx, fy)
+
+
+class ForestCamera:
+    """Renders RGB frames of a :class:`Forest` from the vehicle's pose."""
+
+    def __init__(self, cfg: CameraConfig, full_scene: bool = False):
+        self.cfg = cfg
+        # A render-only pybullet client: it holds nothing but the visible cylinders, so the
+        # physics never steps the pool and the renderer never sees ground or airframe
+        # collision shapes (TinyRenderer draws those when a body has no visual shape).
+        self._client = p.connect(p.DIRECT)
+        client = self._client
+        self._full_scene = full_scene  # draw every cylinder in range (reference for tests)
+        self._proj = p.computeProjectionMatrixFOV(cfg.vfov_deg, cfg.aspect, cfg.near_m, cfg.range_m,
+                                                  physicsClientId=client)
+        self._shapes: dict = {}  # (radius, height) -> visual shape id
+        self._pool: dict = {}  # (radius, height) -> body ids, ascending
+        self._assigned: dict = {}  # (radius, height) -> cylinder index per pool body, -1 hidden
+        self._forest: Forest | None = None
+        self._color = [cfg.cylinder_gray / 255.0] * 3 + [1.0]
+        tan_h = math.tan(math.radians(cfg.hfov_deg) / 2)
+        tan_v = math.tan(math.radians(cfg.vfov_deg) / 2)
+        # TinyRenderer samples pixel (i, j) at viewport coordinate (i, j), not (i + 0.5, j + 0.5)
+        # (measured: a cylinder dead ahead covers columns 41-43 of 84). Rays in the camera
+        # frame: x forward, y left, z up.
+        v = (1 - 2 * np.arange(cfg.height_px) / cfg.height_px) * tan_v
+        self._ray_up = v  # level camera: a pixel row looks down when v < 0
+        self._col_angles = -np.arctan((2 * np.arange(cfg.width_px) / cfg.width_px - 1) * tan_h)  # FLU, left +
+        self._half_fov = math.atan(tan_h * (1 + 2.0 / cfg.width_px))
+        self.visible_count = 0
+        # Farthest a drawn surface can be from the lens: the far plane at the frame's edge.
+        self.reach_m = cfg.range_m / math.cos(self._half_fov) + 1.0
+
+    # -- scene --------------------------------------------------------------------------
+    def set_forest(self, forest: Forest) -> None:
+        for key in self._pool:
+            for i in range(len(self._pool[key])):
+                self._place(key, i, -1)
+        self._forest = forest
+
+    def _place(self, key, slot: int, idx: int) -> None:
+        """Put pool body ``slot`` of ``key`` on cylinder ``idx`` (-1: hide it)."""
+        assigned = self._assigned[key]
+        prev = assigned[slot]
+        if prev == idx:
+            return
+        body, c = self._pool[key][slot], self._client
+        if idx < 0:
+            p.changeVisualShape(body, -1, rgbaColor=[0, 0, 0, 0], physicsClientId=c)
+        else:
+            pos = [float(self._forest.x[idx]), float(self._forest.y[idx]), key[1] / 2]
+            p.resetBasePositionAndOrientation(body, pos, [0, 0, 0, 1], physicsClientId=c)
+            if prev < 0:
+                p.changeVisualShape(body, -1, rgbaColor=self._color, physicsClientId=c)
+        assigned[slot] = idx
+
+    def _grow(self, key, n: int) -> None:
+        c = self._client
+        pool = self._pool.setdefault(key, [])
+        assigned = self._assigned.setdefault(key, [])
+        if key not in self._shapes:
+            self._shapes[key] = p.createVisualShape(p.GEOM_CYLINDER, radius=key[0], length=key[1],
+                                                    rgbaColor=self._color, physicsClientId=c)
+        while len(pool) < n:
+            pool.append(p.createMultiBody(0, -1, self._shapes[key], [0, 0, -10 * key[1]], physicsClientId=c))
+            p.changeVisualShape(pool[-1], -1, rgbaColor=[0, 0, 0, 0], physicsClientId=c)
+            assigned.append(-1)
+
+    def visible_cylinders(self, lens_xy, yaw: float, candidates: np.ndarray) -> np.ndarray:
+        """Indices (into the forest) of cylinders some pixel column of the camera can see."""
+        f = self._forest
+        cfg = self.cfg
+        cand = candidates
+        if cand.size == 0:
+            return cand
+        if self._full_scene:
+            return cand[f.surface_distance(lens_xy[0], lens_xy[1], cand) < self.reach_m]
+        dx, dy = f.x[cand] - lens_xy[0], f.y[cand] - lens_xy[1]
+        dist = np.hypot(dx, dy)
+        r = f.radius[cand]
+        bearing = (np.arctan2(dy, dx) - yaw + np.pi) % (2 * np.pi) - np.pi
+        half_width = np.arcsin(np.clip(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 0, 1))
+        # The far plane clips view depth (distance along the optical axis), not distance.
+        depth = dist * np.cos(bearing) - r
+        keep = (depth < cfg.range_m) & (np.abs(bearing) - half_width < self._half_fov)
+        keep |= dist <= r * _HIT_MARGIN  # lens inside or touching a silhouette
+        cand, dist, bearing, r = cand[keep], dist[keep], bearing[keep], r[keep]
+        if cand.size == 0:
+            return cand
+        # Ray-circle hits for every column ray x candidate, in the cylinder-relative frame.
+        off = self._col_angles[:, None] - bearing[None, :]
+        along = dist[None, :] * np.cos(off)
+        across2 = (dist[None, :] * np.sin(off)) ** 2
+        with np.errstate(invalid="ignore"):
+            t_hit = np.where((along > 0) & (across2 <= (r * _HIT_MARGIN) ** 2),
+                             along - np.sqrt(np.maximum((r * _HIT_MARGIN) ** 2 - across2, 0)), np.inf)
+            t_occ = np.where((along > 0) & (across2 <= (r * _OCCLUDER_MARGIN) ** 2),
+                             along - np.sqrt(np.maximum((r * _OCCLUDER_MARGIN) ** 2 - across2, 0)), np.inf)
+        nearest_occluder = t_occ.min(axis=1, keepdims=True)
+        seen = (t_hit <= nearest_occluder + 1e-6) & np.isfinite(t_hit)
+        return cand[seen.any(axis=0)]
+
+    def sync(self, lens_xy, yaw: float, candidates: np.ndarray) -> None:
+        """Put exactly the visible cylinders into the pybullet scene, nearest first.
+
+        TinyRenderer draws bodies in creation order and skips pixels that already hold a
+        nearer depth, so filling the lowest body ids with the nearest cylinders saves
+        shading work wherever cylinders overlap on screen.
+        """
+        f = self._forest
+        visible = self.visible_cylinders(lens_xy, yaw, candidates)
+        order = np.argsort((f.x[visible] - lens_xy[0]) ** 2 + (f.y[visible] - lens_xy[1]) ** 2)
+        visible = visible[order]
+        by_key: dict = {}
+        for idx in visible.tolist():
+            by_key.setdefault((round(float(f.radius[idx]), 4), f.height_m), []).append(idx)
+        for key in set(self._pool) | set(by_key):
+            want = by_key.get(key, [])
+            self._grow(key, len(want))
+            for slot in range(len(self._pool[key])):
+                self._place(key, slot, want[slot] if slot < len(want) else -1)
+        self.visible_count = len(visible)
+
+    def close(self) -> None:
+        if self._client is not None and p.isConnected(self._client):
+            p.disconnect(self._client)
+        self._client = None
+
+    # -- rendering ----------------------------------------------------------------------
+    def render_bare(self, lens, forward_xy):
+        """One TinyRenderer call: RGBA and depth buffers of the current scene."""
+        cfg = self.cfg
+        target = [lens[0] + forward_xy[0], lens[1] + forward_xy[1], lens[2]]
+        view = p.computeViewMatrix(list(lens), target, [0, 0, 1], physicsClientId=self._client)
+        _, _, rgba, depth, _ = p.getCameraImage(
+            cfg.width_px, cfg.height_px, view, self._proj, renderer=p.ER_TINY_RENDERER,
+            flags=p.ER_NO_SEGMENTATION_MASK, shadow=0, lightDirection=_LIGHT_DIR,
+            physicsClientId=self._client)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(cfg.height_px, cfg.width_px, 4)
+        depth = np.asarray(depth, dtype=np.float32).reshape(cfg.height_px, cfg.width_px)
+        return rgba, depth
+
+    def render(self, lens, forward_xy) -> np.ndarray:
+        """RGB ``uint8 (H, W, 3)``: cylinders from pybullet, sky and ground composited."""
+        cfg = self.cfg
+        rgba, depth = self.render_bare(lens, forward_xy)
+        rgb = rgba[:, :, :3].copy()
+        background = depth >= 1.0 - 1e-6
+        rows_down = self._ray_up < 0 if lens[2] > 0 else np.zeros_like(self._ray_up, dtype=bool)
+        fill = np.where(rows_down, cfg.ground_gray, cfg.sky_gray).astype(np.uint8)[:, None]
+        fill = np.broadcast_to(fill, background.shape)
+        rgb[background] = fill[background][:, None]
+        return rgb

@@ -1,0 +1,180 @@
+"""Configuration of the simulated world, one frozen object per part, each number with its source.
+
+(paper) = Madaan et al., "Deep Flight"; (code) = the authors' Gazebo/ROS code; the rest are
+this project's choices. Every object validates itself on construction, so a bad value
+fails where it is written, with the field's name in the message.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+
+def _check(cond: bool, name: str, value, why: str) -> None:
+    if not cond:
+        raise ValueError(f"{name}={value!r} is out of range: {why}")
+
+
+def _finite(obj) -> None:
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"{type(obj).__name__}.{f.name}={v!r} must be finite")
+
+
+# Calibrated on the paper's Fig. 8 (80 % of straight-line UAVs crash within 12 m), see
+# deepflight/sim/density_calibration.json for the run: `python benchmarks/calibrate_density.py`.
+DEFAULT_DENSITY_PER_M2 = 0.066
+
+
+@dataclass(frozen=True)
+class ForestConfig:
+    """The cylinder forest (SPEC §1)."""
+
+    cylinder_radius_m: float = 0.5  # (code)
+    cylinder_height_m: float = 6.0  # (code)
+    density_per_m2: float = DEFAULT_DENSITY_PER_M2  # cylinder centres per m², Poisson
+    clear_radius_m: float = 3.0  # no cylinder surface within this of the start
+    # Forest half-width: 100 m of flight in any direction plus the 30 m sensor range.
+    half_extent_m: float = 135.0
+
+    def __post_init__(self):
+        _finite(self)
+        _check(self.cylinder_radius_m > 0, "cylinder_radius_m", self.cylinder_radius_m, "must be > 0")
+        _check(self.cylinder_height_m > 0, "cylinder_height_m", self.cylinder_height_m, "must be > 0")
+        _check(0 <= self.density_per_m2 <= 0.5, "density_per_m2", self.density_per_m2, "must be in [0, 0.5]")
+        _check(self.clear_radius_m >= 0, "clear_radius_m", self.clear_radius_m, "must be >= 0")
+        _check(self.half_extent_m > self.clear_radius_m, "half_extent_m", self.half_extent_m,
+               "must exceed clear_radius_m")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """A Matrice-100-like quadrotor and its velocity / yaw-rate PID controller (paper III-B)."""
+
+    mass_kg: float = 2.4  # DJI Matrice 100 with TB47D battery
+    size_m: tuple = (0.65, 0.65, 0.25)  # collision box: wheelbase 650 mm
+    physics_hz: float = 240.0  # (paper) PID and physics rate
+    max_accel_m_s2: float = 4.0  # horizontal acceleration limit of the velocity loop
+    max_climb_m_s: float = 3.0
+    max_yaw_rate_rad_s: float = 2.0
+    kp_vel: float = 5.0  # 1/s, horizontal velocity loop
+    ki_vel: float = 1.0  # 1/s², removes residual steady-state error
+    kp_alt: float = 2.0  # 1/s, altitude -> climb rate
+    kp_climb: float = 6.0  # 1/s, climb rate -> vertical acceleration
+    kp_yaw_rate: float = 25.0  # 1/s, yaw-rate loop bandwidth
+    kp_att: float = 60.0  # 1/s², roll/pitch held level
+    kd_att: float = 15.0  # 1/s
+
+    def __post_init__(self):
+        _finite(self)
+        _check(self.mass_kg > 0, "mass_kg", self.mass_kg, "must be > 0")
+        _check(len(self.size_m) == 3 and all(s > 0 for s in self.size_m), "size_m", self.size_m,
+               "must be three positive lengths")
+        _check(10 <= self.physics_hz <= 2000, "physics_hz", self.physics_hz, "must be in [10, 2000]")
+        for name in ("max_accel_m_s2", "max_climb_m_s", "max_yaw_rate_rad_s", "kp_vel", "kp_alt",
+                     "kp_climb", "kp_yaw_rate", "kp_att", "kd_att"):
+            _check(getattr(self, name) > 0, name, getattr(self, name), "must be > 0")
+        _check(self.ki_vel >= 0, "ki_vel", self.ki_vel, "must be >= 0")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The forward camera (SPEC §1)."""
+
+    hfov_deg: float = 60.0  # horizontal field of view
+    aspect: float = 4.0 / 3.0  # the paper's 640x480 camera
+    # Render resolution. 84x84 with the 4:3 projection is what the paper's resize produced
+    # (4:3 squashed into a square) and is the fastest; larger renders are reduced by
+    # deepflight.common.preprocess.to_policy_frame.
+    width_px: int = 84
+    height_px: int = 84
+    near_m: float = 0.05
+    range_m: float = 30.0  # far clip plane, equal to the laser range
+    forward_offset_m: float = 0.2  # lens ahead of the body centre
+    cylinder_gray: int = 100  # plain grey cylinders...
+    ground_gray: int = 170  # ...on a lighter ground (low texture)
+    sky_gray: int = 230
+
+    def __post_init__(self):
+        _finite(self)
+        _check(10 <= self.hfov_deg <= 170, "hfov_deg", self.hfov_deg, "must be in [10, 170]")
+        _check(0.25 <= self.aspect <= 4, "aspect", self.aspect, "must be in [0.25, 4]")
+        _check(16 <= self.width_px <= 4096, "width_px", self.width_px, "must be in [16, 4096]")
+        _check(16 <= self.height_px <= 4096, "height_px", self.height_px, "must be in [16, 4096]")
+        _check(0 < self.near_m < self.range_m, "near_m", self.near_m, "must be in (0, range_m)")
+        for name in ("cylinder_gray", "ground_gray", "sky_gray"):
+            _check(0 <= getattr(self, name) <= 255, name, getattr(self, name), "must be in [0, 255]")
+
+    @property
+    def vfov_deg(self) -> float:
+        return math.degrees(2 * math.atan(math.tan(math.radians(self.hfov_deg) / 2) / self.aspect))
+
+
+@dataclass(frozen=True)
+class LaserConfig:
+    """The horizontal 2D laser: reward and metrics only, never policy input (paper)."""
+
+    fov_deg: float = 270.0
+    beams: int = 1081
+    range_m: float = 30.0
+
+    def __post_init__(self):
+        _finite(self)
+        _check(0 < self.fov_deg <= 360, "fov_deg", self.fov_deg, "must be in (0, 360]")
+        _check(2 <= self.beams <= 100000, "beams", self.beams, "must be in [2, 100000]")
+        _check(self.range_m > 0, "range_m", self.range_m, "must be > 0")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The paper's reward on the smallest laser range d_obs (paper III-A)."""
+
+    safe_distance_m: float = 2.0  # beyond: +0.25; also the "encounter" distance
+    crash_distance_m: float = 0.75  # below: crash
+    safe_reward: float = 0.25
+    edge_penalty: float = -5.0  # reward at crash_distance_m, linear up to 0 at safe_distance_m
+    crash_reward: float = -10.0
+
+    def __post_init__(self):
+        _finite(self)
+        _check(0 < self.crash_distance_m < self.safe_distance_m, "crash_distance_m",
+               self.crash_distance_m, "must be in (0, safe_distance_m)")
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The MDP around the world (SPEC §1)."""
+
+    forest: ForestConfig = field(default_factory=ForestConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    laser: LaserConfig = field(default_factory=LaserConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    policy_hz: float = 10.0  # (paper) one action per 0.1 s
+    forward_speed_m_s: float = 1.0  # (paper)
+    altitude_m: float = 2.0  # (code)
+    yaw_rate_step_rad_s: float = 0.2  # (paper) action i -> 0.2 * (i - 4) rad/s
+    n_actions: int = 9  # (paper)
+    stack: int = 4  # (paper) frames per observation
+    max_steps: int = 1000  # 100 s, then truncated
+
+    def __post_init__(self):
+        _finite(self)
+        _check(1 <= self.policy_hz <= self.vehicle.physics_hz, "policy_hz", self.policy_hz,
+               "must be in [1, physics_hz]")
+        _check(0 <= self.forward_speed_m_s <= 10, "forward_speed_m_s", self.forward_speed_m_s,
+               "must be in [0, 10]")
+        _check(0.5 <= self.altitude_m < self.forest.cylinder_height_m, "altitude_m", self.altitude_m,
+               "must be in [0.5, cylinder_height_m)")
+        _check(self.n_actions >= 1 and self.n_actions % 2 == 1, "n_actions", self.n_actions,
+               "must be odd and >= 1 (the middle action flies straight)")
+        _check(self.yaw_rate_step_rad_s >= 0, "yaw_rate_step_rad_s", self.yaw_rate_step_rad_s, "must be >= 0")
+        _check(self.yaw_rate_step_rad_s * (self.n_actions // 2) <= self.vehicle.max_yaw_rate_rad_s,
+               "yaw_rate_step_rad_s", self.yaw_rate_step_rad_s, "largest action exceeds max_yaw_rate_rad_s")
+        _check(1 <= self.stack <= 16, "stack", self.stack, "must be in [1, 16]")
+        _check(self.max_steps >= 1, "max_steps", self.max_steps, "must be >= 1")
+
+    def yaw_rate_of(self, action: int) -> float:
+        """Yaw rate (rad/s, FLU: > 0 turns counter-clockwise seen from above) of an action."""
+        return self.yaw_rate_step_rad_s * (action - self.n_actions // 2)

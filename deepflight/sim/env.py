@@ -1,0 +1,185 @@
+"""Gymnasium environment ``deepflight/Forest-v0``: fly through a cylinder forest by yaw rate.
+
+## Description
+A quadrotor flies at a constant 1.0 m/s forward and 2.0 m altitude through a random
+forest of vertical cylinders (radius 0.5 m, 6 m tall) and may only choose its yaw rate.
+It sees the world through a forward camera; a 2D laser, invisible to the policy, scores it.
+This is the MDP of "Deep Flight" (Madaan et al.), SPEC §1.
+
+## Action space
+``Discrete(9)``: action ``i`` commands a yaw rate of ``0.2 * (i - 4)`` rad/s, from -0.8
+(clockwise seen from above) through 0 (``i = 4``, straight) to +0.8 (counter-clockwise),
+FLU body frame (REP-103). Held for 0.1 s (the 10 Hz policy rate) over 24 physics ticks
+of the 240 Hz velocity / yaw-rate PID controller.
+
+## Observation space
+``Box(0, 255, (4, 84, 84), uint8)``: the last four 84x84 grayscale camera frames, oldest
+first, 0.1 s apart. 60° horizontal field of view with a 4:3 projection squashed into the
+square, as the paper's resize of its 640x480 camera did. The first observation of an
+episode repeats the first frame four times.
+
+## Rewards
+With ``d_obs`` the smallest laser range (270° scan, 1081 beams, 30 m): ``+0.25`` when
+``d_obs > 2.0`` m; linear from 0 at 2.0 m to -5 at 0.75 m; ``-10`` below 0.75 m (crash).
+
+## Starting state
+The forest centre (0, 0) at 2.0 m, yaw uniform in [0, 2π), already flying at 1.0 m/s.
+No cylinder surface within 3 m of the start. A new layout every episode, drawn from the
+episode's seed; the forest reaches at least 100 m in every direction.
+
+## Episode end
+Terminated on a crash (``d_obs < 0.75`` m); truncated after 1000 steps (100 s).
+
+## Options of ``reset``
+``{"obstacles": [(x, y, radius), ...], "start": (x, y, yaw)}`` (ENU, metres, radians)
+builds a scripted scene instead of a random one; either key may be given alone.
+
+## Info
+``d_obs_m``, ``crashed``, ``distance_m`` (path flown this episode),
+``obstacles_encountered``, ``pose`` (x, y, yaw), ``t_s`` and ``step``.
+"""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from deepflight.common.preprocess import POLICY_FRAME_SIZE, to_policy_frame
+from deepflight.sim.config import EnvConfig
+from deepflight.sim.forest import Forest, random_forest, scripted_forest
+from deepflight.sim.metrics import EncounterTracker
+from deepflight.sim.reward import is_crash, reward
+from deepflight.sim.vehicle import ControlCommand
+from deepflight.sim.world import ForestWorld
+
+
+def _parse_start(start):
+    try:
+        x, y, yaw = (float(v) for v in start)
+    except (TypeError, ValueError):
+        raise ValueError(f"options['start']={start!r} must be a triple (x, y, yaw)") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise ValueError(f"options['start']={start!r} has a non-finite value")
+    return x, y, yaw
+
+
+class ForestEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None):
+        self.config = config if config is not None else EnvConfig()
+        if not isinstance(self.config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {type(self.config).__name__}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
+                             f"{self.metadata['render_modes']} or None")
+        self.render_mode = render_mode
+        cfg = self.config
+        self.observation_space = spaces.Box(0, 255, (cfg.stack, POLICY_FRAME_SIZE, POLICY_FRAME_SIZE), np.uint8)
+        self.action_space = spaces.Discrete(cfg.n_actions)
+        self._ticks = int(round(cfg.vehicle.physics_hz / cfg.policy_hz))
+        self.world = ForestWorld(cfg.vehicle, cfg.camera, cfg.laser)
+        self._tracker = EncounterTracker(cfg.reward.safe_distance_m)
+        self._stack = np.zeros(self.observation_space.shape, np.uint8)
+        self._last_rgb: np.ndarray | None = None
+        self.forest: Forest | None = None
+        self.trajectory: list = []  # [(x, y, yaw)] per step, for top-down plots
+        self._steps = 0
+        self._distance_m = 0.0
+        self._done = True
+
+    # -- gymnasium API ------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        cfg = self.config
+        options = dict(options or {})
+        unknown = set(options) - {"obstacles", "start"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: 'obstacles', 'start'")
+        if "start" in options:
+            x, y, yaw = _parse_start(options["start"])
+        else:
+            x, y, yaw = 0.0, 0.0, float(self.np_random.uniform(0.0, 2 * math.pi))
+        if "obstacles" in options:
+            forest = scripted_forest(options["obstacles"], cfg.forest.cylinder_height_m)
+        else:
+            forest = random_forest(cfg.forest, self.np_random, (x, y))
+        self.forest = forest
+        self.world.reset(forest, x, y, cfg.altitude_m, yaw, cfg.forward_speed_m_s)
+        self._tracker.reset()
+        self._steps = 0
+        self._distance_m = 0.0
+        s = self.world.state()
+        self.trajectory = [(s.x, s.y, s.yaw)]
+        frame = self._capture(s)
+        self._stack[:] = frame
+        d_obs, idx, ranges = self._laser(s)
+        self._tracker.update(idx, ranges)
+        self._done = False
+        return self._stack.copy(), self._info(s, d_obs, False)
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("episode is over: call reset() before step()")
+        a = self._check_action(action)
+        cfg = self.config
+        cmd = ControlCommand(forward_m_s=cfg.forward_speed_m_s, yaw_rate_rad_s=cfg.yaw_rate_of(a),
+                             altitude_m=cfg.altitude_m)
+        prev = self.trajectory[-1]
+        self.world.step(cmd, self._ticks)
+        s = self.world.state()
+        self._steps += 1
+        self._distance_m += math.hypot(s.x - prev[0], s.y - prev[1])
+        self.trajectory.append((s.x, s.y, s.yaw))
+        d_obs, idx, ranges = self._laser(s)
+        self._tracker.update(idx, ranges)
+        crashed = is_crash(d_obs, cfg.reward)
+        r = reward(d_obs, cfg.reward)
+        truncated = (not crashed) and self._steps >= cfg.max_steps
+        frame = self._capture(s)
+        self._stack[:-1] = self._stack[1:]
+        self._stack[-1] = frame
+        self._done = crashed or truncated
+        return self._stack.copy(), r, crashed, truncated, self._info(s, d_obs, crashed)
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return None if self._last_rgb is None else self._last_rgb.copy()
+        return None
+
+    def close(self):
+        self.world.close()
+
+    # -- internals ----------------------------------------------------------------------
+    def _check_action(self, action) -> int:
+        if isinstance(action, np.ndarray) and action.shape == ():
+            action = action.item()
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            raise ValueError(f"action must be an integer in 0..{self.config.n_actions - 1}, got {action!r}")
+        if not 0 <= int(action) < self.config.n_actions:
+            raise ValueError(f"action {int(action)} is outside 0..{self.config.n_actions - 1}")
+        return int(action)
+
+    def _capture(self, s) -> np.ndarray:
+        rgb = self.world.render(s)
+        self._last_rgb = rgb
+        return to_policy_frame(rgb)
+
+    def _laser(self, s):
+        idx, ranges = self.world.laser_min_ranges(s)
+        finite = ranges[np.isfinite(ranges)]
+        d_obs = float(min(finite.min(), self.config.laser.range_m)) if finite.size else self.config.laser.range_m
+        return d_obs, idx, ranges
+
+    def _info(self, s, d_obs: float, crashed: bool) -> dict:
+        return {
+            "d_obs_m": d_obs,
+            "crashed": bool(crashed),
+            "distance_m": self._distance_m,
+            "obstacles_encountered": self._tracker.count,
+            "pose": (s.x, s.y, s.yaw),
+            "t_s": s.t_s,
+            "step": self._steps,
+        }
