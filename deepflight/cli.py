@@ -1,0 +1,48 @@
+"""The ``deepflight`` command line: one entry point, one module per subcommand.
+
+Each subcommand module defines ``configure(parser)`` (adds its arguments) and
+``main(args) -> int`` (runs it, returns the exit code). Subcommand modules import their
+heavy dependencies inside ``main``, so ``deepflight --help`` stays fast and a subcommand
+never pays for another's imports.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS = {
+    "eval": ("deepflight.policy.eval_cli", "evaluate a policy in the forest (paper Table I, Fig. 8)"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from deepflight import __version__
+
+    parser = argparse.ArgumentParser(prog="deepflight", description="Learned reactive obstacle avoidance "
+                                     "for quadrotors: simulate, evaluate, fly.")
+    parser.add_argument("--version", action="version", version=f"deepflight {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        importlib.import_module(module).configure(p)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_module", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(importlib.import_module(args._module).main(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
