@@ -20,6 +20,8 @@ def to_policy_frame(image, size=POLICY_FRAME_SIZE):
     image = np.asarray(image)
     if image.dtype != np.uint8:
         raise ValueError("camera image must be uint8, got %s" % image.dtype)
+    if image.ndim >= 2 and (image.shape[0] < 1 or image.shape[1] < 1):
+        raise ValueError("camera image is empty: shape %s" % (image.shape,))
     if image.ndim == 3 and image.shape[2] == 4:
         gray = cv2.cvtColor(image, cv2.COLOR_RGBA2GRAY)
     elif image.ndim == 3 and image.shape[2] == 3:
@@ -29,8 +31,6 @@ def to_policy_frame(image, size=POLICY_FRAME_SIZE):
     else:
         raise ValueError("camera image must be (H, W), (H, W, 3) or (H, W, 4), got shape %s"
                          % (image.shape,))
-    if gray.shape[0] < 1 or gray.shape[1] < 1:
-        raise ValueError("camera image is empty: shape %s" % (image.shape,))
     if gray.shape != (size, size):
         gray = cv2.resize(gray, (size, size), interpolation=cv2.INTER_AREA)
     return np.ascontiguousarray(gray)

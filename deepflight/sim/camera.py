@@ -65,7 +65,11 @@ class ForestCamera:
         # (measured: a cylinder dead ahead covers columns 41-43 of 84). Rays in the camera
         # frame: x forward, y left, z up.
         v = (1 - 2 * np.arange(cfg.height_px) / cfg.height_px) * tan_v
-        self._ray_up = v  # level camera: a pixel row looks down when v < 0
+        # Level camera: a pixel row looks at the ground when its ray points down (v < 0).
+        rows = np.where(v < 0, cfg.ground_gray, cfg.sky_gray).astype(np.uint8)
+        self._background = np.ascontiguousarray(np.broadcast_to(rows[:, None, None],
+                                                                (cfg.height_px, cfg.width_px, 3)))
+        self._sky_only = np.full_like(self._background, cfg.sky_gray)
         self._col_angles = -np.arctan((2 * np.arange(cfg.width_px) / cfg.width_px - 1) * tan_h)  # FLU, left +
         self._half_fov = math.atan(tan_h * (1 + 2.0 / cfg.width_px))
         self.visible_count = 0
@@ -120,7 +124,7 @@ class ForestCamera:
         dist = np.hypot(dx, dy)
         r = f.radius[cand]
         bearing = (np.arctan2(dy, dx) - yaw + np.pi) % (2 * np.pi) - np.pi
-        half_width = np.arcsin(np.clip(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 0, 1))
+        half_width = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0))
         # The far plane clips view depth (distance along the optical axis), not distance.
         depth = dist * np.cos(bearing) - r
         keep = (depth < cfg.range_m) & (np.abs(bearing) - half_width < self._half_fov)
@@ -128,17 +132,17 @@ class ForestCamera:
         cand, dist, bearing, r = cand[keep], dist[keep], bearing[keep], r[keep]
         if cand.size == 0:
             return cand
-        # Ray-circle hits for every column ray x candidate, in the cylinder-relative frame.
-        off = self._col_angles[:, None] - bearing[None, :]
-        along = dist[None, :] * np.cos(off)
-        across2 = (dist[None, :] * np.sin(off)) ** 2
-        with np.errstate(invalid="ignore"):
-            t_hit = np.where((along > 0) & (across2 <= (r * _HIT_MARGIN) ** 2),
-                             along - np.sqrt(np.maximum((r * _HIT_MARGIN) ** 2 - across2, 0)), np.inf)
-            t_occ = np.where((along > 0) & (across2 <= (r * _OCCLUDER_MARGIN) ** 2),
-                             along - np.sqrt(np.maximum((r * _OCCLUDER_MARGIN) ** 2 - across2, 0)), np.inf)
-        nearest_occluder = t_occ.min(axis=1, keepdims=True)
-        seen = (t_hit <= nearest_occluder + 1e-6) & np.isfinite(t_hit)
+        # Column rays x candidates. A column ray hits a cylinder when its angle from the
+        # cylinder's bearing is within the angular half-width. A cylinder is hidden in a
+        # column when some occluder covers that column (deflated silhouette) nearer than
+        # the candidate's nearest possible hit: the occluder's hit lies within its centre
+        # distance, the candidate's beyond its centre distance minus its (inflated) radius.
+        # Both bounds err towards keeping, so culling never removes a visible pixel.
+        off = np.abs(self._col_angles[:, None] - bearing[None, :])
+        hw_hit = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0))
+        hw_occ = np.arcsin(np.minimum(r * _OCCLUDER_MARGIN / np.maximum(dist, 1e-9), 1.0))
+        occ_dist = np.where(off <= hw_occ, dist, np.inf).min(axis=1, keepdims=True)
+        seen = (off <= hw_hit) & ((dist - r * _HIT_MARGIN) < occ_dist)
         return cand[seen.any(axis=0)]
 
     def sync(self, lens_xy, yaw: float, candidates: np.ndarray) -> None:
@@ -183,12 +187,7 @@ class ForestCamera:
 
     def render(self, lens, forward_xy) -> np.ndarray:
         """RGB ``uint8 (H, W, 3)``: cylinders from pybullet, sky and ground composited."""
-        cfg = self.cfg
         rgba, depth = self.render_bare(lens, forward_xy)
-        rgb = rgba[:, :, :3].copy()
-        background = depth >= 1.0 - 1e-6
-        rows_down = self._ray_up < 0 if lens[2] > 0 else np.zeros_like(self._ray_up, dtype=bool)
-        fill = np.where(rows_down, cfg.ground_gray, cfg.sky_gray).astype(np.uint8)[:, None]
-        fill = np.broadcast_to(fill, background.shape)
-        rgb[background] = fill[background][:, None]
-        return rgb
+        background = (depth >= 1.0 - 1e-6)[:, :, None]
+        fill = self._background if lens[2] > 0 else self._sky_only
+        return np.where(background, fill, rgba[:, :, :3])

@@ -105,21 +105,20 @@ class Quadrotor:
 
     def apply_control(self, cmd: ControlCommand) -> None:
         """One controller tick: compute and apply force and torque for the next physics step."""
-        c, cfg = self._client, self.cfg
         if not self.armed:
             self._int_f = self._int_l = 0.0
             return
-        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
-        lin, ang = p.getBaseVelocity(self.body, physicsClientId=c)
-        qx, qy, qz, qw = orn
+        c, cfg, body = self._client, self.cfg, self.body
+        pos, (qx, qy, qz, qw) = p.getBasePositionAndOrientation(body, physicsClientId=c)
+        lin, ang = p.getBaseVelocity(body, physicsClientId=c)
         roll = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
         pitch = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
         yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
         cy, sy = math.cos(yaw), math.sin(yaw)
 
         # Horizontal velocity loop in the heading frame (PI, integrator clamped).
-        e_f = cmd.forward_m_s - (lin[0] * cy + lin[1] * sy)
-        e_l = cmd.left_m_s - (-lin[0] * sy + lin[1] * cy)
+        v_f, v_l = lin[0] * cy + lin[1] * sy, -lin[0] * sy + lin[1] * cy
+        e_f, e_l = cmd.forward_m_s - v_f, cmd.left_m_s - v_l
         # Integrate only near the setpoint, so a speed-up from hover does not wind up.
         if abs(e_f) < _INTEGRATE_BELOW_M_S:
             self._int_f = _clip(self._int_f + e_f * self._dt, 1.0)
@@ -127,27 +126,23 @@ class Quadrotor:
             self._int_l = _clip(self._int_l + e_l * self._dt, 1.0)
         # Feed-forward of the heading frame's rotation: holding the body-frame velocity while
         # yawing at w needs a centripetal w x v (a_f = -w v_l, a_l = +w v_f).
-        v_f, v_l = lin[0] * cy + lin[1] * sy, -lin[0] * sy + lin[1] * cy
         a_f = cfg.kp_vel * e_f + cfg.ki_vel * self._int_f - ang[2] * v_l
         a_l = cfg.kp_vel * e_l + cfg.ki_vel * self._int_l + ang[2] * v_f
         a_norm = math.hypot(a_f, a_l)
         if a_norm > cfg.max_accel_m_s2:
             a_f, a_l = a_f * cfg.max_accel_m_s2 / a_norm, a_l * cfg.max_accel_m_s2 / a_norm
-        ax, ay = a_f * cy - a_l * sy, a_f * sy + a_l * cy
 
         # Vertical: altitude -> climb rate -> acceleration.
         if cmd.altitude_m is not None:
             vz_cmd = _clip(cfg.kp_alt * (cmd.altitude_m - pos[2]), cfg.max_climb_m_s)
         else:
             vz_cmd = _clip(cmd.up_m_s, cfg.max_climb_m_s)
-        az = cfg.kp_climb * (vz_cmd - lin[2])
-
         m = cfg.mass_kg
-        p.applyExternalForce(self.body, -1, [m * ax, m * ay, m * (az + GRAVITY_M_S2)], pos, p.WORLD_FRAME,
-                             physicsClientId=c)
+        force = (m * (a_f * cy - a_l * sy), m * (a_f * sy + a_l * cy),
+                 m * (cfg.kp_climb * (vz_cmd - lin[2]) + GRAVITY_M_S2))
+        p.applyExternalForce(body, -1, force, pos, p.WORLD_FRAME, physicsClientId=c)
         ixx, iyy, izz = self._inertia
         yaw_rate_cmd = _clip(cmd.yaw_rate_rad_s, cfg.max_yaw_rate_rad_s)
-        tx = ixx * (-cfg.kp_att * roll - cfg.kd_att * ang[0])
-        ty = iyy * (-cfg.kp_att * pitch - cfg.kd_att * ang[1])
-        tz = izz * cfg.kp_yaw_rate * (yaw_rate_cmd - ang[2])
-        p.applyExternalTorque(self.body, -1, [tx, ty, tz], p.WORLD_FRAME, physicsClientId=c)
+        torque = (ixx * (-cfg.kp_att * roll - cfg.kd_att * ang[0]), iyy * (-cfg.kp_att * pitch - cfg.kd_att * ang[1]),
+                  izz * cfg.kp_yaw_rate * (yaw_rate_cmd - ang[2]))
+        p.applyExternalTorque(body, -1, torque, p.WORLD_FRAME, physicsClientId=c)

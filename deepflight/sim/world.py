@@ -52,12 +52,12 @@ class ForestWorld:
 
     def step(self, command: ControlCommand, ticks: int = 1) -> None:
         """Advance the physics ``ticks`` controller/physics ticks under ``command``."""
-        c = self.client
+        c, control = self.client, self.quad.apply_control
         for _ in range(ticks):
-            self.quad.apply_control(command)
+            control(command)
             p.stepSimulation(physicsClientId=c)
-            self.clock.advance(self.dt_s)
-            self.ticks += 1
+        self.ticks += ticks
+        self.clock.advance(ticks * self.dt_s)
 
     def state(self) -> VehicleState:
         return self.quad.state(self.clock.now_s())

@@ -1,0 +1,76 @@
+"""``deepflight eval``: evaluate policies and print the paper's Table I beside ours."""
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import sys
+
+# Evaluation forests use seeds from here up; training draws its forests below it.
+EVAL_SEED_BASE = 1_000_000
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", nargs="+", default=["straight"], metavar="POLICY",
+                   help="one or more of: straight, random (default: straight)")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per policy (default: 50, as the paper)")
+    p.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
+                   help=f"seed of the first episode; episode i flies forest seed+i (default: {EVAL_SEED_BASE})")
+    p.add_argument("--json", metavar="OUT.json", help="write the results (one policy: an object; several: a list)")
+    p.add_argument("--plot", metavar="OUT.png", help="draw the collision-free curve (paper Fig. 8)")
+    p.add_argument("--trajectories", metavar="OUT.png",
+                   help="draw top-down paths of the first episodes (paper Fig. 9); first policy only")
+    p.add_argument("--trajectory-count", type=int, default=6, help="episodes drawn by --trajectories (default: 6)")
+    p.add_argument("--density", type=float, default=None,
+                   help="override the obstacle density (cylinders per m²); default: the calibrated value")
+    p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel (default: 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args) -> int:
+    from dataclasses import replace
+
+    from deepflight.policy import evaluate as ev
+    from deepflight.policy.baselines import make_policy
+    from deepflight.sim.config import EnvConfig
+
+    try:
+        if args.episodes < 1:
+            raise ValueError(f"--episodes {args.episodes}: must be >= 1")
+        if args.seed < 0:
+            raise ValueError(f"--seed {args.seed}: must be >= 0")
+        if not 1 <= args.workers <= 64:
+            raise ValueError(f"--workers {args.workers}: must be in 1..64")
+        if args.trajectory_count < 1:
+            raise ValueError(f"--trajectory-count {args.trajectory_count}: must be >= 1")
+        for name in args.policy:
+            make_policy(name)
+        config = EnvConfig()
+        if args.density is not None:
+            config = replace(config, forest=replace(config.forest, density_per_m2=args.density))
+        for path in (args.json, args.plot, args.trajectories):
+            if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):
+                raise ValueError(f"cannot write {path}: its folder does not exist")
+    except ValueError as e:
+        print(f"deepflight eval: error: {e}", file=sys.stderr)
+        return 2
+
+    summaries, first_results = [], None
+    for i, name in enumerate(args.policy):
+        keep = args.trajectory_count if (args.trajectories and i == 0) else 0
+        results = ev.evaluate(functools.partial(make_policy, name), args.episodes, args.seed, config,
+                              workers=args.workers, progress=not args.no_progress, keep_paths=keep, label=name)
+        summaries.append(ev.summarize(name, results, args.seed, config))
+        if i == 0:
+            first_results = results
+    print(ev.format_table(summaries))
+    if args.json:
+        ev.write_json(summaries[0] if len(summaries) == 1 else summaries, args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        ev.plot_collision_free(summaries, args.plot)
+        print(f"wrote {args.plot}")
+    if args.trajectories:
+        ev.plot_trajectories(config, first_results, args.trajectories, title=f"{args.policy[0]} policy")
+        print(f"wrote {args.trajectories}")
+    return 0

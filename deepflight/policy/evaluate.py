@@ -1,0 +1,243 @@
+"""Evaluation in the form of the paper: Table I (encounters, crashes, avoidance rate) and
+Fig. 8 (Kaplan–Meier collision-free probability against distance flown).
+
+Episode ``i`` of an evaluation with seed ``S`` runs the forest of seed ``S + i``, so an
+evaluation is reproducible and two policies evaluated with the same seed fly the same
+forests from the same starts.
+"""
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from deepflight.policy import paper
+from deepflight.sim.config import EnvConfig
+from deepflight.sim.metrics import avoidance_rate, kaplan_meier
+
+DISTANCES_M = list(range(1, 101))  # the collision-free curve is reported every metre
+_PLOT_MARGIN_M = 8.0
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    steps: int
+    distance_m: float
+    crashed: bool
+    obstacles_encountered: int
+    episode_return: float
+    path: list = field(default_factory=list, repr=False)  # [(x, y), ...] per step
+    cylinders: list = field(default_factory=list, repr=False)  # [(x, y, r)] near the path
+
+
+def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResult:
+    """Fly one episode of ``policy`` in ``env`` (a ForestEnv) from the forest of ``seed``."""
+    obs, info = env.reset(seed=seed)
+    policy.reset(seed)
+    total, steps = 0.0, 0
+    while True:
+        obs, r, terminated, truncated, info = env.step(policy.act(obs))
+        total += r
+        steps += 1
+        if terminated or truncated:
+            break
+    path, cylinders = [], []
+    if keep_path:
+        path = [(x, y) for x, y, _ in env.unwrapped.trajectory]
+        xy = np.asarray(path)
+        lo, hi = xy.min(axis=0) - _PLOT_MARGIN_M, xy.max(axis=0) + _PLOT_MARGIN_M
+        f = env.unwrapped.forest
+        sel = (f.x > lo[0]) & (f.x < hi[0]) & (f.y > lo[1]) & (f.y < hi[1])
+        cylinders = list(zip(f.x[sel].tolist(), f.y[sel].tolist(), f.radius[sel].tolist()))
+    return EpisodeResult(seed, steps, float(info["distance_m"]), bool(info["crashed"]),
+                         int(info["obstacles_encountered"]), float(total), path, cylinders)
+
+
+def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | None = None) -> dict:
+    """The evaluation JSON: Table I row, Kaplan–Meier curve, and every episode."""
+    config = config or EnvConfig()
+    crashes = sum(r.crashed for r in results)
+    encountered = sum(r.obstacles_encountered for r in results)
+    km = kaplan_meier([r.distance_m for r in results], [r.crashed for r in results], DISTANCES_M)
+    return {
+        "policy": policy_name,
+        "episodes": len(results),
+        "seed": seed,
+        "obstacles_encountered": encountered,
+        "crashes": crashes,
+        "avoidance_rate": avoidance_rate(crashes, encountered),
+        "mean_distance_m": float(np.mean([r.distance_m for r in results])) if results else 0.0,
+        "mean_return": float(np.mean([r.episode_return for r in results])) if results else 0.0,
+        "collision_free": {str(k): v for k, v in km.items()},
+        "density_per_m2": config.forest.density_per_m2,
+        "paper": _paper_row(policy_name),
+        "episodes_detail": [{k: v for k, v in asdict(r).items() if k not in ("path", "cylinders")}
+                            for r in results],
+    }
+
+
+def _paper_row(policy_name: str):
+    row = paper.TABLE_I.get(policy_name)
+    if row is None:
+        return None
+    return {"obstacles_encountered": row[0], "crashes": row[1], "avoidance_rate": row[2],
+            "fig8": paper.FIG8[policy_name]}
+
+
+# -- running many episodes, optionally in several processes ---------------------------------
+_worker_env = None
+_worker_policy = None
+
+
+def _worker_init(policy_factory, config):
+    global _worker_env, _worker_policy
+    from deepflight.sim.env import ForestEnv
+
+    _worker_env = ForestEnv(config)
+    _worker_policy = policy_factory()
+
+
+def _worker_run(seed_and_path):
+    seed, keep_path = seed_and_path
+    return run_episode(_worker_env, _worker_policy, seed, keep_path)
+
+
+def evaluate(policy_factory, episodes: int, seed: int, config: EnvConfig | None = None,
+             workers: int = 1, progress: bool = True, keep_paths: int = 0, label: str = "") -> list:
+    """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``); returns EpisodeResults.
+
+    ``policy_factory`` builds a fresh policy (called once per process); ``keep_paths`` keeps
+    the paths of the first that many episodes, for trajectory plots.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes={episodes} must be >= 1")
+    if workers < 1:
+        raise ValueError(f"workers={workers} must be >= 1")
+    config = config or EnvConfig()
+    jobs = [(seed + i, i < keep_paths) for i in range(episodes)]
+    bar = _progress(episodes, label, progress)
+    results = []
+    try:
+        if workers == 1:
+            _worker_init(policy_factory, config)
+            for job in jobs:
+                results.append(_worker_run(job))
+                _advance(bar, results)
+        else:
+            with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(policy_factory, config)) as pool:
+                for res in pool.map(_worker_run, jobs, chunksize=2):
+                    results.append(res)
+                    _advance(bar, results)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results
+
+
+def _progress(total: int, label: str, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=label or "episodes", unit="ep", dynamic_ncols=True)
+
+
+def _advance(bar, results) -> None:
+    if bar is None:
+        return
+    crashes = sum(r.crashed for r in results)
+    enc = sum(r.obstacles_encountered for r in results)
+    bar.set_postfix(crashes=crashes, avoid=f"{100 * avoidance_rate(crashes, enc):.1f}%",
+                    dist=f"{np.mean([r.distance_m for r in results]):.1f}m")
+    bar.update(1)
+
+
+# -- reporting --------------------------------------------------------------------------------
+def format_table(summaries: list) -> str:
+    """Table I of the paper, our rows beside the paper's."""
+    head = f"{'policy':<12}{'episodes':>9}{'encountered':>13}{'crashes':>9}{'avoidance':>11}" \
+           f"{'P(50 m)':>9}{'mean dist':>11}   paper (enc / crashes / avoid)"
+    lines = [head, "-" * len(head)]
+    for s in summaries:
+        p = s.get("paper")
+        ref = f"{p['obstacles_encountered']} / {p['crashes']} / {100 * p['avoidance_rate']:.0f} %" if p else "-"
+        lines.append(f"{s['policy']:<12}{s['episodes']:>9}{s['obstacles_encountered']:>13}{s['crashes']:>9}"
+                     f"{100 * s['avoidance_rate']:>10.1f}%{s['collision_free']['50']:>9.2f}"
+                     f"{s['mean_distance_m']:>10.1f}m   {ref}")
+    return "\n".join(lines)
+
+
+def write_json(summary, path: str) -> None:
+    """Write atomically: a crash mid-write never leaves a truncated JSON behind."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(summary, f, indent=1)
+    os.replace(tmp, path)
+
+
+def plot_collision_free(summaries: list, path: str) -> None:
+    """Fig. 8: collision-free probability against distance, one curve per policy."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for s in summaries:
+        xs = [0] + DISTANCES_M
+        ys = [1.0] + [s["collision_free"][str(d)] for d in DISTANCES_M]
+        ax.step(xs, ys, where="post", label=f"{s['policy']} ({s['episodes']} ep, "
+                f"{100 * s['avoidance_rate']:.0f} % avoided)")
+    ax.axvline(12, color="0.6", lw=0.8, ls=":")
+    ax.axhline(0.2, color="0.6", lw=0.8, ls=":")
+    ax.set_xlim(0, 100)
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("distance flown (m)")
+    ax.set_ylabel("collision-free probability (Kaplan–Meier)")
+    ax.set_title("Collision-free probability against distance (paper Fig. 8)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_trajectories(env_config: EnvConfig, results: list, path: str, title: str = "") -> None:
+    """Fig. 9: top-down paths of the episodes whose paths were kept, each in its own forest."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from deepflight.sim.forest import scripted_forest
+    from deepflight.sim.topdown import draw_topdown
+
+    kept = [r for r in results if r.path]
+    if not kept:
+        raise ValueError("no episode paths were kept")
+    n = len(kept)
+    cols = min(n, 3)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
+    for ax, r in zip(axes.ravel(), kept):
+        forest = scripted_forest(r.cylinders, env_config.forest.cylinder_height_m)
+        draw_topdown(ax, forest, [r.path], margin_m=_PLOT_MARGIN_M, crashed=[r.crashed])
+        ax.set_title(f"seed {r.seed}: {r.distance_m:.0f} m, {'crash' if r.crashed else 'no crash'}", fontsize=9)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _save(fig, path: str) -> None:
+    import matplotlib.pyplot as plt
+
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

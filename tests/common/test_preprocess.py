@@ -1,0 +1,54 @@
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from deepflight.common.preprocess import to_policy_frame
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_84_square_render_is_converted_without_resampling():
+    rgb = np.random.default_rng(0).integers(0, 256, (84, 84, 3), dtype=np.uint8)
+    out = to_policy_frame(rgb)
+    assert out.shape == (84, 84) and out.dtype == np.uint8
+    assert np.array_equal(out, cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+
+
+def test_640x480_frame_is_squashed_with_inter_area():
+    rgb = np.random.default_rng(1).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    assert np.array_equal(to_policy_frame(rgb), cv2.resize(gray, (84, 84), interpolation=cv2.INTER_AREA))
+    assert np.array_equal(to_policy_frame(gray), to_policy_frame(rgb))
+    rgba = np.dstack([rgb, np.full((480, 640), 255, np.uint8)])
+    assert np.array_equal(to_policy_frame(rgba), to_policy_frame(rgb))
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros((84, 84, 3), np.float32), "uint8"),
+    (np.zeros((84, 84, 2), np.uint8), "shape"),
+    (np.zeros((0, 84, 3), np.uint8), "empty"),
+])
+def test_bad_images_are_rejected(bad, match):
+    with pytest.raises(ValueError, match=match):
+        to_policy_frame(bad)
+
+
+def test_common_imports_without_pybullet_gymnasium_or_torch():
+    code = ("import sys; import deepflight.common.preprocess, deepflight.common.clock; "
+            "bad = [m for m in ('pybullet', 'gymnasium', 'torch', 'matplotlib') if m in sys.modules]; "
+            "sys.exit(str(bad) if bad else 0)")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_common_is_python_3_6_compatible():
+    vermin = shutil.which("vermin", path=str(Path(sys.executable).parent)) or shutil.which("vermin")
+    assert vermin, "vermin (a test dependency) is not installed"
+    res = subprocess.run([vermin, "--target=3.6-", "--violations", "--no-tips",
+                          "--eval-annotations", str(ROOT / "deepflight" / "common"),
+                          str(ROOT / "deepflight" / "__init__.py")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr

@@ -1,0 +1,55 @@
+import math
+
+import pytest
+
+from deepflight.sim.forest import scripted_forest
+from deepflight.sim.vehicle import ControlCommand
+from deepflight.sim.world import ForestWorld
+
+
+@pytest.fixture
+def world():
+    w = ForestWorld()
+    w.reset(scripted_forest([], 6.0), 0.0, 0.0, 2.0, 0.3, 0.0)
+    yield w
+    w.close()
+
+
+def test_forward_speed_settles_to_1_m_s_within_1_s_from_hover(world):
+    cmd = ControlCommand(forward_m_s=1.0, altitude_m=2.0)
+    world.step(cmd, 240)  # 1.0 s
+    s = world.state()
+    assert s.forward_speed_m_s == pytest.approx(1.0, abs=0.02)
+    world.step(cmd, 240)
+    s = world.state()
+    assert s.forward_speed_m_s == pytest.approx(1.0, abs=0.01)
+    assert abs(s.left_speed_m_s) < 0.01 and s.z == pytest.approx(2.0, abs=0.01)
+    assert s.yaw == pytest.approx(0.3, abs=1e-3)  # flies along its heading
+
+
+def test_yaw_rate_tracks_and_positive_turns_counter_clockwise(world):
+    world.reset(scripted_forest([], 6.0), 0.0, 0.0, 2.0, 0.0, 1.0)
+    cmd = ControlCommand(forward_m_s=1.0, yaw_rate_rad_s=0.8, altitude_m=2.0)
+    total, prev = 0.0, 0.0
+    for _ in range(20):  # 2 s
+        world.step(cmd, 24)
+        s = world.state()
+        total += (s.yaw - prev + math.pi) % (2 * math.pi) - math.pi
+        prev = s.yaw
+    assert total == pytest.approx(1.6, abs=0.05)
+    assert s.yaw_rate == pytest.approx(0.8, abs=0.01)
+    # counter-clockwise from +x: the UAV has drifted to +y (left)
+    assert s.y > 0.5
+    assert s.forward_speed_m_s == pytest.approx(1.0, abs=0.02) and abs(s.left_speed_m_s) < 0.02
+
+
+def test_disarmed_vehicle_falls_and_rests_on_the_ground(world):
+    world.quad.armed = False
+    world.step(ControlCommand(forward_m_s=1.0, altitude_m=2.0), 480)
+    assert world.state().z == pytest.approx(0.125, abs=0.02)
+
+
+def test_climb_rate_command(world):
+    world.step(ControlCommand(up_m_s=0.5), 240)
+    s = world.state()
+    assert s.vz == pytest.approx(0.5, abs=0.05)
