@@ -135,3 +135,18 @@ def test_runs_inside_async_vector_env():
         assert "d_obs_m" in infos
     finally:
         envs.close()
+
+
+def test_action_8_turns_counter_clockwise_1_6_rad_in_2_s(env):
+    _, info = env.reset(options={"obstacles": [], "start": (0.0, 0.0, 0.0)})
+    total, prev = 0.0, info["pose"][2]
+    for _ in range(20):  # 2 s at +0.8 rad/s
+        *_, info = env.step(8)
+        yaw = info["pose"][2]
+        total += (yaw - prev + np.pi) % (2 * np.pi) - np.pi
+        prev = yaw
+    assert total == pytest.approx(1.6, abs=0.05)
+    _, info = env.reset(options={"obstacles": [], "start": (0.0, 0.0, 0.0)})
+    for _ in range(20):
+        *_, info = env.step(0)
+    assert info["pose"][2] == pytest.approx(-1.6, abs=0.05)  # action 0: clockwise
