@@ -1,0 +1,59 @@
+"""Training checkpoints: one file holding everything ``--resume`` needs.
+
+A checkpoint is a ``torch.save`` dict with ``format == CHECKPOINT_FORMAT`` and at least
+``model`` (the online network's state dict), ``n_actions`` and ``in_channels``; the trainer
+adds the target network, optimiser, schedule position, counters and RNG states. Writes are
+atomic (temporary file, then rename), so a crash mid-save never leaves a broken checkpoint.
+"""
+from __future__ import annotations
+
+import os
+
+import torch
+
+from deepflight.policy.network import QNetwork
+
+CHECKPOINT_FORMAT = "deepflight-dqn-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class ModelFileError(ValueError):
+    """A model or checkpoint file that is missing, truncated, or of the wrong kind or shape."""
+
+
+def save_checkpoint(path: str, state: dict) -> None:
+    state = dict(state, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def load_checkpoint(path: str, map_location="cpu") -> dict:
+    if not os.path.isfile(path):
+        raise ModelFileError(f"{path}: no such checkpoint file")
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:  # truncated zip, not a torch file, ...
+        raise ModelFileError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ModelFileError(f"{path}: not a deepflight DQN checkpoint")
+    if state.get("version", 0) > CHECKPOINT_VERSION:
+        raise ModelFileError(f"{path}: checkpoint version {state.get('version')} is newer than this "
+                             f"deepflight reads ({CHECKPOINT_VERSION})")
+    return state
+
+
+def load_qnetwork(path: str) -> QNetwork:
+    """The online network of a checkpoint, in eval mode on the CPU."""
+    state = load_checkpoint(path)
+    net = QNetwork(int(state.get("n_actions", 9)), int(state.get("in_channels", 4)))
+    try:
+        net.load_state_dict(state["model"])
+    except (KeyError, RuntimeError) as e:
+        raise ModelFileError(f"{path}: checkpoint does not fit the DQN architecture ({e})") from None
+    return net.eval()
