@@ -14,6 +14,7 @@ import sys
 # name -> (module, one-line help)
 COMMANDS = {
     "eval": ("deepflight.policy.eval_cli", "evaluate a policy in the forest (paper Table I, Fig. 8)"),
+    "train": ("deepflight.policy.train_cli", "train the DQN (presets paper and fast), resumable"),
 }
 
 

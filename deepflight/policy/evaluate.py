@@ -123,10 +123,15 @@ def evaluate(policy_factory, episodes: int, seed: int, config: EnvConfig | None 
     results = []
     try:
         if workers == 1:
-            _worker_init(policy_factory, config)
-            for job in jobs:
-                results.append(_worker_run(job))
-                _advance(bar, results)
+            from deepflight.sim.env import ForestEnv
+
+            env, policy = ForestEnv(config), policy_factory()
+            try:
+                for job in jobs:
+                    results.append(run_episode(env, policy, *job))
+                    _advance(bar, results)
+            finally:
+                env.close()
         else:
             with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(policy_factory, config)) as pool:
                 for res in pool.map(_worker_run, jobs, chunksize=2):

@@ -1,0 +1,393 @@
+"""DQN training (paper III-D, SPEC §2): readable top to bottom, CleanRL-style, but importable.
+
+Every hyperparameter lives in :class:`TrainConfig`; two presets:
+
+* ``paper`` — SPEC §2 as written: batch 32, target update every 10 000 steps, a gradient
+  step every 4 environment steps, Huber loss, Adam 1e-4, replay 1e6, ε 1.0 → 0.1 over 1e6
+  steps, 50 000 random steps first, 1.4 M steps.
+* ``fast`` — our preset for few environment steps. Each choice and why:
+  Double DQN (the online net picks the bootstrap action: removes the max-operator's
+  over-estimation that makes early DQN values drift); 3-step returns (a crash's −10
+  reaches the states three steps before it in one update, where the dangerous decision
+  was made); ε 1.0 → 0.05 over 100 k steps (the task needs little exploration once the
+  camera shows what is ahead); 10 000 random steps and a 200 k replay; target update every
+  2 000 steps; Adam 2.5e-4; 500 k steps.
+
+Environments: ``envs`` forests are flown side by side in this process, one replay *lane*
+each (see :mod:`deepflight.policy.replay`); their observations go through the network as
+one batch. Episode ``m`` of lane ``l`` flies training forest ``seed + l + envs * m`` (all
+below :data:`deepflight.policy.eval_cli.EVAL_SEED_BASE`), so the run is reproducible and an
+interrupted one resumes exactly: a checkpoint records each lane's episode seed and actions
+so far, and ``--resume`` re-flies them (the simulator is deterministic) before going on.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from deepflight.policy.checkpoint import load_checkpoint, save_checkpoint
+from deepflight.policy.network import QNetwork
+from deepflight.policy.replay import ReplayMemory
+from deepflight.sim.config import EnvConfig
+from deepflight.sim.metrics import avoidance_rate
+
+TRAIN_SEED_LIMIT = 1_000_000  # training forests stay below the evaluation seeds
+VALIDATION_SEED_BASE = 2_000_000  # periodic held-out evaluation during training
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    preset: str = "paper"
+    total_steps: int = 1_400_000  # environment steps, all lanes together
+    batch_size: int = 32
+    learning_rate: float = 1e-4  # Adam
+    gamma: float = 0.99
+    buffer_size: int = 1_000_000  # transitions
+    learning_starts: int = 50_000  # uniform-random steps before learning
+    train_freq: int = 4  # environment steps per gradient step
+    target_update: int = 10_000  # environment steps between target-network copies
+    eps_start: float = 1.0
+    eps_end: float = 0.1
+    eps_decay_steps: int = 1_000_000
+    double_dqn: bool = False
+    n_step: int = 1
+    envs: int = 1
+    seed: int = 0
+    max_grad_norm: float = 10.0
+    checkpoint_every: int = 25_000  # environment steps
+    eval_every: int = 25_000
+    eval_episodes: int = 10
+    log_every: int = 1_000
+    device: str = "cpu"
+
+    def __post_init__(self):
+        checks = {
+            "total_steps": self.total_steps >= 1, "batch_size": self.batch_size >= 1,
+            "learning_rate": 0 < self.learning_rate < 1, "gamma": 0 < self.gamma <= 1,
+            "buffer_size": self.buffer_size >= 100, "learning_starts": self.learning_starts >= 0,
+            "train_freq": self.train_freq >= 1, "target_update": self.target_update >= 1,
+            "eps_end": 0 <= self.eps_end <= self.eps_start <= 1, "eps_decay_steps": self.eps_decay_steps >= 1,
+            "n_step": 1 <= self.n_step <= 20, "envs": 1 <= self.envs <= 64,
+            "seed": 0 <= self.seed < TRAIN_SEED_LIMIT, "checkpoint_every": self.checkpoint_every >= 1,
+            "eval_every": self.eval_every >= 1, "eval_episodes": self.eval_episodes >= 0,
+            "device": self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
+        }
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"TrainConfig: {bad[0]}={getattr(self, bad[0])!r} is out of range")
+
+
+PRESETS = {
+    "paper": TrainConfig(),
+    "fast": TrainConfig(preset="fast", total_steps=500_000, learning_rate=2.5e-4, buffer_size=200_000,
+                        learning_starts=10_000, target_update=2_000, eps_end=0.05, eps_decay_steps=100_000,
+                        double_dqn=True, n_step=3, envs=2, eval_every=50_000, eval_episodes=5),
+}
+
+
+def preset(name: str, **overrides) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}: known presets are {', '.join(PRESETS)}")
+    return replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
+
+
+def epsilon(cfg: TrainConfig, step: int) -> float:
+    frac = min(1.0, step / cfg.eps_decay_steps)
+    return cfg.eps_start + frac * (cfg.eps_end - cfg.eps_start)
+
+
+@dataclass
+class Lane:
+    """One environment: the forest it flies and the actions so far (enough to re-fly it)."""
+
+    episode: int = 0
+    seed: int = 0
+    actions: list = field(default_factory=list)
+    ret: float = 0.0
+
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig, out_dir: str, env_config: EnvConfig | None = None, progress: bool = True):
+        from deepflight.sim.env import ForestEnv
+
+        if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"--device {cfg.device}: CUDA is not available on this machine")
+        self.cfg, self.out_dir, self.progress = cfg, out_dir, progress
+        self.env_config = env_config or EnvConfig()
+        self.device = torch.device(cfg.device)
+        torch.manual_seed(cfg.seed)
+        self.q = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
+        self.target = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
+        self.target.load_state_dict(self.q.state_dict())
+        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.learning_rate)
+        self.memory = ReplayMemory(cfg.buffer_size, cfg.envs, n_step=cfg.n_step, gamma=cfg.gamma)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.envs = [ForestEnv(self.env_config) for _ in range(cfg.envs)]
+        self.lanes = [Lane() for _ in range(cfg.envs)]
+        self.obs = [None] * cfg.envs
+        self.step = 0  # environment steps, all lanes
+        self.updates = 0
+        self.episodes = 0
+        self.recent: list = []  # (return, length, crashed, encountered) of recent episodes
+        self.last_loss = float("nan")
+        self.best_validation = -math.inf
+        os.makedirs(out_dir, exist_ok=True)
+        self._writer = None
+
+    # -- environment lanes ----------------------------------------------------------------
+    def _lane_seed(self, lane: int, episode: int) -> int:
+        return (self.cfg.seed + lane + self.cfg.envs * episode) % TRAIN_SEED_LIMIT
+
+    def _begin_episode(self, i: int) -> None:
+        lane = self.lanes[i]
+        lane.seed = self._lane_seed(i, lane.episode)
+        lane.actions, lane.ret = [], 0.0
+        obs, _ = self.envs[i].reset(seed=lane.seed)
+        self.obs[i] = obs
+        self.memory.start_episode(i, obs[-1])
+
+    def _refly(self, i: int) -> None:
+        """Bring lane i's env back to where the checkpoint left it, by re-flying its actions."""
+        lane = self.lanes[i]
+        obs, _ = self.envs[i].reset(seed=lane.seed)
+        for a in lane.actions:
+            obs, *_ = self.envs[i].step(a)
+        self.obs[i] = obs
+
+    def _act(self) -> list:
+        eps = epsilon(self.cfg, self.step) if self.step >= self.cfg.learning_starts else 1.0
+        explore = self.rng.random(self.cfg.envs) < eps
+        random_actions = self.rng.integers(self.env_config.n_actions, size=self.cfg.envs)
+        if explore.all():
+            return random_actions.tolist()
+        with torch.no_grad():
+            x = torch.as_tensor(np.stack(self.obs), device=self.device)
+            greedy = self.q(x).argmax(1).cpu().numpy()
+        return np.where(explore, random_actions, greedy).tolist()
+
+    # -- learning -------------------------------------------------------------------------
+    def _update(self) -> float:
+        obs, act, ret, nxt, done, disc = self.memory.sample(self.cfg.batch_size, self.rng)
+        dev = self.device
+        obs, nxt = torch.as_tensor(obs, device=dev), torch.as_tensor(nxt, device=dev)
+        act = torch.as_tensor(act, device=dev)
+        ret, disc = torch.as_tensor(ret, device=dev), torch.as_tensor(disc, device=dev)
+        with torch.no_grad():
+            if self.cfg.double_dqn:
+                best = self.q(nxt).argmax(1, keepdim=True)
+                boot = self.target(nxt).gather(1, best).squeeze(1)
+            else:
+                boot = self.target(nxt).max(1).values
+            y = ret + disc * boot
+        q = self.q(obs).gather(1, act[:, None]).squeeze(1)
+        loss = F.smooth_l1_loss(q, y)  # Huber
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
+        self.opt.step()
+        self.updates += 1
+        return loss.item()
+
+    # -- the loop -------------------------------------------------------------------------
+    def train(self, until: int | None = None) -> None:
+        """Run until ``until`` (default: ``total_steps``) environment steps."""
+        cfg = self.cfg
+        until = cfg.total_steps if until is None else min(until, cfg.total_steps)
+        for i in range(cfg.envs):
+            if self.obs[i] is None:
+                if self.lanes[i].actions:
+                    self._refly(i)
+                else:
+                    self._begin_episode(i)
+        bar = self._bar(until)
+        t0, s0 = time.time(), self.step
+        try:
+            while self.step < until:
+                before = self.step
+                actions = self._act()
+                for i, a in enumerate(actions):
+                    obs, r, term, trunc, info = self.envs[i].step(a)
+                    lane = self.lanes[i]
+                    lane.actions.append(a)
+                    lane.ret += r
+                    self.memory.add(i, a, r, term, obs[-1])
+                    self.obs[i] = obs
+                    self.step += 1
+                    if term or trunc:
+                        self.recent = (self.recent + [(lane.ret, len(lane.actions), bool(info["crashed"]),
+                                                       int(info["obstacles_encountered"]))])[-100:]
+                        self.episodes += 1
+                        lane.episode += 1
+                        self._begin_episode(i)
+                    if self.step >= cfg.learning_starts and self.step % cfg.train_freq == 0:
+                        self.last_loss = self._update()
+                    if self.step % cfg.target_update == 0:
+                        self.target.load_state_dict(self.q.state_dict())
+                # Logging, validation and checkpoints happen between rounds, never between
+                # two lanes of one round, so a resumed run picks up at a round boundary.
+                def crossed(every: int) -> bool:
+                    return self.step // every > before // every
+                if crossed(cfg.log_every):
+                    self._log(time.time() - t0, self.step - s0)
+                if cfg.eval_episodes and crossed(cfg.eval_every):
+                    self.validate()
+                if crossed(cfg.checkpoint_every):
+                    self.save()
+                if bar is not None:
+                    bar.set_postfix(self._postfix(), refresh=False)
+                    bar.update(self.step - before)
+        finally:
+            if bar is not None:
+                bar.close()
+        self._log(time.time() - t0, self.step - s0)
+        self.save()
+
+    # -- evaluation, logging, checkpoints ---------------------------------------------------
+    def validate(self) -> dict:
+        """Greedy episodes on held-out forests (seeds from VALIDATION_SEED_BASE)."""
+        from deepflight.policy.evaluate import evaluate, summarize
+
+        res = evaluate(_GreedyFactory(self.q.state_dict(), self.env_config), self.cfg.eval_episodes,
+                       VALIDATION_SEED_BASE, self.env_config, progress=False)
+        s = summarize("dqn", res, VALIDATION_SEED_BASE, self.env_config)
+        row = {"step": self.step, "kind": "validation", "return": s["mean_return"],
+               "length": float(np.mean([r.steps for r in res])), "avoidance": s["avoidance_rate"],
+               "distance_m": s["mean_distance_m"]}
+        self._append_metrics(row)
+        w = self._tb()
+        if w is not None:
+            for k in ("return", "length", "avoidance", "distance_m"):
+                w.add_scalar(f"validation/{k}", row[k], self.step)
+        if s["mean_return"] > self.best_validation:
+            self.best_validation = s["mean_return"]
+            self.save(os.path.join(self.out_dir, "best.pt"))
+        return row
+
+    def _postfix(self) -> dict:
+        if not self.recent:
+            return {"eps": f"{epsilon(self.cfg, self.step):.2f}"}
+        rets, lens, crashes, enc = zip(*self.recent)
+        return {"ret": f"{np.mean(rets):.1f}", "len": f"{np.mean(lens):.0f}",
+                "avoid": f"{100 * avoidance_rate(sum(crashes), sum(enc)):.0f}%",
+                "eps": f"{epsilon(self.cfg, self.step):.2f}", "loss": f"{self.last_loss:.3f}"}
+
+    def _log(self, elapsed: float, steps: int) -> None:
+        row = {"step": self.step, "kind": "train", "epsilon": epsilon(self.cfg, self.step), "loss": self.last_loss,
+               "updates": self.updates, "episodes": self.episodes, "env_steps_per_s": steps / max(elapsed, 1e-9)}
+        if self.recent:
+            rets, lens, crashes, enc = zip(*self.recent[-20:])
+            row.update({"return": float(np.mean(rets)), "length": float(np.mean(lens)),
+                        "avoidance": avoidance_rate(sum(crashes), sum(enc))})
+        self._append_metrics(row)
+        w = self._tb()
+        if w is not None:
+            for k, v in row.items():
+                if k not in ("step", "kind") and isinstance(v, (int, float)) and math.isfinite(v):
+                    w.add_scalar(f"train/{k}", v, self.step)
+
+    def _append_metrics(self, row: dict) -> None:
+        path = os.path.join(self.out_dir, "metrics.jsonl")
+        with open(path, "a") as f:
+            f.write(json.dumps(row) + "\n")
+
+    def _tb(self):
+        if self._writer is None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:  # tensorboard not installed: metrics.jsonl still has everything
+                self._writer = False
+                return None
+            self._writer = SummaryWriter(os.path.join(self.out_dir, "tb"), purge_step=self.step)
+        return self._writer or None
+
+    def _bar(self, until: int):
+        if not self.progress:
+            return None
+        from tqdm import tqdm
+
+        return tqdm(total=until, initial=self.step, desc=f"train[{self.cfg.preset}]", unit="step",
+                    dynamic_ncols=True, smoothing=0.05)
+
+    def state(self) -> dict:
+        return {
+            "model": self.q.state_dict(), "target": self.target.state_dict(), "optimizer": self.opt.state_dict(),
+            "n_actions": self.env_config.n_actions, "in_channels": self.env_config.stack,
+            "config": asdict(self.cfg), "step": self.step, "updates": self.updates, "episodes": self.episodes,
+            "lanes": [asdict(lane) for lane in self.lanes], "recent": self.recent, "last_loss": self.last_loss,
+            "best_validation": self.best_validation, "rng": self.rng.bit_generator.state,
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def save(self, path: str | None = None) -> None:
+        path = path or os.path.join(self.out_dir, "checkpoint.pt")
+        save_checkpoint(path, self.state())
+        if path.endswith("checkpoint.pt"):
+            tmp = os.path.join(self.out_dir, f"replay.tmp{os.getpid()}.npz")
+            np.savez(tmp, **self.memory.state_dict())
+            os.replace(tmp, os.path.join(self.out_dir, "replay.npz"))
+
+    def load(self) -> None:
+        path = os.path.join(self.out_dir, "checkpoint.pt")
+        st = load_checkpoint(path, map_location=self.device)
+        saved = TrainConfig(**st["config"])
+        if replace(saved, total_steps=self.cfg.total_steps, device=self.cfg.device) != self.cfg:
+            diff = [k for k in asdict(saved) if k not in ("total_steps", "device")
+                    and getattr(saved, k) != getattr(self.cfg, k)]
+            raise ValueError(f"--resume: the run in {self.out_dir} was started with other settings ({', '.join(diff)})")
+        self.q.load_state_dict(st["model"])
+        self.target.load_state_dict(st["target"])
+        self.opt.load_state_dict(st["optimizer"])
+        self.step, self.updates, self.episodes = st["step"], st["updates"], st["episodes"]
+        self.lanes = [Lane(**d) for d in st["lanes"]]
+        self.recent, self.last_loss = [tuple(r) for r in st["recent"]], st["last_loss"]
+        self.best_validation = st["best_validation"]
+        self.rng.bit_generator.state = st["rng"]
+        torch.set_rng_state(st["torch_rng"])
+        with np.load(os.path.join(self.out_dir, "replay.npz")) as z:
+            self.memory.load_state_dict({k: z[k] for k in z.files})
+        self.obs = [None] * self.cfg.envs
+
+    def close(self) -> None:
+        for e in self.envs:
+            e.close()
+        if self._writer:
+            self._writer.close()
+
+
+class _GreedyFactory:
+    """Picklable factory of greedy policies from a state dict (for evaluation workers)."""
+
+    def __init__(self, state_dict, env_config: EnvConfig):
+        self.state_dict = {k: v.detach().cpu().clone() for k, v in state_dict.items()}
+        self.env_config = env_config
+
+    def __call__(self):
+        net = QNetwork(self.env_config.n_actions, self.env_config.stack)
+        net.load_state_dict(self.state_dict)
+        return GreedyPolicy(net.eval())
+
+
+class GreedyPolicy:
+    name = "dqn"
+
+    def __init__(self, net: QNetwork):
+        self.net = net
+
+    def reset(self, seed=None) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> int:
+        with torch.no_grad():
+            return int(self.net(torch.as_tensor(obs[None])).argmax(1).item())
+
+
+def read_metrics(run_dir: str) -> list:
+    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+        return [json.loads(line) for line in f if line.strip()]

@@ -1,0 +1,97 @@
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+from deepflight.cli import main
+from deepflight.policy.train import Trainer, epsilon, preset
+
+
+def tiny(**kw):
+    base = dict(total_steps=120, learning_starts=40, buffer_size=1000, batch_size=8, train_freq=4,
+                target_update=50, eval_every=10_000, eval_episodes=0, checkpoint_every=60, log_every=20, envs=2)
+    base.update(kw)
+    return preset("fast", **base)
+
+
+def test_loss_decreases_on_a_fixed_batch(tmp_path):
+    t = Trainer(tiny(), str(tmp_path), progress=False)
+    try:
+        t.train(until=60)
+        batch = t.memory.sample(16, np.random.default_rng(0))
+        t.memory.sample = lambda *a, **k: batch  # always the same batch
+        losses = [t._update() for _ in range(40)]
+        assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
+    finally:
+        t.close()
+
+
+def test_target_network_is_copied_on_schedule(tmp_path):
+    t = Trainer(tiny(total_steps=100), str(tmp_path), progress=False)
+    try:
+        t.train(until=48)  # learning since 40, no copy yet (every 50)
+        assert any(not torch.equal(a, b) for a, b in zip(t.q.state_dict().values(), t.target.state_dict().values()))
+        t.train(until=50)
+        assert all(torch.equal(a, b) for a, b in zip(t.q.state_dict().values(), t.target.state_dict().values()))
+    finally:
+        t.close()
+
+
+def test_resume_continues_bit_for_bit(tmp_path):
+    straight = Trainer(tiny(), str(tmp_path / "a"), progress=False)
+    straight.train()
+    straight.close()
+    first = Trainer(tiny(), str(tmp_path / "b"), progress=False)
+    first.train(until=60)  # checkpoint at 60
+    first.close()
+    resumed = Trainer(tiny(), str(tmp_path / "b"), progress=False)
+    resumed.load()
+    assert resumed.step == 60
+    resumed.train()
+    resumed.close()
+    for a, b in zip(straight.q.state_dict().values(), resumed.q.state_dict().values()):
+        assert torch.equal(a, b)
+    assert straight.updates == resumed.updates and straight.episodes == resumed.episodes
+    assert np.array_equal(straight.memory.frames, resumed.memory.frames)
+
+
+def test_epsilon_schedule():
+    cfg = preset("paper")
+    assert epsilon(cfg, 0) == 1.0 and epsilon(cfg, 500_000) == pytest.approx(0.55)
+    assert epsilon(cfg, 1_000_000) == pytest.approx(0.1) and epsilon(cfg, 2_000_000) == pytest.approx(0.1)
+
+
+def test_paper_preset_is_spec_section_2():
+    c = preset("paper")
+    assert (c.batch_size, c.target_update, c.train_freq, c.learning_rate, c.buffer_size) == (32, 10_000, 4, 1e-4, 1_000_000)
+    assert (c.eps_start, c.eps_end, c.eps_decay_steps, c.learning_starts, c.total_steps) == (1.0, 0.1, 1_000_000, 50_000, 1_400_000)
+    assert not c.double_dqn and c.n_step == 1 and c.gamma == 0.99
+
+
+def test_train_command_logs_checkpoints_and_resume(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    small = ["--buffer", "2000", "--no-progress"]
+    assert main(["train", "--preset", "fast", "--steps", "40", "--out", out, *small]) == 0
+    assert os.path.exists(os.path.join(out, "checkpoint.pt"))
+    rows = [json.loads(line) for line in open(os.path.join(out, "metrics.jsonl"))]
+    assert rows[-1]["step"] == 40 and rows[-1]["kind"] == "train"
+    assert os.listdir(os.path.join(out, "tb"))  # TensorBoard event files
+    # a second start without --resume refuses to clobber the run
+    assert main(["train", "--preset", "fast", "--steps", "40", "--out", out]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["train", "--preset", "fast", "--steps", "60", "--out", out, "--resume", *small]) == 0
+    assert json.loads(open(os.path.join(out, "metrics.jsonl")).readlines()[-1])["step"] == 60
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--preset", "turbo"], "unknown preset"),
+    (["--device", "tpu"], "device"),
+    (["--envs", "0"], "envs"),
+    (["--resume"], "no checkpoint"),
+])
+def test_bad_train_arguments(argv, match, tmp_path, capsys):
+    assert main(["train", "--out", str(tmp_path / "r"), "--buffer", "2000", *argv]) == 2
+    assert match in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "r" / "checkpoint.pt")
