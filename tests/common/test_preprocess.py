@@ -45,10 +45,10 @@ def test_common_imports_without_pybullet_gymnasium_or_torch():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
-def test_common_is_python_3_6_compatible():
+def test_common_and_onboard_are_python_3_6_compatible():
     vermin = shutil.which("vermin", path=str(Path(sys.executable).parent)) or shutil.which("vermin")
     assert vermin, "vermin (a test dependency) is not installed"
     res = subprocess.run([vermin, "--target=3.6-", "--violations", "--no-tips",
-                          "--eval-annotations", str(ROOT / "deepflight" / "common"),
+                          "--eval-annotations", str(ROOT / "deepflight" / "common"), str(ROOT / "deepflight" / "onboard"),
                           str(ROOT / "deepflight" / "__init__.py")], capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr

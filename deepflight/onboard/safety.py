@@ -1,0 +1,79 @@
+"""The runner's safety rules as pure logic over injected time (issue 5, "Safety").
+
+:class:`SafetyMonitor` is told what happened (a frame arrived, a heartbeat arrived, the
+vehicle's mode and position) and answers, for each control tick, one :class:`Verdict`:
+fly the policy, hover in place (stale frames: zero yaw rate and zero speed until fresh
+frames return), stop commanding (link lost), or hand back for good (the pilot took over,
+or a limit was reached: flight time or geofence). Python 3.6 compatible.
+"""
+import math
+from typing import NamedTuple
+
+FLY, HOVER, PAUSE, HAND_BACK = "fly", "hover", "pause", "hand_back"
+
+
+class Limits(NamedTuple):
+    max_yaw_rate_rad_s: float = 0.8
+    max_forward_m_s: float = 1.0
+    max_flight_s: float = 600.0
+    geofence_m: float = 150.0  # horizontal distance from where the policy took control
+    stale_frame_s: float = 0.3
+    link_timeout_s: float = 3.0
+
+
+class Verdict(NamedTuple):
+    action: str  # FLY, HOVER, PAUSE (no commands) or HAND_BACK (final)
+    reason: str
+
+
+class SafetyMonitor(object):
+    def __init__(self, limits=Limits()):
+        for name, value in zip(limits._fields, limits):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError("limit %s=%r must be a positive number" % (name, value))
+        self.limits = limits
+        self._frame_t = None
+        self._heartbeat_t = None
+        self._start_t = None
+        self._home = None
+        self._final = None
+
+    # -- events -----------------------------------------------------------------------
+    def frame(self, capture_t_s):
+        self._frame_t = capture_t_s if self._frame_t is None else max(self._frame_t, capture_t_s)
+
+    def heartbeat(self, t_s):
+        self._heartbeat_t = t_s
+
+    def took_control(self, t_s, x_m, y_m):
+        """The policy has control from now: flight time and geofence count from here."""
+        self._start_t, self._home = t_s, (x_m, y_m)
+
+    def mode_left(self, mode_name):
+        """The vehicle left the mode we command in: someone else has control. Final."""
+        if self._final is None:
+            self._final = Verdict(HAND_BACK, "mode changed to %s: pilot or ground station took over" % mode_name)
+
+    # -- decision ---------------------------------------------------------------------
+    def check(self, now_s, x_m=None, y_m=None):
+        lim = self.limits
+        if self._final is not None:
+            return self._final
+        if self._heartbeat_t is None or now_s - self._heartbeat_t > lim.link_timeout_s:
+            return Verdict(PAUSE, "no autopilot heartbeat for %.1f s: link lost" % lim.link_timeout_s)
+        if self._start_t is not None and now_s - self._start_t >= lim.max_flight_s:
+            self._final = Verdict(HAND_BACK, "flight time limit %.0f s reached" % lim.max_flight_s)
+            return self._final
+        if self._home is not None and x_m is not None and \
+                math.hypot(x_m - self._home[0], y_m - self._home[1]) >= lim.geofence_m:
+            self._final = Verdict(HAND_BACK, "geofence %.0f m from the start reached" % lim.geofence_m)
+            return self._final
+        if self._frame_t is None or now_s - self._frame_t > lim.stale_frame_s:
+            return Verdict(HOVER, "no camera frame newer than %.2f s: hovering" % lim.stale_frame_s)
+        return Verdict(FLY, "")
+
+    def clamp(self, forward_m_s, yaw_rate_rad_s):
+        """Setpoints within the yaw-rate and speed limits."""
+        lim = self.limits
+        return (max(-lim.max_forward_m_s, min(lim.max_forward_m_s, forward_m_s)),
+                max(-lim.max_yaw_rate_rad_s, min(lim.max_yaw_rate_rad_s, yaw_rate_rad_s)))
