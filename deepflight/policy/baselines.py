@@ -1,5 +1,8 @@
-"""The paper's two baselines (paper IV-B): fly straight, or pick a uniformly random yaw rate."""
+"""The paper's two baselines (paper IV-B): fly straight, or pick a uniformly random yaw rate;
+``make_policy`` also builds a trained model's policy from its file."""
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
@@ -37,9 +40,29 @@ class RandomPolicy:
 BASELINES = {"straight": StraightPolicy, "random": RandomPolicy}
 
 
+MODEL_SUFFIXES = (".pt", ".pth", ".ts", ".onnx")
+
+
+def is_model_path(name: str) -> bool:
+    """Whether a ``--policy`` argument names a model file rather than a baseline."""
+    return name not in BASELINES and (name.endswith(MODEL_SUFFIXES) or "/" in name or os.path.exists(name))
+
+
+def policy_label(name: str) -> str:
+    """The name a policy goes by in tables and JSON: a baseline's name, a model's file name."""
+    return os.path.basename(name) if is_model_path(name) else name
+
+
 def make_policy(name: str):
-    """A policy by name; raises ValueError listing the known names."""
-    try:
+    """A baseline by name, or a QPolicy for a model file (checkpoint, TorchScript or ONNX).
+
+    Raises ValueError listing the known names, or ModelFileError (a ValueError) for a bad file.
+    """
+    if name in BASELINES:
         return BASELINES[name]()
-    except KeyError:
-        raise ValueError(f"unknown policy {name!r}: known policies are {', '.join(BASELINES)}") from None
+    if is_model_path(name):
+        from deepflight.policy.model_policy import QPolicy
+
+        return QPolicy(name)
+    raise ValueError(f"unknown policy {name!r}: known policies are {', '.join(BASELINES)}, "
+                     f"or a model file (.pt checkpoint, .ts TorchScript, .onnx)")

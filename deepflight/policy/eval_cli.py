@@ -12,7 +12,8 @@ EVAL_SEED_BASE = 1_000_000
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", nargs="+", default=["straight"], metavar="POLICY",
-                   help="one or more of: straight, random (default: straight)")
+                   help="one or more of: straight, random, or a model file: a checkpoint (.pt), "
+                        "TorchScript (.ts) or ONNX (.onnx), e.g. models/dqn.ts (default: straight)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per policy (default: 50, as the paper)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
                    help=f"seed of the first episode; episode i flies forest seed+i (default: {EVAL_SEED_BASE})")
@@ -31,7 +32,7 @@ def main(args) -> int:
     from dataclasses import replace
 
     from deepflight.policy import evaluate as ev
-    from deepflight.policy.baselines import make_policy
+    from deepflight.policy.baselines import is_model_path, make_policy, policy_label
     from deepflight.sim.config import EnvConfig
 
     try:
@@ -44,7 +45,8 @@ def main(args) -> int:
         if args.trajectory_count < 1:
             raise ValueError(f"--trajectory-count {args.trajectory_count}: must be >= 1")
         for name in args.policy:
-            make_policy(name)
+            make_policy(name)  # a bad name or model file fails here, before any episode
+        labels = [policy_label(name) for name in args.policy]
         config = EnvConfig()
         if args.density is not None:
             config = replace(config, forest=replace(config.forest, density_per_m2=args.density))
@@ -56,11 +58,15 @@ def main(args) -> int:
         return 2
 
     summaries, first_results = [], None
-    for i, name in enumerate(args.policy):
+    for i, (name, label) in enumerate(zip(args.policy, labels)):
         keep = args.trajectory_count if (args.trajectories and i == 0) else 0
         results = ev.evaluate(functools.partial(make_policy, name), args.episodes, args.seed, config,
-                              workers=args.workers, progress=not args.no_progress, keep_paths=keep, label=name)
-        summaries.append(ev.summarize(name, results, args.seed, config))
+                              workers=args.workers, progress=not args.no_progress, keep_paths=keep, label=label)
+        summary = ev.summarize(label, results, args.seed, config)
+        if is_model_path(name):
+            summary["model_path"] = os.path.abspath(name)
+            summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
+        summaries.append(summary)
         if i == 0:
             first_results = results
     print(ev.format_table(summaries))
@@ -71,6 +77,6 @@ def main(args) -> int:
         ev.plot_collision_free(summaries, args.plot)
         print(f"wrote {args.plot}")
     if args.trajectories:
-        ev.plot_trajectories(config, first_results, args.trajectories, title=f"{args.policy[0]} policy")
+        ev.plot_trajectories(config, first_results, args.trajectories, title=f"{labels[0]} policy")
         print(f"wrote {args.trajectories}")
     return 0

@@ -1,0 +1,322 @@
+"""Export a trained Q-network for the onboard computer (issue 4, SPEC §2): three files, each verified.
+
+* ``dqn.ts`` — scripted float32 TorchScript. Input ``uint8 (N, 4, 84, 84)``, output
+  ``float32 (N, 9)``; loads with plain ``torch.jit.load``, no deepflight needed. torch 1.10
+  (JetPack 4.6, Jetson TX2) reads archives up to file format version 6, so the version
+  record of the written archive is read back and anything above 6 is refused.
+* ``dqn_int8.ts`` — eager-mode static int8: conv+ReLU and linear+ReLU fused, activations
+  calibrated on real simulator frames, qnnpack qconfig (ARM). The 1/255 scaling stays in the
+  model, so the file takes the same raw uint8 frames. The last layer (512 -> 9) stays float:
+  Q-values share a large common part and differ by small action gaps, and 8 bits over the
+  whole Q range would round those gaps away; it costs 4.6 k multiply-adds of 3.3 M.
+  Verified under both the qnnpack (ARM) and fbgemm (x86) engines: the argmax agrees with the
+  float32 network on at least ``INT8_MIN_AGREEMENT`` of held-out frames.
+* ``dqn.onnx`` — opset 13 (TensorRT 8.2 on JetPack 4.6 takes <= 13) from the TorchScript-based
+  exporter (``dynamo=False``; the dynamo exporter starts at opset 18), dynamic batch axis.
+  Verified with onnxruntime against the TorchScript file at batch 1 and batch 8.
+
+Calibration frames come from forests of seeds ``CALIBRATION_SEED_BASE`` up, held-out frames
+from ``HELDOUT_SEED_BASE`` up: both apart from training seeds (below 1 000 000) and
+evaluation seeds (from 1 000 000). Everything is written into a temporary folder inside the
+output folder and moved into place only when every check passed, so a failed export leaves
+no partial files. ``export.json`` records the verification figures.
+"""
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import os
+import re
+import shutil
+import tempfile
+import zipfile
+
+import numpy as np
+import torch
+from torch import nn
+
+from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
+from deepflight.policy.network import FRAME_SIZE, IN_CHANNELS, N_ACTIONS, QNetwork
+
+TS_MAX_FILE_VERSION = 6  # the newest TorchScript file format torch 1.10 reads
+ONNX_OPSET = 13  # the newest opset TensorRT 8.2 (JetPack 4.6) accepts
+INT8_MIN_AGREEMENT = 0.99
+ONNX_MAX_ABS_DIFF = 1e-4
+TS_MAX_ABS_DIFF = 1e-5  # scripted copy against the eager network: the same arithmetic
+CALIBRATION_SEED_BASE = 3_000_000
+HELDOUT_SEED_BASE = 3_100_000
+ONNX_BATCHES = (1, 8)
+
+FILES = ("dqn.ts", "dqn_int8.ts", "dqn.onnx", "export.json")
+
+
+class ExportError(RuntimeError):
+    """An export that could not be written or did not pass its own verification."""
+
+
+# -- TorchScript archives --------------------------------------------------------------------
+_VERSION_RECORD = re.compile(r"^[^/]+/(\.data/)?version$")
+
+
+def torchscript_file_version(path: str) -> int:
+    """The file format version an archive declares (``<archive>/.data/version`` or ``<archive>/version``)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [n for n in z.namelist() if _VERSION_RECORD.match(n)]
+            if not names:
+                raise ModelFileError(f"{path}: TorchScript archive has no version record")
+            # Newer writers keep the record under .data/; prefer it when both exist.
+            name = sorted(names, key=lambda n: "/.data/" not in n)[0]
+            text = z.read(name).decode("ascii", "replace").strip()
+    except (zipfile.BadZipFile, OSError) as e:
+        raise ModelFileError(f"{path}: not a readable TorchScript archive ({e})") from None
+    try:
+        return int(text)
+    except ValueError:
+        raise ModelFileError(f"{path}: version record {text!r} is not an integer") from None
+
+
+def check_torchscript_version(path: str, max_version: int = TS_MAX_FILE_VERSION) -> int:
+    v = torchscript_file_version(path)
+    if v > max_version:
+        raise ExportError(f"{path}: TorchScript file format version {v} is newer than {max_version}, "
+                          f"the newest torch 1.10 (Jetson TX2, JetPack 4.6) reads")
+    return v
+
+
+@contextlib.contextmanager
+def quantized_engine(name: str):
+    """Run with ``torch.backends.quantized.engine`` set to ``name``; packed weights are built
+    for the engine active when a quantized module is created or a file is loaded."""
+    if name not in torch.backends.quantized.supported_engines:
+        raise ExportError(f"quantized engine {name!r} is not available in this torch build "
+                          f"(have: {', '.join(torch.backends.quantized.supported_engines)})")
+    old = torch.backends.quantized.engine
+    torch.backends.quantized.engine = name
+    try:
+        yield
+    finally:
+        torch.backends.quantized.engine = old
+
+
+# -- frames from the simulator ---------------------------------------------------------------
+def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, epsilon: float = 0.3,
+                   max_episode_steps: int = 200) -> np.ndarray:
+    """``count`` observations ``uint8 (count, 4, 84, 84)`` from rollouts in fresh forests.
+
+    The network flies (greedy, with ``epsilon`` random actions), so the frames are the ones it
+    meets in flight; every ``stride``-th step is kept, so neighbouring frames are less alike.
+    Episode ``k`` flies the forest of seed ``seed_base + k``.
+    """
+    from deepflight.sim.env import ForestEnv
+
+    env = ForestEnv()
+    frames = []
+    try:
+        for k in range(10 * count + 10):
+            seed = seed_base + k
+            rng = np.random.default_rng(seed)
+            obs, _ = env.reset(seed=seed)
+            for step in range(max_episode_steps):
+                if step % stride == 0:
+                    frames.append(obs)
+                    if len(frames) == count:
+                        return np.stack(frames)
+                if rng.random() < epsilon:
+                    action = int(rng.integers(N_ACTIONS))
+                else:
+                    with torch.no_grad():
+                        action = int(net(torch.from_numpy(obs[None])).argmax(1))
+                obs, _, terminated, truncated, _ = env.step(action)
+                if terminated or truncated:
+                    break
+    finally:
+        env.close()
+    raise ExportError(f"collected only {len(frames)} of {count} frames")  # unreachable in practice
+
+
+# -- int8 --------------------------------------------------------------------------------------
+class Int8QNetwork(nn.Module):
+    """The QNetwork laid out for eager-mode static quantization: quant stub after the 1/255
+    scaling, the int8 trunk, dequant stub, then the float output layer."""
+
+    def __init__(self, net: QNetwork):
+        super().__init__()
+        self.quant = torch.ao.quantization.QuantStub()
+        self.features = copy.deepcopy(net.features)
+        self.hidden = copy.deepcopy(net.head[:2])  # Linear(3136, 512), ReLU
+        self.dequant = torch.ao.quantization.DeQuantStub()
+        self.out = copy.deepcopy(net.head[2])  # Linear(512, n_actions), float
+
+    def forward(self, frames: torch.Tensor) -> torch.Tensor:
+        x = self.quant(frames.float() * (1.0 / 255.0))
+        return self.out(self.dequant(self.hidden(self.features(x))))
+
+
+def quantize_int8(net: QNetwork, calibration: np.ndarray) -> nn.Module:
+    """A static int8 copy of ``net`` calibrated on ``calibration`` frames, scripted."""
+    import warnings
+
+    tq = torch.ao.quantization
+    model = Int8QNetwork(net).eval()
+    tq.fuse_modules(model, [["features.0", "features.1"], ["features.2", "features.3"],
+                            ["features.4", "features.5"], ["hidden.0", "hidden.1"]], inplace=True)
+    # The qnnpack qconfig (8-bit activations, per-tensor symmetric weights: what qnnpack in
+    # torch 1.10 runs) with min/max activation ranges: ReLU outputs are mostly zeros, which
+    # pulls a histogram observer's range in and clips the large activations that decide Q.
+    model.qconfig = tq.QConfig(activation=tq.MinMaxObserver.with_args(reduce_range=False),
+                               weight=tq.default_weight_observer)
+    model.out.qconfig = None
+    with warnings.catch_warnings(), quantized_engine("qnnpack"):
+        warnings.filterwarnings("ignore", message=".*(migrate|torchao|deprecat).*")
+        tq.prepare(model, inplace=True)
+        with torch.no_grad():
+            for batch in np.array_split(calibration, max(1, len(calibration) // 64)):
+                model(torch.from_numpy(batch))
+        tq.convert(model, inplace=True)
+        return torch.jit.script(model)
+
+
+# -- the export --------------------------------------------------------------------------------
+def _q(model, frames: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        return model(torch.from_numpy(frames)).numpy()
+
+
+def _check_output_dir(out_dir: str) -> bool:
+    """Make sure ``out_dir`` can take the files; returns whether it was created here."""
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        raise ExportError(f"cannot write to {out_dir}: it is a file, not a folder")
+    created = False
+    if not os.path.isdir(out_dir):
+        try:
+            os.makedirs(out_dir)
+            created = True
+        except OSError as e:
+            raise ExportError(f"cannot create output folder {out_dir}: {e.strerror}") from None
+    if not os.access(out_dir, os.W_OK | os.X_OK):
+        raise ExportError(f"cannot write to {out_dir}: permission denied")
+    return created
+
+
+def load_exportable(checkpoint: str) -> QNetwork:
+    """The checkpoint's network, refused unless it has the exported shape (4 frames in, 9 out)."""
+    net = load_qnetwork(checkpoint)
+    if net.head[2].out_features != N_ACTIONS or net.features[0].in_channels != IN_CHANNELS:
+        raise ModelFileError(f"{checkpoint}: network has {net.features[0].in_channels} input frames and "
+                             f"{net.head[2].out_features} actions; the exported model must take "
+                             f"{IN_CHANNELS} frames of {FRAME_SIZE}x{FRAME_SIZE} and give {N_ACTIONS} Q-values")
+    return net
+
+
+def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, heldout_frames: int = 500,
+           min_int8_agreement: float = INT8_MIN_AGREEMENT, log=print) -> dict:
+    """Write and verify ``dqn.ts``, ``dqn_int8.ts``, ``dqn.onnx`` and ``export.json`` into ``out_dir``.
+
+    Returns the report written to ``export.json``. Raises ModelFileError for a bad checkpoint
+    and ExportError for an unwritable folder or a failed verification; either way no file is
+    left behind (existing files from an earlier export stay as they were).
+    """
+    if calibration_frames < 16 or heldout_frames < max(ONNX_BATCHES):
+        raise ExportError(f"need at least 16 calibration and {max(ONNX_BATCHES)} held-out frames")
+    net = load_exportable(checkpoint)  # before touching the disk
+    created = _check_output_dir(out_dir)
+    try:
+        tmp = tempfile.mkdtemp(prefix=".export-", dir=out_dir)
+    except OSError as e:
+        raise ExportError(f"cannot write to {out_dir}: {e.strerror}") from None
+    try:
+        report = _export_into(net, tmp, calibration_frames, heldout_frames, min_int8_agreement, log)
+        report["checkpoint"] = os.path.abspath(checkpoint)
+        with open(os.path.join(tmp, "export.json"), "w") as f:
+            json.dump(report, f, indent=1)
+        for name in FILES:
+            os.replace(os.path.join(tmp, name), os.path.join(out_dir, name))
+        return report
+    except BaseException:
+        if created:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agreement: float, log) -> dict:
+    import onnx
+    import onnxruntime
+
+    from deepflight.policy.model_policy import load_model
+
+    torch.set_num_threads(1)
+    log(f"collecting {n_calib} calibration frames (seeds {CALIBRATION_SEED_BASE}+) and "
+        f"{n_heldout} held-out frames (seeds {HELDOUT_SEED_BASE}+)")
+    calib = collect_frames(net, n_calib, CALIBRATION_SEED_BASE)
+    held = collect_frames(net, n_heldout, HELDOUT_SEED_BASE)
+    q_float = _q(net, held)
+    report = {"torch": torch.__version__, "onnx": onnx.__version__, "onnxruntime": onnxruntime.__version__,
+              "calibration_frames": n_calib, "calibration_seed_base": CALIBRATION_SEED_BASE,
+              "heldout_frames": n_heldout, "heldout_seed_base": HELDOUT_SEED_BASE}
+
+    # float32 TorchScript
+    ts_path = os.path.join(tmp, "dqn.ts")
+    torch.jit.script(copy.deepcopy(net)).save(ts_path)
+    report["dqn.ts"] = {"file_version": check_torchscript_version(ts_path)}
+    ts = load_model(ts_path)
+    diff = float(np.abs(ts(held) - q_float).max())
+    if not diff <= TS_MAX_ABS_DIFF:
+        raise ExportError(f"dqn.ts differs from the network by {diff:.3g} (> {TS_MAX_ABS_DIFF})")
+    report["dqn.ts"]["max_abs_diff_vs_network"] = diff
+    log(f"dqn.ts: file version {report['dqn.ts']['file_version']}, max |diff| vs network {diff:.2g}")
+
+    # int8 TorchScript, checked as a loaded file under both engines
+    int8_path = os.path.join(tmp, "dqn_int8.ts")
+    quantize_int8(net, calib).save(int8_path)
+    entry = {"file_version": check_torchscript_version(int8_path), "qconfig": "qnnpack",
+             "min_agreement": min_agreement}
+    float_actions = q_float.argmax(1)
+    for engine in ("qnnpack", "fbgemm"):
+        if engine not in torch.backends.quantized.supported_engines:
+            continue
+        q8 = load_model(int8_path, engine=engine)
+        agreement = float(np.mean(q8(held).argmax(1) == float_actions))
+        entry[f"argmax_agreement_{engine}"] = agreement
+        log(f"dqn_int8.ts ({engine}): argmax agrees with float32 on {100 * agreement:.2f} % of "
+            f"{n_heldout} held-out frames")
+        if not agreement >= min_agreement:
+            raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
+                              f"{100 * agreement:.2f} % of held-out frames (need {100 * min_agreement:.1f} %)")
+    entry["argmax_agreement"] = min(v for k, v in entry.items() if k.startswith("argmax_agreement_"))
+    report["dqn_int8.ts"] = entry
+
+    # ONNX, against the TorchScript file
+    onnx_path = os.path.join(tmp, "dqn.onnx")
+    _export_onnx(net, onnx_path)
+    model = onnx.load(onnx_path)
+    onnx.checker.check_model(model)
+    opset = max(o.version for o in model.opset_import if o.domain in ("", "ai.onnx"))
+    if opset > ONNX_OPSET:
+        raise ExportError(f"dqn.onnx has opset {opset}; TensorRT 8.2 takes at most {ONNX_OPSET}")
+    ort = load_model(onnx_path)
+    q_ts = ts(held)
+    worst = 0.0
+    for batch in ONNX_BATCHES:
+        for start in range(0, len(held) - batch + 1, batch):
+            d = float(np.abs(ort(held[start:start + batch]) - q_ts[start:start + batch]).max())
+            worst = max(worst, d)
+    if not worst <= ONNX_MAX_ABS_DIFF:
+        raise ExportError(f"dqn.onnx differs from dqn.ts by {worst:.3g} under onnxruntime (> {ONNX_MAX_ABS_DIFF})")
+    report["dqn.onnx"] = {"opset": opset, "max_abs_diff_vs_torchscript": worst, "batches": list(ONNX_BATCHES)}
+    log(f"dqn.onnx: opset {opset}, max |diff| vs dqn.ts {worst:.2g} at batch sizes {list(ONNX_BATCHES)}")
+    return report
+
+
+def _export_onnx(net: QNetwork, path: str) -> None:
+    import warnings
+
+    dummy = torch.zeros(1, IN_CHANNELS, FRAME_SIZE, FRAME_SIZE, dtype=torch.uint8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(copy.deepcopy(net).eval(), (dummy,), path, dynamo=False, opset_version=ONNX_OPSET,
+                          input_names=["frames"], output_names=["q_values"],
+                          dynamic_axes={"frames": {0: "batch"}, "q_values": {0: "batch"}})

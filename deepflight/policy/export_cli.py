@@ -1,0 +1,34 @@
+"""``deepflight export``: write and verify the onboard model files (TorchScript, int8, ONNX)."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("checkpoint", metavar="CHECKPOINT", help="a training checkpoint (.pt)")
+    p.add_argument("--out", default="models", metavar="DIR",
+                   help="folder for dqn.ts, dqn_int8.ts, dqn.onnx and export.json (default: models)")
+    p.add_argument("--calibration-frames", type=int, default=300, metavar="N",
+                   help="simulator frames the int8 activation ranges are calibrated on (default: 300)")
+    p.add_argument("--heldout-frames", type=int, default=500, metavar="N",
+                   help="other frames the exports are verified on (default: 500)")
+    p.add_argument("--int8-min-agreement", type=float, default=None, metavar="FRACTION",
+                   help="share of held-out frames whose int8 argmax must match float32 (default: 0.99)")
+
+
+def main(args) -> int:
+    from deepflight.policy.checkpoint import ModelFileError
+    from deepflight.policy.export import INT8_MIN_AGREEMENT, ExportError, export
+
+    agreement = INT8_MIN_AGREEMENT if args.int8_min_agreement is None else args.int8_min_agreement
+    try:
+        if not 0.0 <= agreement <= 1.0:
+            raise ExportError(f"--int8-min-agreement {agreement}: must be in [0, 1]")
+        export(args.checkpoint, args.out, calibration_frames=args.calibration_frames,
+               heldout_frames=args.heldout_frames, min_int8_agreement=agreement)
+    except (ModelFileError, ExportError) as e:
+        print(f"deepflight export: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}/dqn.ts, dqn_int8.ts, dqn.onnx and export.json")
+    return 0
