@@ -1,0 +1,198 @@
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+
+from deepflight.cli import main
+from deepflight.policy import export as ex
+from deepflight.policy.checkpoint import ModelFileError
+from deepflight.policy.network import QNetwork
+from modelfiles import COLUMN_NET_MIN_AGREEMENT, column_network, write_checkpoint
+
+MODEL_FILES = ["dqn.ts", "dqn_int8.ts", "dqn.onnx", "export.json"]
+
+
+def _run_q(module, frames):
+    with torch.no_grad():
+        return module(torch.from_numpy(frames)).numpy()
+
+
+def test_export_writes_verified_files_and_report(exported):
+    out, report, _, _ = exported
+    assert sorted(os.listdir(out)) == sorted(MODEL_FILES)  # no temporary folder left over
+    on_disk = json.loads((out / "export.json").read_text())
+    assert on_disk == json.loads(json.dumps(report))
+    for name in ("dqn.ts", "dqn_int8.ts"):
+        v = ex.torchscript_file_version(str(out / name))
+        assert report[name]["file_version"] == v and 1 <= v <= 6
+    assert report["dqn.onnx"]["opset"] == 13
+    assert report["dqn.onnx"]["max_abs_diff_vs_torchscript"] <= 1e-4
+    assert report["dqn_int8.ts"]["argmax_agreement"] >= COLUMN_NET_MIN_AGREEMENT
+    assert report["torch"] == torch.__version__
+
+
+def test_torchscript_files_load_with_plain_torch_without_deepflight(exported, heldout_frames, tmp_path):
+    out, _, net, _ = exported
+    frames = heldout_frames[:5]
+    torch.save(torch.from_numpy(frames), tmp_path / "frames.pt")
+    script = f"""
+import sys, torch
+torch.backends.quantized.engine = "qnnpack"
+x = torch.load({str(tmp_path / 'frames.pt')!r})
+for name in ("dqn.ts", "dqn_int8.ts"):
+    m = torch.jit.load({str(out)!r} + "/" + name)
+    with torch.no_grad():
+        y = m(x)
+    assert y.dtype == torch.float32 and tuple(y.shape) == (5, 9), (y.dtype, y.shape)
+    torch.save(y, {str(tmp_path)!r} + "/" + name + ".out")
+assert not any(k.split(".")[0] == "deepflight" for k in sys.modules), "deepflight was imported"
+"""
+    res = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    expected = _run_q(net, frames)
+    assert np.abs(torch.load(tmp_path / "dqn.ts.out").numpy() - expected).max() <= 1e-5
+    q8 = torch.load(tmp_path / "dqn_int8.ts.out").numpy()
+    assert np.abs(q8 - expected).max() < 1.0  # int8: close, not equal; the raw uint8 frames went in
+
+
+def test_int8_argmax_agrees_with_float_on_heldout_frames(exported, heldout_frames):
+    out, report, net, _ = exported
+    float_actions = _run_q(net, heldout_frames).argmax(1)
+    assert len(np.unique(float_actions)) >= 4  # the agreement is not that of a constant policy
+    for engine in ("qnnpack", "fbgemm"):
+        with ex.quantized_engine(engine):
+            q8 = torch.jit.load(str(out / "dqn_int8.ts"))
+            agreement = float(np.mean(_run_q(q8, heldout_frames).argmax(1) == float_actions))
+        assert agreement == report["dqn_int8.ts"][f"argmax_agreement_{engine}"]
+        assert agreement >= COLUMN_NET_MIN_AGREEMENT
+    print(f"int8 argmax agreement on {len(heldout_frames)} held-out frames: {report['dqn_int8.ts']}")
+
+
+def test_onnx_matches_torchscript_at_several_batch_sizes(exported, heldout_frames):
+    import onnxruntime as ort
+
+    out = exported[0]
+    ts = torch.jit.load(str(out / "dqn.ts"))
+    sess = ort.InferenceSession(str(out / "dqn.onnx"), providers=["CPUExecutionProvider"])
+    (inp,) = sess.get_inputs()
+    assert inp.type == "tensor(uint8)" and inp.shape[1:] == [4, 84, 84] and isinstance(inp.shape[0], str)
+    for batch in (1, 5, 32):
+        x = heldout_frames[:batch]
+        y = sess.run(None, {inp.name: x})[0]
+        assert y.shape == (batch, 9) and y.dtype == np.float32
+        assert np.abs(y - _run_q(ts, x)).max() <= 1e-4
+
+
+def _fake_archive(path, records):
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("m/data.pkl", b"")
+        z.writestr("m/code/__torch__.py", b"")
+        for name, text in records.items():
+            z.writestr(name, text)
+
+
+@pytest.mark.parametrize("records, version", [
+    ({"m/version": "7\n"}, 7),
+    ({"m/.data/version": "7\n", "m/version": "3\n"}, 7),  # the .data record wins
+    ({"m/version": "6\n"}, 6),
+])
+def test_version_record_is_read_and_newer_than_6_refused(tmp_path, records, version):
+    path = str(tmp_path / "fake.ts")
+    _fake_archive(path, records)
+    assert ex.torchscript_file_version(path) == version
+    if version > 6:
+        with pytest.raises(ex.ExportError, match=f"version {version} is newer than 6"):
+            ex.check_torchscript_version(path)
+    else:
+        assert ex.check_torchscript_version(path) == version
+
+
+def test_archive_without_version_record_is_refused(tmp_path):
+    path = str(tmp_path / "fake.ts")
+    _fake_archive(path, {})
+    with pytest.raises(ModelFileError, match="no version record"):
+        ex.torchscript_file_version(path)
+
+
+def test_export_fails_and_writes_nothing_when_the_archive_is_too_new(tmp_path, monkeypatch):
+    ckpt = write_checkpoint(tmp_path / "c.pt")
+    monkeypatch.setattr(ex, "torchscript_file_version", lambda path: 7)
+    out = tmp_path / "models"
+    with pytest.raises(ex.ExportError, match="version 7"):
+        ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=16, log=lambda *_: None)
+    assert not out.exists()
+
+
+def test_export_refuses_an_int8_model_that_disagrees(tmp_path, monkeypatch):
+    """Calibrated on black frames, every activation range collapses: the check must catch it."""
+    ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
+    quantize = ex.quantize_int8
+    monkeypatch.setattr(ex, "quantize_int8", lambda net, frames: quantize(net, np.zeros_like(frames)))
+    out = tmp_path / "models"
+    out.mkdir()
+    with pytest.raises(ex.ExportError, match=r"argmax agrees with float32 on only"):
+        ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=64,
+                  min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, log=lambda *_: None)
+    assert os.listdir(out) == []
+
+
+def test_cli_export_with_default_threshold_and_failed_export_keeps_old_files(tmp_path, capsys):
+    ckpt = write_checkpoint(tmp_path / "c.pt")
+    out = tmp_path / "models"
+    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert sorted(os.listdir(out)) == sorted(MODEL_FILES)
+    assert json.loads((out / "export.json").read_text())["dqn_int8.ts"]["min_agreement"] == 0.99
+    before = {n: (out / n).read_bytes() for n in MODEL_FILES}
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00" * 100)
+    assert main(["export", str(bad), "--out", str(out)]) == 2
+    assert {n: (out / n).read_bytes() for n in MODEL_FILES} == before
+
+
+def _checkpoints(tmp_path):
+    good = write_checkpoint(tmp_path / "good.pt")
+    data = open(good, "rb").read()
+    (tmp_path / "truncated.pt").write_bytes(data[: len(data) // 2])
+    (tmp_path / "random.pt").write_bytes(np.random.default_rng(0).bytes(4096))
+    write_checkpoint(tmp_path / "five_actions.pt", QNetwork(n_actions=5))
+    write_checkpoint(tmp_path / "three_frames.pt", QNetwork(in_channels=3))
+    wide = QNetwork()
+    wide.head[0] = torch.nn.Linear(64 * 7 * 7, 256)
+    wide.head[2] = torch.nn.Linear(256, 9)
+    write_checkpoint(tmp_path / "hidden256.pt", wide)
+    torch.save({"weights": 1}, tmp_path / "not_ours.pt")
+
+
+@pytest.mark.parametrize("name, match", [
+    ("missing.pt", "no such checkpoint file"),
+    ("truncated.pt", "not a readable checkpoint"),
+    ("random.pt", "not a readable checkpoint"),
+    ("not_ours.pt", "not a deepflight DQN checkpoint"),
+    ("five_actions.pt", "5 actions"),
+    ("three_frames.pt", "3 input frames"),
+    ("hidden256.pt", "does not fit the DQN architecture"),
+])
+def test_bad_checkpoints_give_a_clear_error_and_no_files(tmp_path, capsys, name, match):
+    _checkpoints(tmp_path)
+    out = tmp_path / "models"
+    assert main(["export", str(tmp_path / name), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("deepflight export: error: ") and match in err, err
+    assert not out.exists()
+
+
+def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
+    ckpt = write_checkpoint(tmp_path / "c.pt")
+    (tmp_path / "afile").write_text("x")
+    assert main(["export", ckpt, "--out", str(tmp_path / "afile")]) == 2
+    assert "it is a file, not a folder" in capsys.readouterr().err
+    assert main(["export", ckpt, "--out", str(tmp_path / "afile" / "models")]) == 2
+    assert "cannot create output folder" in capsys.readouterr().err
+    assert (tmp_path / "afile").read_text() == "x"
