@@ -15,6 +15,7 @@ import sys
 COMMANDS = {
     "eval": ("deepflight.policy.eval_cli", "evaluate a policy in the forest (paper Table I, Fig. 8)"),
     "train": ("deepflight.policy.train_cli", "train the DQN (presets paper and fast), resumable"),
+    "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),
 }
 
 

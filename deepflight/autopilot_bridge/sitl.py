@@ -1,0 +1,270 @@
+"""The SITL vehicle: the Gymnasium environment's world behind a MAVLink autopilot, in real time.
+
+One thread runs everything, so nothing races and the order of events is the order of
+simulated time:
+
+1. wait (select on the socket) until the wall clock reaches the next physics tick's
+   real-time deadline, ``t_sim / speed``, handling every datagram that arrives meanwhile;
+2. the autopilot turns mode, setpoint and state into a controller command, and the
+   :class:`~deepflight.sim.world.ForestWorld` steps one 240 Hz tick under it;
+3. the collision check (the env's rule: smallest laser range < 0.75 m) at 60 Hz;
+4. telemetry that is due, and the setpoint's reflection (POSITION_TARGET_LOCAL_NED right
+   after the first tick that used a new setpoint);
+5. a camera frame when one is due (``camera_rate_hz`` of simulated time), and a run-log line.
+
+Every timestamp (telemetry, frames, log) is simulated time, so ``speed`` F changes only
+how fast the wall clock runs past it. When the machine cannot hold F, the loop runs as
+fast as it can, logs a ``lag`` record with the speed it did hold, and stops owing the
+lost time (it does not sprint to catch up). ``speed`` 0 runs unpaced.
+
+The wall clock is injected (``wall_clock.now_s()``); the logic never reads time itself.
+"""
+from __future__ import annotations
+
+import json
+import math
+import select
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter
+from deepflight.autopilot_bridge.frames import GeoOrigin
+from deepflight.autopilot_bridge.link import UdpLink
+from deepflight.autopilot_bridge.protocol import VehicleProtocol
+from deepflight.autopilot_bridge.px4_modes import mode_name
+from deepflight.autopilot_bridge.vehicle import Autopilot
+from deepflight.common.clock import MonotonicClock
+from deepflight.sim.config import EnvConfig
+from deepflight.sim.forest import random_forest, scripted_forest
+from deepflight.sim.vehicle import ControlCommand
+from deepflight.sim.world import ForestWorld
+
+SEVERITY_CRITICAL = 2
+_LAG_TOLERANCE_S = 0.25  # wall seconds behind schedule before it counts as not keeping up
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Everything ``deepflight sitl`` can be told."""
+
+    autopilot: str = "px4"  # or "ardupilot"
+    sysid: int = 1
+    listen_host: str = "0.0.0.0"
+    listen_port: int = 14580  # PX4 SITL's offboard-link local port
+    targets: tuple = (("127.0.0.1", 14540), ("127.0.0.1", 14550))
+    camera_targets: tuple = (("127.0.0.1", 5600),)
+    camera_rate_hz: float = 30.0  # 0: no camera stream
+    speed: float = 1.0  # real-time factor; 0: as fast as possible
+    seed: int = 0
+    obstacles: tuple | None = None  # ((x, y, radius), ...) instead of a random forest
+    start: tuple = (0.0, 0.0, math.pi / 2)  # (x, y, yaw) ENU: forest centre, facing north
+    log_path: str | None = None
+    log_rate_hz: float = 10.0
+    collision_check_hz: float = 60.0
+    origin: GeoOrigin = field(default_factory=GeoOrigin)
+    env: EnvConfig = field(default_factory=EnvConfig)
+
+    def __post_init__(self):
+        if self.autopilot not in ("px4", "ardupilot"):
+            raise ValueError(f"autopilot={self.autopilot!r}: use 'px4' or 'ardupilot'")
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"sysid={self.sysid} out of range 1..255")
+        if not (self.speed == 0 or 0.01 <= self.speed <= 1000) or not math.isfinite(self.speed):
+            raise ValueError(f"speed={self.speed!r} must be 0 (unpaced) or in [0.01, 1000]")
+        if not 0 <= self.camera_rate_hz <= 240 or not 0 < self.log_rate_hz <= 240:
+            raise ValueError("camera_rate_hz must be in [0, 240] and log_rate_hz in (0, 240]")
+
+
+class RunLog:
+    """JSON lines: one object per line, each with ``type`` and simulated ``t_s``."""
+
+    def __init__(self, path: str | None):
+        self._f = open(path, "w", buffering=1 << 16) if path else None
+
+    def write(self, record: dict) -> None:
+        if self._f is not None:
+            self._f.write(json.dumps(record, separators=(",", ":")) + "\n")
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+def _setpoint_json(sp):
+    if sp is None:
+        return None
+    return {k: v for k, v in (("frame", sp.frame), ("velocity", sp.velocity), ("position", sp.position),
+                              ("climb_m_s", sp.climb_m_s), ("altitude_m", sp.altitude_m),
+                              ("yaw_enu", sp.yaw_enu), ("yaw_rate_rad_s", sp.yaw_rate_rad_s),
+                              ("t_s", sp.t_s)) if v is not None}
+
+
+class Sitl:
+    """A simulated vehicle on the network. ``run()`` until ``stop()`` or a duration."""
+
+    def __init__(self, cfg: SitlConfig = SitlConfig(), wall_clock=None):
+        self.cfg = cfg
+        env = cfg.env
+        self.wall = wall_clock or MonotonicClock()
+        self.world = ForestWorld(env.vehicle, env.camera, env.laser)
+        if cfg.obstacles is not None:
+            forest = scripted_forest(cfg.obstacles, env.forest.cylinder_height_m)
+        else:
+            forest = random_forest(env.forest, np.random.default_rng(cfg.seed), cfg.start[:2])
+        self.forest = forest
+        self.rest_z_m = env.vehicle.size_m[2] / 2
+        x, y, yaw = cfg.start
+        self.world.reset(forest, x, y, self.rest_z_m, yaw, 0.0)
+        self.world.quad.armed = False
+        self.clock = self.world.clock
+        self.log = RunLog(cfg.log_path)
+        self.autopilot = Autopilot(ardupilot=cfg.autopilot == "ardupilot", rest_z_m=self.rest_z_m,
+                                   notify=self._notify, clock=self.clock)
+        self.peers: dict = {}
+        self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)
+        self.protocol = VehicleProtocol(self.autopilot, self.clock, self.link.send, self.link.broadcast,
+                                        sysid=cfg.sysid, origin=cfg.origin, on_event=self._event)
+        self.protocol.peers = self.peers
+        self.camera = CameraStreamWriter(cfg.camera_targets) if cfg.camera_rate_hz > 0 else None
+        self._dt = self.world.dt_s
+        self._check_every = max(1, int(round(env.vehicle.physics_hz / cfg.collision_check_hz)))
+        self._next_cam = 0.0
+        self._next_log = 0.0
+        self._in_contact = False
+        self.collisions = 0
+        self.lag_events = 0
+        self.d_obs_m = env.laser.range_m
+        self._running = False
+        self.state = self.world.state()
+        self.autopilot.reset_home(self.state)
+        self.protocol.tick(self.state)
+        self.held_speeds: list = []
+
+    # -- wiring -------------------------------------------------------------------------
+    def _notify(self, severity: int, text: str) -> None:
+        self.protocol.statustext(severity, text)
+
+    def _event(self, kind: str, **fields) -> None:
+        if kind == "statustext":
+            self.log.write({"type": "statustext", "t_s": self.clock.now_s(), **fields})
+        elif kind in ("command", "param", "handler_error"):
+            self.log.write({"type": kind, "t_s": self.clock.now_s(), **fields})
+
+    @property
+    def port(self) -> int:
+        return self.link.port
+
+    # -- one tick -----------------------------------------------------------------------
+    def step(self) -> None:
+        """One physics tick with everything that hangs off it."""
+        world, ap = self.world, self.autopilot
+        cmd = ap.update(self.state)
+        world.quad.armed = cmd is not None
+        world.step(cmd if cmd is not None else ControlCommand(), 1)
+        s = self.state = world.state()
+        if world.ticks % self._check_every == 0:
+            self._check_collision(s)
+        self.protocol.tick(s)
+        t = s.t_s
+        if self.camera is not None and t + 1e-9 >= self._next_cam:
+            self._next_cam += 1.0 / self.cfg.camera_rate_hz
+            if self._next_cam <= t:
+                self._next_cam = t + 1.0 / self.cfg.camera_rate_hz
+            us = self.clock.now_us()
+            self.camera.send(us, us, world.render(s))
+        if t + 1e-9 >= self._next_log:
+            self._next_log += 1.0 / self.cfg.log_rate_hz
+            self._log_state(s)
+
+    def _check_collision(self, s) -> None:
+        _, ranges = self.world.laser_min_ranges(s)
+        finite = ranges[np.isfinite(ranges)]
+        rng = self.cfg.env.laser.range_m
+        self.d_obs_m = float(min(finite.min(), rng)) if finite.size else rng
+        hit = self.d_obs_m < self.cfg.env.reward.crash_distance_m and s.z < self.forest.height_m
+        if hit and not self._in_contact:
+            self.collisions += 1
+            self.autopilot.on_collision()
+            self.protocol.statustext(SEVERITY_CRITICAL, f"collision: obstacle at {self.d_obs_m:.2f} m, disarmed")
+            self.log.write({"type": "collision", "t_s": s.t_s, "pose": self._pose(s), "d_obs_m": self.d_obs_m,
+                            "mode": self._mode_name(), "setpoint": _setpoint_json(self.autopilot.setpoint)})
+        self._in_contact = hit
+
+    def _pose(self, s) -> dict:
+        return {"x": s.x, "y": s.y, "z": s.z, "yaw": s.yaw}
+
+    def _mode_name(self) -> str:
+        return mode_name(self.autopilot.mode, self.autopilot.ardupilot)
+
+    def _log_state(self, s) -> None:
+        ap = self.autopilot
+        self.log.write({"type": "state", "t_s": s.t_s, "wall_s": self.wall.now_s(), "pose": self._pose(s),
+                        "velocity": {"vx": s.vx, "vy": s.vy, "vz": s.vz}, "mode": self._mode_name(),
+                        "armed": ap.armed, "landed": ap.landed.name, "setpoint": _setpoint_json(ap.setpoint),
+                        "d_obs_m": self.d_obs_m, "collisions": self.collisions})
+
+    # -- the real-time loop -------------------------------------------------------------
+    def poll(self, timeout_s: float = 0.0) -> int:
+        """Handle every datagram waiting, waiting up to ``timeout_s`` for the first."""
+        if timeout_s > 0:
+            select.select([self.link.sock], [], [], timeout_s)
+        n = 0
+        for data, addr in self.link.recv_all():
+            self.protocol.handle_datagram(data, addr)
+            n += 1
+        return n
+
+    def stop(self) -> None:
+        self._running = False
+
+    def run(self, duration_s: float | None = None) -> dict:
+        """Fly until ``stop()`` or ``duration_s`` of simulated time; returns a summary."""
+        speed = self.cfg.speed
+        wall = self.wall
+        self._running = True
+        t_end = math.inf if duration_s is None else self.clock.now_s() + duration_s
+        w0, s0 = wall.now_s(), self.clock.now_s()
+        win_w, win_s = w0, s0  # the window over which the held speed is measured
+        start_w, start_s = w0, s0
+        while self._running and self.clock.now_s() + 1e-9 < t_end:
+            sim_next = self.clock.now_s() + self._dt
+            if speed > 0:
+                deadline = w0 + (sim_next - s0) / speed
+                while True:
+                    left = deadline - wall.now_s()
+                    self.poll(left if left > 0 else 0.0)
+                    if left <= 0:
+                        break
+                behind = wall.now_s() - deadline
+                if behind > _LAG_TOLERANCE_S:
+                    now_w, now_s = wall.now_s(), self.clock.now_s()
+                    held = (now_s - win_s) / max(now_w - win_w, 1e-9)
+                    self.lag_events += 1
+                    self.held_speeds.append(held)
+                    self.log.write({"type": "lag", "t_s": now_s, "wall_s": now_w, "requested_speed": speed,
+                                    "held_speed": held, "behind_s": behind})
+                    if self.lag_events == 1:
+                        print(f"deepflight sitl: cannot keep up with --speed {speed:g} (held {held:.2f}x); "
+                              "see the run log", file=sys.stderr)
+                    w0, s0 = now_w, now_s  # stop owing the lost time
+                    win_w, win_s = now_w, now_s
+            else:
+                self.poll(0.0)
+            self.step()
+            if wall.now_s() - win_w > 5.0:
+                win_w, win_s = wall.now_s(), self.clock.now_s()
+        elapsed = wall.now_s() - start_w
+        sim = self.clock.now_s() - start_s
+        return {"sim_s": sim, "wall_s": elapsed, "speed_held": sim / elapsed if elapsed > 0 else math.inf,
+                "lag_events": self.lag_events, "collisions": self.collisions,
+                "counters": vars(self.protocol.counters)}
+
+    def close(self) -> None:
+        self.log.close()
+        self.link.close()
+        if self.camera is not None:
+            self.camera.close()
+        self.world.close()
