@@ -1,6 +1,7 @@
 """A SITL vehicle in a subprocess on free loopback ports, and a raw pymavlink client for it."""
 import math
 import os
+import select
 import socket
 import subprocess
 import sys
@@ -73,8 +74,9 @@ class Client:
         return None
 
     def drain(self):
-        while self.conn.recv_match(blocking=False) is not None:
-            pass
+        """Drop everything received so far, so the next message is fresh."""
+        while select.select([self.conn.port], [], [], 0)[0]:
+            self.conn.recv_match(blocking=False)
 
     def command(self, command, *params, target=(1, 1), timeout=3.0, confirmation=0):
         p = list(params) + [0.0] * (7 - len(params))
