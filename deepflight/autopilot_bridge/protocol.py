@@ -419,7 +419,8 @@ class VehicleProtocol:
 
     def _on_timesync(self, msg, addr) -> None:
         if msg.tc1 == 0:
-            self.reply(addr, self.enc.timesync_encode(int(self.clock.now_s() * 1e9), msg.ts1))
+            # tc1 = 0 marks a request, so the answer never says 0, even at boot.
+            self.reply(addr, self.enc.timesync_encode(max(1, int(self.clock.now_s() * 1e9)), msg.ts1))
 
     # -- telemetry ----------------------------------------------------------------------
     def tick(self, s: VehicleState) -> None:
