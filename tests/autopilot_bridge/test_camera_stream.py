@@ -4,7 +4,7 @@ import pytest
 
 from deepflight.autopilot_bridge.camera_stream import (CHUNK_BYTES, HEADER, CameraStreamReader, CameraStreamWriter,
                                                        encode_frame)
-from conftest import Client, Vehicle
+from sitl_helpers import Client, Vehicle
 
 
 def test_header_is_40_bytes_and_chunks_fit_udp():

@@ -10,7 +10,7 @@ from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 
-from conftest import Vehicle  # noqa: E402
+from sitl_helpers import Vehicle  # noqa: E402
 
 
 def _wait(pred, timeout, what):

@@ -309,7 +309,7 @@ def test_collision_reported_and_disarms(vehicle_factory, tmp_path):
 
 def test_several_clients(vehicle_factory):
     v, c = vehicle_factory(client_ports=2)
-    from conftest import Client, free_udp_port
+    from sitl_helpers import Client, free_udp_port
     second = Client(v.client_ports[1], v.port, sysid=254)
     try:
         assert second.recv("HEARTBEAT") is not None  # a fixed target

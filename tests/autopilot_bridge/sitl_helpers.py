@@ -1,0 +1,106 @@
+"""A SITL vehicle in a subprocess on free loopback ports, and a raw pymavlink client for it."""
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Vehicle:
+    """``deepflight sitl`` running as its own process, as a user would run it."""
+
+    def __init__(self, *extra, speed=4.0, client_ports=1, camera_port=None, log=None):
+        self.client_ports = [free_udp_port() for _ in range(client_ports)]
+        self.port = free_udp_port()
+        args = [sys.executable, "-m", "deepflight.cli", "sitl", "--listen", f"127.0.0.1:{self.port}",
+                "--speed", str(speed), "--camera-rate", "0" if camera_port is None else "30"]
+        for p in self.client_ports:
+            args += ["--target", f"127.0.0.1:{p}"]
+        if camera_port is not None:
+            args += ["--camera-target", f"127.0.0.1:{camera_port}"]
+        if log is not None:
+            args += ["--log", str(log)]
+        args += list(extra)
+        self.speed = speed
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        out, err = self.proc.communicate()
+        return out, err
+
+
+class Client:
+    """A raw MAVLink 2 client (a ground station) on one of the vehicle's target ports."""
+
+    def __init__(self, port: int, vehicle_port: int, sysid=255, compid=190):
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
+                                               source_component=compid)
+        # Speak first, before hearing the vehicle: register it as the udpin socket's client.
+        addr = ("127.0.0.1", vehicle_port)
+        self.conn.last_address = addr
+        if hasattr(self.conn, "clients"):
+            self.conn.clients.add(addr)
+            self.conn.clients_last_alive[addr] = time.time() + 1e6
+        self.mav = self.conn.mav
+
+    def recv(self, types, timeout=5.0, cond=None):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            m = self.conn.recv_match(type=types, blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+            if m is not None and (cond is None or cond(m)):
+                return m
+        return None
+
+    def drain(self):
+        """Drop everything received so far, so the next message is fresh."""
+        while select.select([self.conn.port], [], [], 0)[0]:
+            self.conn.recv_match(blocking=False)
+
+    def command(self, command, *params, target=(1, 1), timeout=3.0, confirmation=0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(target[0], target[1], command, confirmation, *p)
+        return self.recv("COMMAND_ACK", timeout, cond=lambda m: m.command == command)
+
+    def setpoint(self, forward=0.0, right=0.0, down=0.0, yaw_rate_frd=0.0, frame=8, mask=1479, target=1):
+        self.mav.set_position_target_local_ned_send(0, target, 1, frame, mask, 0, 0, 0, forward, right, down,
+                                                    0, 0, 0, 0, yaw_rate_frd)
+
+    def boot_s(self, timeout=5.0) -> float:
+        m = self.recv("ATTITUDE", timeout)
+        return m.time_boot_ms / 1000.0
+
+    def wait_until(self, cond, timeout, types="HEARTBEAT", feed=None):
+        """Receive ``types`` until ``cond(msg)``; ``feed()`` runs between messages (e.g. setpoints)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if feed is not None:
+                feed()
+            m = self.conn.recv_match(type=types, blocking=True, timeout=0.05)
+            if m is not None and cond(m):
+                return m
+        return None
+
+    def close(self):
+        self.conn.close()
+
