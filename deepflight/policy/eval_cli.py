@@ -11,7 +11,7 @@ EVAL_SEED_BASE = 1_000_000
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", nargs="+", default=["straight"], metavar="POLICY",
+    p.add_argument("--policy", nargs="+", default=None, metavar="POLICY",
                    help="one or more of: straight, random, or a model file: a checkpoint (.pt), "
                         "TorchScript (.ts) or ONNX (.onnx), e.g. models/dqn.ts (default: straight)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per policy (default: 50, as the paper)")
@@ -25,6 +25,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--density", type=float, default=None,
                    help="override the obstacle density (cylinders per m²); default: the calibrated value")
     p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel (default: 1)")
+    p.add_argument("--curves", metavar="RUN_DIR",
+                   help="draw train/test return, episode length and avoidance against steps from a training run "
+                        "directory (paper Fig. 5-7); alone, without --policy, evaluates nothing")
+    p.add_argument("--curves-out", metavar="OUT.png", help="where --curves draws (default: RUN_DIR/curves.png)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -35,7 +39,11 @@ def main(args) -> int:
     from deepflight.policy.baselines import is_model_path, make_policy, policy_label
     from deepflight.sim.config import EnvConfig
 
+    curves_only = args.curves is not None and args.policy is None
+    args.policy = args.policy or ["straight"]
     try:
+        if args.curves is not None and not os.path.isfile(os.path.join(args.curves, "metrics.jsonl")):
+            raise ValueError(f"--curves {args.curves}: no metrics.jsonl there (not a training run directory)")
         if args.episodes < 1:
             raise ValueError(f"--episodes {args.episodes}: must be >= 1")
         if args.seed < 0:
@@ -57,6 +65,14 @@ def main(args) -> int:
         print(f"deepflight eval: error: {e}", file=sys.stderr)
         return 2
 
+    if args.curves is not None:
+        from deepflight.policy.curves import plot_curves
+
+        out = args.curves_out or os.path.join(args.curves, "curves.png")
+        plot_curves(args.curves, out)
+        print(f"wrote {out}")
+        if curves_only:
+            return 0
     summaries, first_results = [], None
     for i, (name, label) in enumerate(zip(args.policy, labels)):
         keep = args.trajectory_count if (args.trajectories and i == 0) else 0

@@ -95,3 +95,16 @@ def test_bad_train_arguments(argv, match, tmp_path, capsys):
     assert main(["train", "--out", str(tmp_path / "r"), "--buffer", "2000", *argv]) == 2
     assert match in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "r" / "checkpoint.pt")
+
+
+def test_eval_curves_from_a_run_directory(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert main(["train", "--preset", "fast", "--steps", "60", "--out", out, "--buffer", "2000", "--no-progress"]) == 0
+    with open(os.path.join(out, "metrics.jsonl"), "a") as f:  # an episode's worth of train and test rows
+        f.write(json.dumps({"step": 60, "kind": "train", "return": -5.0, "length": 30, "avoidance": 0.5}) + "\n")
+        f.write(json.dumps({"step": 60, "kind": "validation", "return": -3.0, "length": 40, "avoidance": 0.6,
+                            "distance_m": 4.0}) + "\n")
+    assert main(["eval", "--curves", out]) == 0  # curves only: no evaluation runs
+    png = os.path.join(out, "curves.png")
+    assert os.path.getsize(png) > 10_000 and "episodes" not in capsys.readouterr().out
+    assert main(["eval", "--curves", str(tmp_path)]) == 2
