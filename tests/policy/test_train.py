@@ -106,5 +106,5 @@ def test_eval_curves_from_a_run_directory(tmp_path, capsys):
                             "distance_m": 4.0}) + "\n")
     assert main(["eval", "--curves", out]) == 0  # curves only: no evaluation runs
     png = os.path.join(out, "curves.png")
-    assert os.path.getsize(png) > 10_000 and "episodes" not in capsys.readouterr().out
+    assert os.path.getsize(png) > 10_000 and "encountered" not in capsys.readouterr().out
     assert main(["eval", "--curves", str(tmp_path)]) == 2
