@@ -3,14 +3,12 @@ import math
 import time
 
 import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk  # a test dependency: never skipped
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed
+from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
-mavsdk = pytest.importorskip("mavsdk")
-from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
-from mavsdk.plugins.action import Action  # noqa: E402
-from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed  # noqa: E402
-from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
-
-from sitl_helpers import Vehicle  # noqa: E402
+from sitl_helpers import Vehicle
 
 
 def _wait(pred, timeout, what):
