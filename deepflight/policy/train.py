@@ -13,9 +13,10 @@ Every hyperparameter lives in :class:`TrainConfig`; two presets:
   camera shows what is ahead); 10 000 random steps and a 200 k replay; target update every
   2 000 steps; Adam 2.5e-4; 500 k steps.
 
-Environments: ``envs`` forests are flown side by side in this process, one replay *lane*
-each (see :mod:`deepflight.policy.replay`); their observations go through the network as
-one batch. Episode ``m`` of lane ``l`` flies training forest ``seed + l + envs * m`` (all
+Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
+:mod:`deepflight.policy.replay`), in this process or in worker processes
+(:mod:`deepflight.policy.envpool`, same results); their observations go through the
+network as one batch. Episode ``m`` of lane ``l`` flies training forest ``seed + l + envs * m`` (all
 below :data:`deepflight.policy.eval_cli.EVAL_SEED_BASE`), so the run is reproducible and an
 interrupted one resumes exactly: a checkpoint records each lane's episode seed and actions
 so far, and ``--resume`` re-flies them (the simulator is deterministic) before going on.
@@ -114,8 +115,9 @@ class Lane:
 
 
 class Trainer:
-    def __init__(self, cfg: TrainConfig, out_dir: str, env_config: EnvConfig | None = None, progress: bool = True):
-        from deepflight.sim.env import ForestEnv
+    def __init__(self, cfg: TrainConfig, out_dir: str, env_config: EnvConfig | None = None, progress: bool = True,
+                 env_workers: int = 0):
+        from deepflight.policy.envpool import make_pool
 
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {cfg.device}: CUDA is not available on this machine")
@@ -134,7 +136,7 @@ class Trainer:
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.learning_rate)
         self.memory = ReplayMemory(cfg.buffer_size, cfg.envs, n_step=cfg.n_step, gamma=cfg.gamma)
         self.rng = np.random.default_rng(cfg.seed)
-        self.envs = [ForestEnv(self.env_config) for _ in range(cfg.envs)]
+        self.pool = make_pool(self.env_config, cfg.envs, env_workers)
         self.lanes = [Lane() for _ in range(cfg.envs)]
         self.obs = [None] * cfg.envs
         self.step = 0  # environment steps, all lanes
@@ -154,17 +156,14 @@ class Trainer:
         lane = self.lanes[i]
         lane.seed = self._lane_seed(i, lane.episode)
         lane.actions, lane.ret = [], 0.0
-        obs, _ = self.envs[i].reset(seed=lane.seed)
+        obs = self.pool.reset(i, lane.seed)
         self.obs[i] = obs
         self.memory.start_episode(i, obs[-1])
 
     def _refly(self, i: int) -> None:
         """Bring lane i's env back to where the checkpoint left it, by re-flying its actions."""
         lane = self.lanes[i]
-        obs, _ = self.envs[i].reset(seed=lane.seed)
-        for a in lane.actions:
-            obs, *_ = self.envs[i].step(a)
-        self.obs[i] = obs
+        self.obs[i] = self.pool.refly(i, lane.seed, lane.actions)
 
     def _act(self) -> list:
         eps = epsilon(self.cfg, self.step) if self.step >= self.cfg.learning_starts else 1.0
@@ -220,8 +219,7 @@ class Trainer:
             while self.step < until:
                 before = self.step
                 actions = self._act()
-                for i, a in enumerate(actions):
-                    obs, r, term, trunc, info = self.envs[i].step(a)
+                for i, (a, (obs, r, term, trunc, info)) in enumerate(zip(actions, self.pool.step(actions))):
                     lane = self.lanes[i]
                     lane.actions.append(a)
                     lane.ret += r
@@ -363,8 +361,7 @@ class Trainer:
         self.obs = [None] * self.cfg.envs
 
     def close(self) -> None:
-        for e in self.envs:
-            e.close()
+        self.pool.close()
         if self._writer:
             self._writer.close()
 

@@ -19,6 +19,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1,
                    help="torch intra-op threads (default 1: on a shared 2-core machine more threads oversubscribe "
                         "the cores and a gradient step gets ten times slower)")
+    p.add_argument("--env-workers", type=int, default=0,
+                   help="worker processes stepping the environments (default 0: in this process); on a "
+                        "many-core machine set it to --envs. Results are the same either way")
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -39,7 +42,9 @@ def main(args) -> int:
             raise ValueError(f"--resume: no checkpoint in {args.out}")
         if not args.resume and os.path.exists(ckpt):
             raise ValueError(f"{args.out} already holds a run: pass --resume to continue it, or choose another --out")
-        trainer = Trainer(cfg, args.out, progress=not args.no_progress)
+        if not 0 <= args.env_workers <= cfg.envs:
+            raise ValueError(f"--env-workers {args.env_workers}: must be in 0..{cfg.envs} (--envs)")
+        trainer = Trainer(cfg, args.out, progress=not args.no_progress, env_workers=args.env_workers)
         if args.resume:
             trainer.load()
     except (ValueError, ModelFileError) as e:

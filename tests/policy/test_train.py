@@ -57,6 +57,21 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert np.array_equal(straight.memory.frames, resumed.memory.frames)
 
 
+def test_worker_processes_give_the_same_run_as_in_process_envs(tmp_path):
+    runs = []
+    for workers in (0, 2):
+        t = Trainer(tiny(total_steps=80), str(tmp_path / f"w{workers}"), progress=False, env_workers=workers)
+        try:
+            t.train()
+        finally:
+            t.close()
+        runs.append(t)
+    a, b = runs
+    assert a.updates == b.updates > 0 and a.episodes == b.episodes
+    assert all(torch.equal(x, y) for x, y in zip(a.q.state_dict().values(), b.q.state_dict().values()))
+    assert np.array_equal(a.memory.frames, b.memory.frames)
+
+
 def test_epsilon_schedule():
     cfg = preset("paper")
     assert epsilon(cfg, 0) == 1.0 and epsilon(cfg, 500_000) == pytest.approx(0.55)

@@ -1,0 +1,137 @@
+"""The trainer's environments: in this process, or spread over worker processes.
+
+Both pools have the same small surface — ``reset(lane, seed)``, ``refly(lane, seed,
+actions)``, ``step(actions)`` (one action per lane, all lanes at once) and ``close()`` — and
+give identical results, since every lane is its own deterministic environment: worker
+processes only change how many cores step the simulators. On a many-core machine (a GPU
+box has 16) the environments stop being the bottleneck.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+
+from deepflight.sim.config import EnvConfig
+
+
+def _small(info: dict) -> dict:
+    return {"crashed": bool(info["crashed"]), "obstacles_encountered": int(info["obstacles_encountered"])}
+
+
+class _Lanes:
+    """Environments for some lanes, stepped in this process."""
+
+    def __init__(self, config: EnvConfig, lanes: list):
+        from deepflight.sim.env import ForestEnv
+
+        self.envs = {lane: ForestEnv(config) for lane in lanes}
+
+    def reset(self, lane: int, seed: int):
+        return self.envs[lane].reset(seed=seed)[0]
+
+    def refly(self, lane: int, seed: int, actions: list):
+        obs = self.reset(lane, seed)
+        for a in actions:
+            obs = self.envs[lane].step(a)[0]
+        return obs
+
+    def step(self, lane_actions: list) -> list:
+        out = []
+        for lane, a in lane_actions:
+            obs, r, term, trunc, info = self.envs[lane].step(a)
+            out.append((obs, float(r), bool(term), bool(trunc), _small(info)))
+        return out
+
+    def close(self) -> None:
+        for e in self.envs.values():
+            e.close()
+
+
+class LocalPool:
+    def __init__(self, config: EnvConfig, n_lanes: int):
+        self.n = n_lanes
+        self._lanes = _Lanes(config, list(range(n_lanes)))
+
+    def reset(self, lane, seed):
+        return self._lanes.reset(lane, seed)
+
+    def refly(self, lane, seed, actions):
+        return self._lanes.refly(lane, seed, actions)
+
+    def step(self, actions: list) -> list:
+        return self._lanes.step(list(enumerate(actions)))
+
+    def close(self) -> None:
+        self._lanes.close()
+
+
+def _worker(conn, config: EnvConfig, lanes: list) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    envs = _Lanes(config, lanes)
+    try:
+        while True:
+            cmd, *args = conn.recv()
+            if cmd == "close":
+                break
+            conn.send(getattr(envs, cmd)(*args))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        envs.close()
+        conn.close()
+
+
+class ProcessPool:
+    """Lane ``l`` lives in worker ``l % workers``."""
+
+    def __init__(self, config: EnvConfig, n_lanes: int, workers: int):
+        if not 1 <= workers <= n_lanes:
+            raise ValueError(f"env workers={workers} must be in 1..envs ({n_lanes})")
+        ctx = mp.get_context("spawn")
+        self.n, self.workers = n_lanes, workers
+        self._conns, self._procs = [], []
+        for w in range(workers):
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_worker, args=(child, config, list(range(w, n_lanes, workers))), daemon=True)
+            p.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(p)
+
+    def _call(self, lane: int, *msg):
+        conn = self._conns[lane % self.workers]
+        conn.send(msg)
+        return conn.recv()
+
+    def reset(self, lane, seed):
+        return self._call(lane, "reset", lane, seed)
+
+    def refly(self, lane, seed, actions):
+        return self._call(lane, "refly", lane, seed, actions)
+
+    def step(self, actions: list) -> list:
+        for w, conn in enumerate(self._conns):
+            conn.send(("step", [(lane, actions[lane]) for lane in range(w, self.n, self.workers)]))
+        per_worker = [conn.recv() for conn in self._conns]
+        out = [None] * self.n
+        for w, results in enumerate(per_worker):
+            for lane, res in zip(range(w, self.n, self.workers), results):
+                out[lane] = res
+        return out
+
+    def close(self) -> None:
+        for conn in self._conns:
+            try:
+                conn.send(("close",))
+            except (BrokenPipeError, OSError):
+                pass
+        for p in self._procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.terminate()
+
+
+def make_pool(config: EnvConfig, n_lanes: int, workers: int = 0):
+    """``workers`` 0: every lane in this process; otherwise that many worker processes."""
+    return LocalPool(config, n_lanes) if workers == 0 else ProcessPool(config, n_lanes, workers)
