@@ -3,10 +3,8 @@
 Each subcommand module defines ``configure(parser)`` (adds its arguments) and
 ``main(args) -> int`` (runs it, returns the exit code). Subcommand modules import their
 heavy dependencies inside ``main``, so ``deepflight --help`` stays fast and a subcommand
-never pays for another's imports.
+never pays for another's imports. Python 3.6 compatible: `deepflight fly` runs on the Jetson.
 """
-from __future__ import annotations
-
 import argparse
 import importlib
 import sys
@@ -17,10 +15,15 @@ COMMANDS = {
     "train": ("deepflight.policy.train_cli", "train the DQN (presets paper and fast), resumable"),
     "export": ("deepflight.policy.export_cli", "export a checkpoint to TorchScript, int8 TorchScript and ONNX"),
     "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),
+    "fly": ("deepflight.onboard.fly_cli", "the onboard runner: camera in, yaw-rate setpoints out over MAVLink"),
+    "sitl-eval": ("deepflight.onboard.sitl_eval_cli", "evaluate a model end to end: vehicle and runner processes"),
+    "demo": ("deepflight.onboard.demo_cli", "fly one forest with the shipped model: vehicle, runner, summary, plot"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only=None) -> argparse.ArgumentParser:
+    """The parser; with ``only``, that subcommand's module alone is imported to configure it
+    (so ``deepflight fly`` on the Jetson's Python 3.6 never imports the simulator's modules)."""
     from deepflight import __version__
 
     parser = argparse.ArgumentParser(prog="deepflight", description="Learned reactive obstacle avoidance "
@@ -30,12 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
-        importlib.import_module(module).configure(p)
+        if only is None or name == only:
+            importlib.import_module(module).configure(p)
     return parser
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(first if first in COMMANDS else None)
     args = parser.parse_args(argv)
     if not getattr(args, "_module", None):
         parser.print_help()

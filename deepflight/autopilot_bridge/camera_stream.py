@@ -25,14 +25,14 @@ Pixel bytes are row-major, top row first. Chunks carry at most ``CHUNK_BYTES`` p
 bytes, so every datagram fits a 64 KiB UDP payload; an 84x84 RGB frame is one datagram.
 A reader keeps the newest frame being assembled and drops an incomplete one as soon as a
 newer sequence number arrives (UDP may lose or reorder chunks; a late frame is worthless).
-"""
-from __future__ import annotations
 
+Python 3.6 compatible: the onboard runner reads the stream with :class:`CameraStreamReader`.
+"""
 import select
 import socket
 import struct
 import time
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -44,8 +44,7 @@ CHUNK_BYTES = 60000
 DEFAULT_PORT = 5600
 
 
-@dataclass(frozen=True)
-class Frame:
+class Frame(NamedTuple):
     """One camera frame with its capture time."""
 
     seq: int
@@ -66,7 +65,7 @@ def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarra
     elif image.ndim == 2:
         fmt = GRAY8
     else:
-        raise ValueError(f"image must be (H, W, 3) or (H, W), got {image.shape}")
+        raise ValueError("image must be (H, W, 3) or (H, W), got %s" % (image.shape,))
     h, w = image.shape[:2]
     data = image.tobytes()
     count = max(1, -(-len(data) // CHUNK_BYTES))
@@ -78,7 +77,7 @@ def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarra
     return out
 
 
-class CameraStreamWriter:
+class CameraStreamWriter(object):
     """Sends frames to one or more UDP addresses."""
 
     def __init__(self, targets=(("127.0.0.1", DEFAULT_PORT),)):
@@ -105,7 +104,7 @@ class CameraStreamWriter:
         self.sock.close()
 
 
-class CameraStreamReader:
+class CameraStreamReader(object):
     """Receives the stream: ``read()`` returns the next complete :class:`Frame`.
 
     Binds ``host:port`` (port 0 picks a free one: see :attr:`port`). Malformed datagrams
@@ -158,8 +157,9 @@ class CameraStreamReader:
             return Frame(seq, t_sim, t_boot, image)
         return None
 
-    def read(self, timeout_s: float | None = 1.0) -> Frame | None:
-        """The next complete frame, or None after ``timeout_s`` (wall clock) without one."""
+    def read(self, timeout_s=1.0):
+        """The next complete :class:`Frame`, or None after ``timeout_s`` (wall clock; None:
+        wait for ever) without one."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while True:
             try:

@@ -9,13 +9,11 @@ clockwise seen from above. A body yaw rate ω (FLU) is therefore sent as ``-ω``
 Geodetic positions use a flat-earth projection around a fixed origin, plenty accurate
 for the few hundred metres a forest spans.
 
-Pure functions only; ``tests/autopilot_bridge/test_frames.py`` has the golden values and
+Pure functions only, Python 3.6 compatible (the onboard runner imports this module); ``tests/autopilot_bridge/test_frames.py`` has the golden values and
 the round-trip properties.
 """
-from __future__ import annotations
-
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
 
@@ -104,8 +102,7 @@ def heading_to_world(forward: float, left: float, yaw_enu: float):
 
 
 # -- geodetic ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class GeoOrigin:
+class GeoOrigin(NamedTuple):
     """Where the local frame's origin lies on the earth. Default: PX4 SITL's Zürich field."""
 
     lat_deg: float = 47.397742

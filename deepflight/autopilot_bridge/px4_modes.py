@@ -4,9 +4,8 @@ PX4 packs its mode into HEARTBEAT.custom_mode: main mode in bits 16–23, sub mo
 bits 24–31 (PX4 ``px4_custom_mode.h``); DO_SET_MODE carries main mode in param2 and sub
 mode in param3. ArduCopter uses the plain mode number in custom_mode and in DO_SET_MODE's
 param2. Both set param1's MAV_MODE_FLAG_CUSTOM_MODE_ENABLED bit (1).
+Python 3.6 compatible: the onboard runner imports it.
 """
-from __future__ import annotations
-
 import enum
 
 

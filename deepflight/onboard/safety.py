@@ -4,12 +4,19 @@
 vehicle's mode and position) and answers, for each control tick, one :class:`Verdict`:
 fly the policy, hover in place (stale frames: zero yaw rate and zero speed until fresh
 frames return), stop commanding (link lost), or hand back for good (the pilot took over,
-or a limit was reached: flight time or geofence). Python 3.6 compatible.
+or a limit was reached: flight time, geofence, or the vehicle's measured speed or yaw rate
+beyond its limit). Commands themselves never exceed the yaw-rate and speed limits
+(:meth:`SafetyMonitor.clamp`); the measured-motion rule catches a vehicle that moves
+faster than it was told. Python 3.6 compatible.
 """
 import math
 from typing import NamedTuple
 
 FLY, HOVER, PAUSE, HAND_BACK = "fly", "hover", "pause", "hand_back"
+# Measured motion may overshoot a limit by this factor (controller transients in a turn)...
+MOTION_MARGIN = 1.25
+# ...and must stay beyond it this long (s) before the runner hands back.
+MOTION_HOLD_S = 0.5
 
 
 class Limits(NamedTuple):
@@ -37,6 +44,8 @@ class SafetyMonitor(object):
         self._start_t = None
         self._home = None
         self._final = None
+        self._over_since = None
+        self.pilot_took_over = False
 
     # -- events -----------------------------------------------------------------------
     def frame(self, capture_t_s):
@@ -53,6 +62,22 @@ class SafetyMonitor(object):
         """The vehicle left the mode we command in: someone else has control. Final."""
         if self._final is None:
             self._final = Verdict(HAND_BACK, "mode changed to %s: pilot or ground station took over" % mode_name)
+            self.pilot_took_over = True
+
+    def motion(self, t_s, speed_m_s, yaw_rate_rad_s):
+        """The vehicle's measured horizontal speed and yaw rate (any sign) at ``t_s``."""
+        lim = self.limits
+        over = speed_m_s > lim.max_forward_m_s * MOTION_MARGIN or \
+            abs(yaw_rate_rad_s) > lim.max_yaw_rate_rad_s * MOTION_MARGIN
+        if not over or self._start_t is None:
+            self._over_since = None
+            return
+        if self._over_since is None:
+            self._over_since = t_s
+        elif t_s - self._over_since >= MOTION_HOLD_S and self._final is None:
+            self._final = Verdict(HAND_BACK, "vehicle beyond its limits (%.2f m/s, %.2f rad/s; limits %.2f m/s, "
+                                  "%.2f rad/s)" % (speed_m_s, yaw_rate_rad_s, lim.max_forward_m_s,
+                                                   lim.max_yaw_rate_rad_s))
 
     # -- decision ---------------------------------------------------------------------
     def check(self, now_s, x_m=None, y_m=None):

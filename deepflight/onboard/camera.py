@@ -1,0 +1,122 @@
+"""Camera sources for the runner: frames with their capture times, newest first in importance.
+
+``--camera SOURCE`` is either
+
+- ``udp:PORT`` or ``udp:HOST:PORT``: the simulator's frame stream (``deepflight sitl``'s
+  camera, default ``udp:5600``), capture times from the stream (vehicle boot time); or
+- anything OpenCV's ``VideoCapture`` opens: a device index (``0``), a V4L2 path
+  (``/dev/video0``), a video file, a network URL (``rtsp://...``) or a GStreamer pipeline
+  string (on OpenCV builds with GStreamer). Capture time is the injected clock's when the
+  frame was grabbed; a video file plays at its own frame rate, its times taken from the
+  file's frame rate.
+
+Every source has ``fileno()`` (or None) for select, and ``read_latest()``: the newest
+complete frame waiting, older ones dropped (a late frame is worthless to a reactive
+policy), or None. Python 3.6 compatible.
+"""
+from typing import NamedTuple
+
+from deepflight.autopilot_bridge.camera_stream import CameraStreamReader
+
+DEFAULT_SOURCE = "udp:5600"
+
+
+class CameraFrame(NamedTuple):
+    t_s: float  # capture time, seconds on the source's clock: what the stacker spaces by
+    recv_s: float  # the runner's clock when the frame was in hand: what staleness is judged by
+    seq: int
+    image: object  # uint8 (H, W, 3) RGB or (H, W) gray
+
+
+class SimStreamCamera(object):
+    """The simulator's UDP frame stream (see :mod:`deepflight.autopilot_bridge.camera_stream`)."""
+
+    def __init__(self, clock, port=5600, host="0.0.0.0"):
+        self.clock = clock
+        self.reader = CameraStreamReader(port, host)
+        self.description = "sim stream udp %s:%d" % (host, self.reader.port)
+
+    def fileno(self):
+        return self.reader.sock.fileno()
+
+    def read_latest(self):
+        newest = None
+        while True:
+            f = self.reader.read(timeout_s=0.0)
+            if f is None:
+                break
+            newest = f
+        if newest is None:
+            return None
+        return CameraFrame(newest.t_s, self.clock.now_s(), newest.seq, newest.image)
+
+    def close(self):
+        self.reader.close()
+
+
+class VideoCaptureCamera(object):
+    """Anything ``cv2.VideoCapture`` opens. ``realtime`` paces a video file at its frame rate."""
+
+    def __init__(self, clock, source, realtime=None):
+        import cv2
+
+        self._cv2 = cv2
+        self.clock = clock
+        target = int(source) if isinstance(source, str) and source.isdigit() else source
+        self.cap = cv2.VideoCapture(target)
+        if not self.cap.isOpened():
+            raise IOError("camera %r: OpenCV cannot open it" % (source,))
+        self.is_file = isinstance(target, str) and "://" not in target and "!" not in target \
+            and not target.startswith("/dev/")
+        fps = self.cap.get(cv2.CAP_PROP_FPS)
+        self.fps = fps if fps and fps > 0 else 30.0
+        self.realtime = self.is_file if realtime is None else realtime
+        self.description = "VideoCapture %r (%.0f fps%s)" % (source, self.fps, ", file" if self.is_file else "")
+        self._t0 = None
+        self._seq = 0
+        self.ended = False
+
+    def fileno(self):
+        return None
+
+    def read_latest(self):
+        """One frame per call when due; a file's frames are due at its frame rate."""
+        if self.ended:
+            return None
+        now = self.clock.now_s()
+        if self._t0 is None:
+            self._t0 = now
+        if self.is_file:
+            due = self._t0 + self._seq / self.fps
+            if self.realtime and now < due:
+                return None
+            ok, bgr = self.cap.read()
+            t_s = self._t0 + self._seq / self.fps
+        else:
+            ok, bgr = self.cap.read()  # a live device blocks until its next frame
+            t_s = self.clock.now_s()
+        if not ok:
+            self.ended = True
+            return None
+        self._seq += 1
+        image = self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else bgr
+        return CameraFrame(t_s, self.clock.now_s(), self._seq - 1, image)
+
+    def next_due_s(self):
+        if self._t0 is None or not self.is_file:
+            return None
+        return self._t0 + self._seq / self.fps
+
+    def close(self):
+        self.cap.release()
+
+
+def open_camera(source, clock):
+    """The camera for ``--camera SOURCE`` (see the module docstring)."""
+    if source.startswith("udp:"):
+        rest = source[len("udp:"):]
+        host, _, port = rest.rpartition(":")
+        if not port.isdigit():
+            raise ValueError("camera %r: expected udp:PORT or udp:HOST:PORT" % source)
+        return SimStreamCamera(clock, int(port), host or "0.0.0.0")
+    return VideoCaptureCamera(clock, source)

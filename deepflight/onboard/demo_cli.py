@@ -1,0 +1,8 @@
+"""(being written)"""
+
+def configure(parser):
+    pass
+
+
+def main(args):
+    return 1

@@ -1,0 +1,112 @@
+"""``deepflight fly``: the onboard runner, on the simulated vehicle or on the aircraft.
+
+Python 3.6 compatible, as the whole runner: this is what the Jetson runs.
+"""
+import argparse
+import math
+
+DEFAULT_MODEL = "models/dqn.ts"
+DEFAULT_MAVLINK = "udpin:0.0.0.0:14540"  # where `deepflight sitl` (and PX4 SITL) send the offboard link
+DEFAULT_CAMERA = "udp:5600"  # where `deepflight sitl` sends its camera frames
+
+
+def _positive(text):
+    v = float(text)
+    if not (v > 0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError("%r must be a positive number" % text)
+    return v
+
+
+def configure(parser):
+    from deepflight.onboard.safety import Limits
+
+    lim = Limits()
+    parser.add_argument("--model", default=DEFAULT_MODEL, help="exported model (default %s)" % DEFAULT_MODEL)
+    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto",
+                        help="inference runtime; a format other than --model's flies its sibling file "
+                             "(dqn.ts, dqn_int8.ts, dqn.onnx) (default auto)")
+    parser.add_argument("--mavlink", default=DEFAULT_MAVLINK, metavar="URL",
+                        help="autopilot link: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                             "serial:DEVICE:BAUD (default %s)" % DEFAULT_MAVLINK)
+    parser.add_argument("--camera", default=DEFAULT_CAMERA, metavar="SOURCE",
+                        help="udp:[HOST:]PORT for the simulator's frame stream, or anything OpenCV opens: "
+                             "device index, /dev/videoN, video file, URL, GStreamer pipeline (default %s)"
+                             % DEFAULT_CAMERA)
+    parser.add_argument("--duration", type=_positive, metavar="S", help="seconds under the policy, then hold")
+    parser.add_argument("--arm", action="store_true", help="arm the vehicle (else wait for the pilot to)")
+    parser.add_argument("--takeoff", action="store_true", help="with --arm: take off to --altitude first")
+    parser.add_argument("--altitude", type=_positive, default=2.0, help="takeoff altitude, m (default 2.0)")
+    parser.add_argument("--log", metavar="FILE.jsonl", help="JSON lines: decisions, latency, safety verdicts")
+    parser.add_argument("--on-link-loss", choices=("wait", "exit"), default="wait",
+                        help="no heartbeat for --link-timeout: stop commanding and wait, or exit 3")
+    g = parser.add_argument_group("safety limits")
+    g.add_argument("--max-yaw-rate", type=_positive, default=lim.max_yaw_rate_rad_s, metavar="RAD_S")
+    g.add_argument("--max-speed", type=_positive, default=lim.max_forward_m_s, metavar="M_S")
+    g.add_argument("--max-flight-time", type=_positive, default=lim.max_flight_s, metavar="S")
+    g.add_argument("--geofence", type=_positive, default=lim.geofence_m, metavar="M",
+                   help="horizontal distance from where the policy took control (default %g)" % lim.geofence_m)
+    g.add_argument("--stale-frame", type=_positive, default=lim.stale_frame_s, metavar="S",
+                   help="hover when the newest frame is older (default %g)" % lim.stale_frame_s)
+    g.add_argument("--link-timeout", type=_positive, default=lim.link_timeout_s, metavar="S")
+
+
+def main(args):
+    import signal
+    import sys
+
+    from deepflight.common.clock import MonotonicClock
+    from deepflight.onboard.inference import ModelRefused, Policy
+    from deepflight.onboard.runner import EXIT_LINK_ERROR, EXIT_REFUSED, JsonLog, Runner, RunnerConfig
+    from deepflight.onboard.safety import Limits
+
+    def say(text):
+        print("deepflight fly: %s" % text, file=sys.stderr, flush=True)
+
+    # Everything that can refuse does so here, before the link is even opened.
+    try:
+        limits = Limits(args.max_yaw_rate, args.max_speed, args.max_flight_time, args.geofence,
+                        args.stale_frame, args.link_timeout)
+        policy = Policy(args.model, args.backend)
+    except (ModelRefused, ValueError) as e:
+        say("refusing to start: %s" % e)
+        return EXIT_REFUSED
+    say("model %s, warm (%.2f ms a pass)" % (policy.describe(), policy.warmup_ms))
+    clock = MonotonicClock()
+    from deepflight.autopilot_bridge.client import VehicleClient
+    from deepflight.onboard.camera import open_camera
+
+    try:
+        camera = open_camera(args.camera, clock)
+    except (IOError, OSError, ValueError) as e:
+        say("refusing to start: %s" % e)
+        return EXIT_REFUSED
+    try:
+        link = VehicleClient(args.mavlink, clock)
+    except (OSError, ValueError) as e:
+        say("cannot open %s: %s" % (args.mavlink, e))
+        camera.close()
+        return EXIT_LINK_ERROR
+    cfg = RunnerConfig(duration_s=args.duration if args.duration else math.inf, arm=args.arm,
+                       takeoff=args.takeoff, takeoff_alt_m=args.altitude, on_link_loss=args.on_link_loss,
+                       limits=limits)
+    log = JsonLog(args.log)
+    runner = Runner(policy, camera, link, clock, cfg, log, say)
+
+    def _signal(signum, frame):
+        runner.stop("signal %d" % signum)
+
+    signal.signal(signal.SIGINT, _signal)
+    signal.signal(signal.SIGTERM, _signal)
+    say("camera %s, link %s" % (camera.description, args.mavlink))
+    try:
+        code = runner.run()
+    finally:
+        log.close()
+        camera.close()
+        link.close()
+    s = runner.summary
+    lat = "" if s["latency_ms_p50"] is None else ", latency p50 %.2f ms p99 %.2f ms" % (
+        s["latency_ms_p50"], s["latency_ms_p99"])
+    say("%s; %.1f s flown, %d decisions, setpoints %.1f Hz%s" % (s["reason"] or "done", s["flown_s"],
+                                                                 s["decisions"], s["setpoint_rate_hz"], lat))
+    return code

@@ -1,0 +1,191 @@
+"""The exported Q-network behind one call, on whichever runtime the aircraft has.
+
+Backends (``--backend``):
+
+- ``ts``: float32 TorchScript (``dqn.ts``);
+- ``int8``: int8 TorchScript (``dqn_int8.ts``), run with the qnnpack engine where torch has
+  it (the engine the file was calibrated for, ARM's), else the one torch has;
+- ``onnx``: ONNX Runtime (``dqn.onnx``);
+- ``auto``: the format the model file holds, or, when this machine lacks that runtime,
+  the sibling file of another format that it can run.
+
+A backend names a format: asked for ``int8`` with ``models/dqn.ts``, the runner flies
+``models/dqn_int8.ts`` (and says so). Every model is checked before anything is armed: a
+dummy ``uint8 (1, 4, 84, 84)`` pass must give ``float32 (1, 9)`` finite Q-values, or
+:class:`ModelRefused` is raised. Then a few passes warm the runtime up. One thread.
+
+Python 3.6 compatible; imports torch or onnxruntime only when a backend needs it, never
+the trainer.
+"""
+import os
+import time
+import zipfile
+
+import numpy as np
+
+INPUT_SHAPE = (1, 4, 84, 84)
+N_ACTIONS = 9
+BACKENDS = ("auto", "ts", "int8", "onnx")
+_FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx"}
+
+
+class ModelRefused(RuntimeError):
+    """The model file cannot fly: it does not load or has the wrong input/output shape."""
+
+
+def file_format(path):
+    """``ts``, ``int8`` or ``onnx`` from the file's content; ModelRefused otherwise."""
+    if not os.path.isfile(path):
+        raise ModelRefused("%s: no such model file" % path)
+    with open(path, "rb") as f:
+        head = f.read(4)
+    if head == b"PK\x03\x04":
+        try:
+            with zipfile.ZipFile(path) as z:
+                names = z.namelist()
+                code = [n for n in names if "/code/" in n and n.endswith(".py")]
+                if not code:
+                    raise ModelRefused("%s: a zip archive but not TorchScript (a training checkpoint? "
+                                       "run `deepflight export` first)" % path)
+                quantized = any(b"quantized" in z.read(n) for n in code)
+        except (zipfile.BadZipFile, OSError) as e:
+            raise ModelRefused("%s: damaged archive (%s)" % (path, e))
+        return "int8" if quantized else "ts"
+    if head[:1] == b"\x08":  # an ONNX ModelProto starts with field 1 (ir_version), varint
+        return "onnx"
+    raise ModelRefused("%s: not a TorchScript or ONNX model file" % path)
+
+
+def _have(module):
+    try:
+        __import__(module)
+        return True
+    except ImportError:
+        return False
+
+
+def _runtime(fmt):
+    return "onnxruntime" if fmt == "onnx" else "torch"
+
+
+def sibling(path, fmt):
+    """The file of format ``fmt`` exported beside ``path`` (``deepflight export`` names)."""
+    return os.path.join(os.path.dirname(os.path.abspath(path)), _FILE_NAMES[fmt])
+
+
+def resolve(path, backend="auto"):
+    """(file, format) the runner will fly for ``--model path --backend backend``."""
+    if backend not in BACKENDS:
+        raise ModelRefused("unknown backend %r (choose from %s)" % (backend, ", ".join(BACKENDS)))
+    fmt = file_format(path)
+    if backend == "auto":
+        if _have(_runtime(fmt)):
+            return path, fmt
+        for other in ("onnx", "ts", "int8"):
+            alt = sibling(path, other)
+            if other != fmt and _have(_runtime(other)) and os.path.isfile(alt):
+                return alt, file_format(alt)
+        raise ModelRefused("%s: needs %s, which is not installed, and no sibling model this machine can run"
+                           % (path, _runtime(fmt)))
+    if fmt != backend:
+        alt = sibling(path, backend)
+        if not os.path.isfile(alt):
+            raise ModelRefused("%s holds a %s model; backend %s needs %s, which does not exist"
+                               % (path, fmt, backend, alt))
+        path, fmt = alt, file_format(alt)
+        if fmt != backend:
+            raise ModelRefused("%s holds a %s model, not %s" % (path, fmt, backend))
+    if not _have(_runtime(fmt)):
+        raise ModelRefused("backend %s needs %s, which is not installed" % (backend, _runtime(fmt)))
+    return path, fmt
+
+
+def quantized_engine():
+    import torch
+
+    engines = torch.backends.quantized.supported_engines
+    return "qnnpack" if "qnnpack" in engines else [e for e in engines if e != "none"][-1]
+
+
+def _load_torch(path, fmt):
+    import torch
+
+    torch.set_num_threads(1)
+    if fmt == "int8":
+        # Quantized weights are packed for the engine active at load time and run with it.
+        torch.backends.quantized.engine = quantized_engine()
+    module = torch.jit.load(path, map_location="cpu").eval()
+
+    def run(frames):
+        with torch.no_grad():
+            return module(torch.from_numpy(frames)).numpy()
+
+    return run
+
+
+def _load_onnx(path):
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    session = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
+    inputs = session.get_inputs()
+    if len(inputs) != 1 or inputs[0].type != "tensor(uint8)":
+        raise ModelRefused("%s: the ONNX model must take one uint8 tensor (N, 4, 84, 84); it takes %s"
+                           % (path, ", ".join("%s %s" % (i.type, i.shape) for i in inputs)))
+    name = inputs[0].name
+
+    def run(frames):
+        return session.run(None, {name: frames})[0]
+
+    return run
+
+
+def _first_line(e):
+    text = str(e).strip()
+    return "%s: %s" % (type(e).__name__, text.splitlines()[0] if text else "")
+
+
+class Policy(object):
+    """``q_values(obs)`` and ``act(obs)`` for a ``uint8 (4, 84, 84)`` observation stack."""
+
+    def __init__(self, path, backend="auto", warmup=20):
+        self.requested = path
+        self.path, self.format = resolve(path, backend)
+        try:
+            self._run = _load_onnx(self.path) if self.format == "onnx" else _load_torch(self.path, self.format)
+        except ModelRefused:
+            raise
+        except Exception as e:
+            raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, _first_line(e)))
+        self.engine = quantized_engine() if self.format == "int8" else None
+        self._check()
+        t0 = time.perf_counter()
+        dummy = np.zeros(INPUT_SHAPE, np.uint8)
+        for _ in range(warmup):
+            self._run(dummy)
+        self.warmup_ms = (time.perf_counter() - t0) * 1e3 / max(1, warmup)
+
+    def _check(self):
+        for fill in (0, 255):
+            try:
+                out = np.asarray(self._run(np.full(INPUT_SHAPE, fill, np.uint8)))
+            except Exception as e:
+                raise ModelRefused("%s: the model does not take uint8 %s frames (%s)"
+                                   % (self.path, INPUT_SHAPE, _first_line(e)))
+            if out.shape != (1, N_ACTIONS) or out.dtype != np.float32:
+                raise ModelRefused("%s: the model gives %s %s for one observation; expected float32 (1, %d)"
+                                   % (self.path, out.dtype, out.shape, N_ACTIONS))
+            if not np.all(np.isfinite(out)):
+                raise ModelRefused("%s: the model gives non-finite Q-values" % self.path)
+
+    def describe(self):
+        extra = " (%s engine)" % self.engine if self.engine else ""
+        return "%s on %s%s" % (self.path, self.format, extra)
+
+    def q_values(self, obs):
+        return self._run(np.ascontiguousarray(obs, dtype=np.uint8).reshape(INPUT_SHAPE))[0]
+
+    def act(self, obs):
+        return int(np.argmax(self.q_values(obs)))

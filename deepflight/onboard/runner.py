@@ -1,0 +1,302 @@
+"""The onboard loop: camera frames in, yaw-rate setpoints out, under the safety rules.
+
+One thread, in this order every turn:
+
+1. read the vehicle link (heartbeat, mode, position) and the newest camera frame;
+2. preprocess the frame with :func:`~deepflight.common.preprocess.to_policy_frame` (the
+   environment's own function) into the :class:`~deepflight.onboard.stacker.FrameStacker`,
+   which spaces the stack by capture time (4 frames 0.1 s apart whatever the camera rate);
+3. ask :class:`~deepflight.onboard.safety.SafetyMonitor` for a verdict;
+4. FLY: when the newest frame reaches the next 0.1 s decision time (10 Hz of camera
+   time), run the policy on the stack and send forward 1.0 m/s and its yaw rate at once;
+   HOVER: zero forward speed and zero yaw rate; PAUSE (link lost): send nothing, then wait
+   or exit as configured; HAND_BACK: a limit commands hold, a pilot's takeover sends
+   nothing more, ever;
+5. between decisions the current setpoint is repeated at ``setpoint_hz`` (20 Hz), so the
+   autopilot's offboard stream never starves.
+
+Latency is measured from the moment a frame is in hand to the moment its setpoint is
+written to the link. Time comes from the injected clock. Python 3.6 compatible: imports
+neither pybullet, gymnasium, mavsdk nor the trainer.
+"""
+import json
+import math
+import select
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from deepflight.autopilot_bridge.client import LinkError
+from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.common.preprocess import to_policy_frame
+from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
+from deepflight.onboard.stacker import FrameStacker
+
+N_ACTIONS = 9
+YAW_RATE_STEP_RAD_S = 0.2  # action i -> 0.2 (i - 4) rad/s, REP-103 (SPEC §1)
+
+EXIT_OK, EXIT_REFUSED, EXIT_LINK_LOST, EXIT_LINK_ERROR = 0, 2, 3, 4
+
+
+def yaw_rate_of(action):
+    return YAW_RATE_STEP_RAD_S * (action - (N_ACTIONS - 1) // 2)
+
+
+class RunnerConfig(NamedTuple):
+    forward_m_s: float = 1.0  # (paper) constant forward speed
+    policy_period_s: float = 0.1  # (paper) 10 Hz decisions, in camera time
+    setpoint_hz: float = 20.0  # the stream between decisions (PX4 needs > 2 Hz, ArduPilot < 3 s)
+    duration_s: float = math.inf  # flight under the policy, runner clock; then hold and exit
+    arm: bool = False
+    takeoff: bool = False
+    takeoff_alt_m: float = 2.0  # (code) the altitude the policy was trained at
+    on_link_loss: str = "wait"  # or "exit" (non-zero)
+    connect_timeout_s: float = 30.0
+    limits: Limits = Limits()
+
+
+class JsonLog(object):
+    """JSON lines, each with ``type`` and the runner clock's ``t_s``; None: no file."""
+
+    def __init__(self, path):
+        self._f = open(path, "w", buffering=1) if path else None
+
+    def write(self, record):
+        if self._f is not None:
+            self._f.write(json.dumps(record, separators=(",", ":")) + "\n")
+
+    def close(self):
+        if self._f is not None:
+            self._f.close()
+            self._f = None
+
+
+class _Stop(Exception):
+    pass
+
+
+class Runner(object):
+    def __init__(self, policy, camera, link, clock, config=RunnerConfig(), log=None, say=None):
+        if config.on_link_loss not in ("wait", "exit"):
+            raise ValueError("on_link_loss must be 'wait' or 'exit', got %r" % config.on_link_loss)
+        self.policy, self.camera, self.link, self.clock, self.cfg = policy, camera, link, clock, config
+        self.log = log or JsonLog(None)
+        self._say = say or (lambda text: None)
+        self.safety = SafetyMonitor(config.limits)
+        self.stacker = FrameStacker(period_s=config.policy_period_s)
+        self._stop_reason = None
+        self._command = None  # (forward, yaw_rate) being streamed, or None
+        self._next_setpoint = 0.0
+        self._next_decision_t = None
+        self.latencies_ms = []
+        self.infer_ms = []
+        self.decisions = 0
+        self.frames = 0
+        self.setpoints = 0
+        self.control_t_s = None
+        self._verdict = None
+
+    # -- outside events ------------------------------------------------------------------
+    def stop(self, reason):
+        """Ask the loop to command hold and end (a signal handler calls this)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+
+    def say(self, text, **fields):
+        self._say(text)
+        rec = {"type": "event", "t_s": self.clock.now_s(), "text": text}
+        rec.update(fields)
+        self.log.write(rec)
+
+    # -- the flight ----------------------------------------------------------------------
+    def run(self):
+        """Connect, take control, fly; returns the exit code. Summary in :attr:`summary`."""
+        self.log.write({"type": "start", "t_s": self.clock.now_s(), "model": self.policy.describe(),
+                        "camera": getattr(self.camera, "description", ""), "link": self.link.url,
+                        "config": {k: (v._asdict() if hasattr(v, "_asdict") else v)
+                                   for k, v in self.cfg._asdict().items() if k != "duration_s"},
+                        "duration_s": self.cfg.duration_s if math.isfinite(self.cfg.duration_s) else None})
+        code, reason = EXIT_OK, ""
+        try:
+            self._take_control()
+            code, reason = self._fly()
+        except _Stop:
+            reason = self._stop_reason
+            if self.link.heartbeat_t_s is not None:
+                self._hold()
+        except LinkError as e:
+            code, reason = EXIT_LINK_ERROR, str(e)
+            self.say("link: %s" % e)
+        self.summary = self._summarize(code, reason)
+        self.log.write(dict(self.summary, type="end", t_s=self.clock.now_s()))
+        return code
+
+    def _feed_zero(self):
+        """Between commands while taking control: keep a zero setpoint stream live."""
+        if self._stop_reason is not None:
+            raise _Stop()
+        now = self.clock.now_s()
+        if now >= self._next_setpoint:
+            self._next_setpoint = now + 1.0 / self.cfg.setpoint_hz
+            self.link.send_velocity(0.0, 0.0)
+            self.setpoints += 1
+
+    def _idle(self):
+        if self._stop_reason is not None:
+            raise _Stop()
+
+    def _take_control(self):
+        link, cfg = self.link, self.cfg
+        kind = link.wait_autopilot(cfg.connect_timeout_s)
+        self.say("autopilot: %s (system %s), mode %s, %s" % (kind, link.target_system, link.mode_name,
+                                                              "armed" if link.state.armed else "disarmed"),
+                 autopilot=kind)
+        if cfg.arm:
+            if kind == "ardupilot" and link.mode is not Mode.OFFBOARD:
+                link.set_mode(Mode.OFFBOARD, feed=self._idle)  # ArduCopter arms and takes off in GUIDED
+            if not link.state.armed:
+                link.arm(feed=self._idle)
+                self.say("armed")
+            if cfg.takeoff:
+                self.say("taking off to %.1f m" % cfg.takeoff_alt_m)
+                link.takeoff(cfg.takeoff_alt_m, feed=self._idle)
+        else:
+            self.say("waiting for the pilot to arm and take off")
+            link._wait(lambda: link.state.armed and not link.state.landed, math.inf, self._idle, "airborne")
+        if link.mode is not Mode.OFFBOARD:
+            if kind == "px4":  # OFFBOARD needs a live setpoint stream first (COM_OF_LOSS_T)
+                t_end = self.clock.now_s() + 0.3
+                while self.clock.now_s() < t_end:
+                    link.wait_readable(0.01)
+                    link.poll()
+                    self._feed_zero()
+            link.request_command_mode(feed=self._feed_zero)
+        s = link.state
+        self.setpoints = 0  # the rate counts the stream under the policy only
+        self.control_t_s = self.clock.now_s()
+        self.safety.took_control(self.control_t_s, s.x_m, s.y_m)
+        self.say("in control: %s at (%.1f, %.1f, %.1f) m" % (link.mode_name, s.x_m, s.y_m, s.z_m),
+                 pose={"x": s.x_m, "y": s.y_m, "z": s.z_m})
+
+    def _fly(self):
+        link, cfg, clock = self.link, self.cfg, self.clock
+        period = 1.0 / cfg.setpoint_hz
+        t_end = self.control_t_s + cfg.duration_s
+        fds = [fd for fd in (self.camera.fileno(), link.fileno()) if fd is not None]
+        last_hb = link.heartbeat_t_s
+        while True:
+            if self._stop_reason is not None:
+                self._hold()
+                return EXIT_OK, self._stop_reason
+            link.poll()
+            now = clock.now_s()
+            if link.heartbeat_t_s is not None:
+                self.safety.heartbeat(link.heartbeat_t_s)
+                if link.heartbeat_t_s != last_hb:  # a fresh heartbeat: its mode is the vehicle's now
+                    last_hb = link.heartbeat_t_s
+                    if not link.in_command_mode:
+                        self.safety.mode_left(link.mode_name)
+            s = link.state
+            self.safety.motion(now, s.forward_m_s, s.yaw_rate_rad_s)
+            frame = self._take_frame()
+            verdict = self.safety.check(now, s.x_m, s.y_m)
+            if verdict != self._verdict:
+                self._verdict = verdict
+                self.log.write({"type": "safety", "t_s": now, "action": verdict.action, "reason": verdict.reason})
+                if verdict.reason:
+                    self._say(verdict.reason)
+            if verdict.action == HAND_BACK:
+                self._command = None
+                if not self.safety.pilot_took_over:
+                    self._hold()
+                return EXIT_OK, verdict.reason
+            if verdict.action == PAUSE:
+                self._command = None
+                if cfg.on_link_loss == "exit":
+                    return EXIT_LINK_LOST, verdict.reason
+            elif verdict.action == HOVER:
+                self._command = (0.0, 0.0)
+                self._next_decision_t = None
+            elif verdict.action == FLY and frame is not None and self._decision_due(frame.t_s):
+                self._decide(frame)
+            if self._command is not None and clock.now_s() >= self._next_setpoint:
+                self._send(*self._command)
+            if clock.now_s() >= t_end:
+                self._hold()
+                return EXIT_OK, "flight duration %.0f s done" % cfg.duration_s
+            wait = max(0.0, min(self._next_setpoint - clock.now_s(), period))
+            due = getattr(self.camera, "next_due_s", lambda: None)()
+            if due is not None:
+                wait = min(wait, max(0.0, due - clock.now_s()))
+            if fds:
+                try:
+                    select.select(fds, [], [], wait)
+                except InterruptedError:
+                    pass
+            elif wait > 0:
+                time.sleep(wait)
+
+    def _take_frame(self):
+        frame = self.camera.read_latest()
+        if frame is None:
+            return None
+        newest = self.stacker.newest_time_s
+        if newest is not None and frame.t_s <= newest:
+            return None  # a repeated or reordered frame carries nothing new
+        self.stacker.push(frame.t_s, to_policy_frame(frame.image))
+        self.safety.frame(frame.recv_s)
+        self.frames += 1
+        return frame
+
+    def _decision_due(self, t_s):
+        # A grid of decision times 0.1 s apart in camera time; the first frame at or past a
+        # grid point (within a little jitter) decides, so a 15 Hz camera still gives 10 Hz.
+        if self._next_decision_t is None or t_s > self._next_decision_t + self.cfg.policy_period_s:
+            self._next_decision_t = t_s
+        if t_s + 0.02 < self._next_decision_t:
+            return False
+        self._next_decision_t += self.cfg.policy_period_s
+        return True
+
+    def _decide(self, frame):
+        obs = self.stacker.stack_now()
+        t0 = time.perf_counter()
+        q = self.policy.q_values(obs)
+        infer_ms = (time.perf_counter() - t0) * 1e3
+        action = int(np.argmax(q))
+        forward, rate = self.safety.clamp(self.cfg.forward_m_s, yaw_rate_of(action))
+        self._command = (forward, rate)
+        self._send(forward, rate)
+        latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
+        self.decisions += 1
+        self.latencies_ms.append(latency_ms)
+        self.infer_ms.append(infer_ms)
+        self.log.write({"type": "decision", "t_s": self.clock.now_s(), "frame_t_s": frame.t_s, "seq": frame.seq,
+                        "action": action, "yaw_rate_rad_s": rate, "forward_m_s": forward,
+                        "latency_ms": round(latency_ms, 3), "infer_ms": round(infer_ms, 3)})
+
+    def _send(self, forward, rate):
+        self.link.send_velocity(forward, rate)
+        self.setpoints += 1
+        self._next_setpoint = self.clock.now_s() + 1.0 / self.cfg.setpoint_hz
+
+    def _hold(self):
+        """Zero setpoint, then the autopilot's own hold: the aircraft is the pilot's again."""
+        if not self.safety.pilot_took_over and self.link.in_command_mode:
+            self.link.send_velocity(0.0, 0.0)
+            self.setpoints += 1
+            self.link.request_hold()
+            self.say("commanded hold (%s)" % ("LOITER" if self.link.autopilot == "ardupilot" else "AUTO.LOITER"))
+        self._command = None
+
+    def _summarize(self, code, reason):
+        lat = np.array(self.latencies_ms) if self.latencies_ms else None
+        flown = (self.clock.now_s() - self.control_t_s) if self.control_t_s is not None else 0.0
+        return {"exit_code": code, "reason": reason, "flown_s": flown, "frames": self.frames,
+                "decisions": self.decisions, "setpoints": self.setpoints,
+                "setpoint_rate_hz": self.setpoints / flown if flown > 0 else 0.0,
+                "decision_rate_hz": self.decisions / flown if flown > 0 else 0.0,
+                "latency_ms_p50": float(np.percentile(lat, 50)) if lat is not None else None,
+                "latency_ms_p99": float(np.percentile(lat, 99)) if lat is not None else None,
+                "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None}
