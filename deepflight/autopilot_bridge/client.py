@@ -249,9 +249,9 @@ class VehicleClient(object):
         """OFFBOARD (PX4; ``feed`` must keep a setpoint stream live) or GUIDED (ArduPilot)."""
         self.set_mode(Mode.OFFBOARD, feed)
 
-    def request_hold(self):
-        """Hold position: PX4 AUTO.LOITER, ArduCopter LOITER. Sent once, not waited for."""
-        self.send_command(M.MAV_CMD_DO_SET_MODE, self._mode_params(Mode.HOLD))
+    def request_hold(self, timeout_s=1.5):
+        """Hold position: PX4 AUTO.LOITER, ArduCopter LOITER. Returns the MAV_RESULT (None: no answer)."""
+        return self.command(M.MAV_CMD_DO_SET_MODE, self._mode_params(Mode.HOLD), timeout_s=timeout_s)
 
     def arm(self, feed=None):
         result = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], feed=feed)

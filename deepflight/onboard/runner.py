@@ -96,6 +96,7 @@ class Runner(object):
         self.setpoints = 0
         self.control_t_s = None
         self._verdict = None
+        self._first_decision_t = self._last_decision_t = None
 
     # -- outside events ------------------------------------------------------------------
     def stop(self, reason):
@@ -271,6 +272,9 @@ class Runner(object):
         latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
         self.decisions += 1
         self.latencies_ms.append(latency_ms)
+        if self._first_decision_t is None:
+            self._first_decision_t = frame.t_s
+        self._last_decision_t = frame.t_s
         self.infer_ms.append(infer_ms)
         self.log.write({"type": "decision", "t_s": self.clock.now_s(), "frame_t_s": frame.t_s, "seq": frame.seq,
                         "action": action, "yaw_rate_rad_s": rate, "forward_m_s": forward,
@@ -286,8 +290,9 @@ class Runner(object):
         if not self.safety.pilot_took_over and self.link.in_command_mode:
             self.link.send_velocity(0.0, 0.0)
             self.setpoints += 1
-            self.link.request_hold()
-            self.say("commanded hold (%s)" % ("LOITER" if self.link.autopilot == "ardupilot" else "AUTO.LOITER"))
+            result = self.link.request_hold()
+            self.say("commanded hold (%s): %s" % ("LOITER" if self.link.autopilot == "ardupilot" else "AUTO.LOITER",
+                                                  "accepted" if result == 0 else "result %s" % result))
         self._command = None
 
     def _summarize(self, code, reason):
@@ -297,6 +302,10 @@ class Runner(object):
                 "decisions": self.decisions, "setpoints": self.setpoints,
                 "setpoint_rate_hz": self.setpoints / flown if flown > 0 else 0.0,
                 "decision_rate_hz": self.decisions / flown if flown > 0 else 0.0,
+                # per second of camera time (simulated time on `deepflight sitl --speed F`): 10 Hz
+                "decision_rate_camera_hz": ((self.decisions - 1) / (self._last_decision_t - self._first_decision_t)
+                                            if self.decisions > 1 and self._last_decision_t > self._first_decision_t
+                                            else 0.0),
                 "latency_ms_p50": float(np.percentile(lat, 50)) if lat is not None else None,
                 "latency_ms_p99": float(np.percentile(lat, 99)) if lat is not None else None,
                 "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None}

@@ -45,10 +45,32 @@ def test_common_imports_without_pybullet_gymnasium_or_torch():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
+RUNNER_ENTRY_MODULES = ("deepflight.cli", "deepflight.onboard.fly_cli", "deepflight.onboard.runner",
+                        "deepflight.onboard.inference", "deepflight.onboard.camera",
+                        "deepflight.autopilot_bridge.client", "deepflight.common.clock")
+
+
+def runner_import_chain():
+    """The files of every deepflight module that importing the runner loads."""
+    code = ("import importlib, sys\n"
+            "for m in %r: importlib.import_module(m)\n"
+            "print('\\n'.join(sorted(m.__file__ for n, m in sys.modules.items() "
+            "if n.startswith('deepflight') and getattr(m, '__file__', None))))" % (RUNNER_ENTRY_MODULES,))
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    return res.stdout.split()
+
+
 def test_common_and_onboard_are_python_3_6_compatible():
+    """JetPack 4.6's Python 3.6: common/, onboard/ and every module the runner imports."""
     vermin = shutil.which("vermin", path=str(Path(sys.executable).parent)) or shutil.which("vermin")
     assert vermin, "vermin (a test dependency) is not installed"
+    chain = runner_import_chain()
+    names = {Path(p).relative_to(ROOT).as_posix() for p in chain}
+    for must in ("deepflight/autopilot_bridge/client.py", "deepflight/autopilot_bridge/frames.py",
+                 "deepflight/autopilot_bridge/camera_stream.py", "deepflight/autopilot_bridge/px4_modes.py",
+                 "deepflight/common/preprocess.py", "deepflight/onboard/runner.py", "deepflight/cli.py"):
+        assert must in names, names
     res = subprocess.run([vermin, "--target=3.6-", "--violations", "--no-tips",
                           "--eval-annotations", str(ROOT / "deepflight" / "common"), str(ROOT / "deepflight" / "onboard"),
-                          str(ROOT / "deepflight" / "__init__.py")], capture_output=True, text=True)
+                          str(ROOT / "deepflight" / "__init__.py")] + chain, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr
