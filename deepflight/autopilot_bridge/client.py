@@ -79,6 +79,7 @@ class VehicleClient(object):
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self.autopilot = None
         self.heartbeat_t_s = None  # when the autopilot's last heartbeat arrived
+        self.vehicle_time_s = None  # the autopilot's boot time (time_boot_ms) in its newest telemetry
         self._custom_mode = None
         self._armed = False
         self._pos = (0.0, 0.0, 0.0)
@@ -139,6 +140,9 @@ class VehicleClient(object):
             return
         if self.target_system is None or src != self.target_system:
             return
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            self.vehicle_time_s = boot_ms / 1000.0
         if kind == "LOCAL_POSITION_NED":
             e, n, u = frames.ned_to_enu(msg.x, msg.y, msg.z)
             self._pos = (e, n, u)

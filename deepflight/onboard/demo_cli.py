@@ -1,8 +1,88 @@
-"""(being written)"""
+"""``deepflight demo``: the shipped model flies one forest through the whole stack.
+
+Starts ``deepflight sitl`` and ``deepflight fly`` as separate processes (MAVLink and the
+camera stream over loopback), flies about a minute, prints a summary and writes a
+top-down plot of the flight.
+"""
+import os
+import sys
+
 
 def configure(parser):
-    pass
+    parser.add_argument("--model", default="models/dqn.ts", help="exported model (default: the shipped models/dqn.ts)")
+    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto")
+    parser.add_argument("--seed", type=int, default=1000000, help="forest seed, as `deepflight eval` (default 1000000)")
+    parser.add_argument("--duration", type=float, default=60.0, help="seconds of flight under the policy (default 60)")
+    parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's real-time factor (default 1)")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    parser.add_argument("--plot", default="demo.png", metavar="OUT.png", help="top-down plot (default demo.png)")
+    parser.add_argument("--workdir", metavar="DIR", help="keep the vehicle's and runner's logs here")
 
 
 def main(args):
-    return 1
+    import tempfile
+
+    from deepflight.onboard.inference import ModelRefused, Policy
+
+    try:
+        policy = Policy(args.model, args.backend, warmup=1)
+    except ModelRefused as e:
+        print("deepflight demo: error: %s" % e, file=sys.stderr)
+        if not os.path.exists(args.model):
+            print("  (the shipped model lands in models/; or pass --model DIR/dqn.ts from `deepflight export`)",
+                  file=sys.stderr)
+        return 2
+    if not 1.0 <= args.duration <= 100.0 or not 0.1 <= args.speed <= 20:
+        print("deepflight demo: error: --duration must be in [1, 100] s and --speed in [0.1, 20]", file=sys.stderr)
+        return 2
+    from deepflight.onboard.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
+    from deepflight.sim.config import EnvConfig
+    from deepflight.sim.env import ForestEnv
+
+    config = EnvConfig()
+    env = ForestEnv(config)
+    forest, start = scene_for_seed(env, args.seed)
+    env.close()
+    workdir = args.workdir or tempfile.mkdtemp(prefix="deepflight-demo-")
+    print("deepflight demo: %s flies forest %d for %.0f s (vehicle at %gx); logs in %s"
+          % (policy.describe(), args.seed, args.duration, args.speed, workdir), flush=True)
+    run = fly_episode(args.model, forest, start, workdir, speed=args.speed, max_s=args.duration,
+                      backend=args.backend, autopilot=args.autopilot)
+    try:
+        r = episode_result(args.seed, run, forest, config, max_s=args.duration)
+    except RuntimeError as e:
+        print("deepflight demo: %s" % e, file=sys.stderr)
+        return 1
+    s = runner_summary(run) or {}
+    passed = r.obstacles_encountered - (1 if r.crashed else 0)
+    lat = ("p50 %.2f ms, p99 %.2f ms" % (s["latency_ms_p50"], s["latency_ms_p99"])
+           if s.get("latency_ms_p50") is not None else "n/a")
+    print("  flown:             %.1f s of vehicle time, %.1f m" % (r.steps / 10.0, r.distance_m))
+    print("  obstacles passed:  %d (encountered %d)" % (passed, r.obstacles_encountered))
+    print("  collisions:        %d" % (1 if r.crashed else 0))
+    print("  setpoint rate:     %.1f Hz (wall clock), decisions %.1f Hz of vehicle time"
+          % (s.get("setpoint_rate_hz", 0.0), s.get("decision_rate_camera_hz", 0.0)))
+    print("  latency:           %s frame-to-setpoint (inference p50 %.2f ms)"
+          % (lat, s.get("infer_ms_p50") or float("nan")))
+    _plot(forest, r, args.plot, "forest %d: %.0f m, %s" % (args.seed, r.distance_m,
+                                                          "collision" if r.crashed else "no collision"))
+    print("wrote %s" % args.plot)
+    return 0
+
+
+def _plot(forest, result, path, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from deepflight.sim.topdown import draw_topdown
+
+    fig, ax = plt.subplots(figsize=(6, 6))
+    draw_topdown(ax, forest, [result.path], crashed=[result.crashed])
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

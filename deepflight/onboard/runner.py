@@ -117,7 +117,9 @@ class Runner(object):
                         "camera": getattr(self.camera, "description", ""), "link": self.link.url,
                         "config": {k: (v._asdict() if hasattr(v, "_asdict") else v)
                                    for k, v in self.cfg._asdict().items() if k != "duration_s"},
-                        "duration_s": self.cfg.duration_s if math.isfinite(self.cfg.duration_s) else None})
+                        "duration_s": self.cfg.duration_s if math.isfinite(self.cfg.duration_s) else None,
+                        # maps the log's t_s onto the OS monotonic clock (shared by processes on Linux)
+                        "monotonic_minus_t_s": time.monotonic() - self.clock.now_s()})
         code, reason = EXIT_OK, ""
         try:
             self._take_control()

@@ -1,8 +1,83 @@
-"""(being written)"""
+"""``deepflight sitl-eval``: evaluate a model end to end, vehicle and runner as separate processes.
+
+Writes the same table and JSON as ``deepflight eval`` (episode i: the forest of seed S+i).
+"""
+import argparse
+import os
+import sys
+
+EVAL_SEED_BASE = 1000000  # as `deepflight eval`: evaluation forests from here up
+
 
 def configure(parser):
-    pass
+    parser.add_argument("--model", default="models/dqn.ts", help="exported model (default models/dqn.ts)")
+    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto")
+    parser.add_argument("--episodes", type=int, default=10, help="episodes (default 10)")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
+                        help="episode i flies forest seed+i, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)
+    parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's real-time factor F (default 1)")
+    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    parser.add_argument("--json", metavar="OUT.json", help="write the results as `deepflight eval --json` does")
+    parser.add_argument("--plot", metavar="OUT.png", help="the collision-free curve (paper Fig. 8)")
+    parser.add_argument("--workdir", metavar="DIR", help="keep every episode's logs here (default: a temp dir)")
 
 
 def main(args):
-    return 1
+    import tempfile
+
+    from deepflight.onboard.inference import ModelRefused, Policy
+
+    if args.episodes < 1 or args.seed < 0 or not 0.1 <= args.speed <= 20:
+        print("deepflight sitl-eval: error: need --episodes >= 1, --seed >= 0, --speed in [0.1, 20]", file=sys.stderr)
+        return 2
+    try:
+        Policy(args.model, args.backend, warmup=1)  # refuse here, not in every episode
+    except ModelRefused as e:
+        print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
+        return 2
+    from deepflight.onboard.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
+    from deepflight.policy import evaluate as ev
+    from deepflight.sim.config import EnvConfig
+    from deepflight.sim.env import ForestEnv
+
+    config = EnvConfig()
+    env = ForestEnv(config)
+    workdir = args.workdir or tempfile.mkdtemp(prefix="sitl-eval-")
+    results, latencies = [], []
+    for i in range(args.episodes):
+        seed = args.seed + i
+        forest, start = scene_for_seed(env, seed)
+        run = fly_episode(args.model, forest, start, os.path.join(workdir, "ep%04d" % i), speed=args.speed,
+                          backend=args.backend, autopilot=args.autopilot)
+        try:
+            r = episode_result(seed, run, forest, config)
+        except RuntimeError as e:
+            print("deepflight sitl-eval: episode %d (seed %d): %s" % (i, seed, e), file=sys.stderr)
+            env.close()
+            return 1
+        results.append(r)
+        s = runner_summary(run)
+        if s and s.get("latency_ms_p50") is not None:
+            latencies.append((s["latency_ms_p50"], s["latency_ms_p99"], s["setpoint_rate_hz"]))
+        print("episode %d/%d seed %d: %.1f m, %d encountered, %s (%s, %.0f s wall)"
+              % (i + 1, args.episodes, seed, r.distance_m, r.obstacles_encountered,
+                 "crash" if r.crashed else "no crash", run.ended, run.wall_s), file=sys.stderr, flush=True)
+    env.close()
+    summary = ev.summarize("dqn-sitl", results, args.seed, config)
+    summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
+    summary["model_path"] = os.path.abspath(args.model)
+    summary["full_stack"] = {"speed": args.speed, "autopilot": args.autopilot, "backend": args.backend,
+                             "workdir": workdir}
+    if latencies:
+        lat = list(zip(*latencies))
+        summary["full_stack"].update({"runner_latency_ms_p50_median": sorted(lat[0])[len(lat[0]) // 2],
+                                      "runner_latency_ms_p99_max": max(lat[1]),
+                                      "setpoint_rate_hz_min": min(lat[2])})
+    print(ev.format_table([summary]))
+    if args.json:
+        ev.write_json(summary, args.json)
+        print("wrote %s" % args.json)
+    if args.plot:
+        ev.plot_collision_free([summary], args.plot)
+        print("wrote %s" % args.plot)
+    return 0

@@ -1,0 +1,181 @@
+"""Full-stack episodes: `deepflight sitl` and `deepflight fly` as two processes over MAVLink.
+
+Episode ``i`` of an evaluation with seed ``S`` flies the forest and start pose that
+``ForestEnv.reset(seed=S + i)`` draws (the very forest of ``deepflight eval``'s episode i),
+handed to the vehicle as a scripted scene. The runner arms, takes off to 2.0 m and flies
+until a collision or 100 s of vehicle time under the policy (the env's 1000 steps); this
+module watches as a ground station would (heartbeat mode, STATUSTEXT, vehicle time).
+
+Distance, encounters, crash and return come from the vehicle's run log, read the way the
+environment counts them: its 10 Hz ``state`` records from the moment OFFBOARD/GUIDED
+began, the env's encounter tracker fed with the env's laser ranges at each logged pose,
+and the env's reward of each record's ``d_obs_m``.
+
+Not part of the runner (it imports the simulator); the runner runs as its own process.
+"""
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+IN_CONTROL_MODES = ("OFFBOARD", "GUIDED")
+
+
+def free_udp_port():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def scene_for_seed(env, seed):
+    """(forest, (x, y, yaw)) of ``env.reset(seed=seed)``: the in-process evaluation's episode."""
+    env.reset(seed=seed)
+    x, y, yaw = env.trajectory[0]
+    return env.forest, (x, y, yaw)
+
+
+def write_scene(path, forest, start):
+    x, y, yaw = start
+    heading_deg = (90.0 - math.degrees(yaw)) % 360.0
+    with open(path, "w") as f:
+        json.dump({"obstacles": [[float(a), float(b), float(r)] for a, b, r in
+                                 zip(forest.x, forest.y, forest.radius)],
+                   "start": [x, y, heading_deg]}, f)
+
+
+def _read_jsonl(path):
+    out = []
+    if os.path.isfile(path):
+        with open(path) as f:
+            for line in f:
+                if line.endswith("\n"):
+                    out.append(json.loads(line))
+    return out
+
+
+def _stop(proc, sig=signal.SIGTERM, wait_s=10.0):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(wait_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+class EpisodeRun(object):
+    """What one full-stack episode left: vehicle and runner logs, and how it ended."""
+
+    def __init__(self, vehicle_log, runner_log, ended, wall_s):
+        self.vehicle_log, self.runner_log, self.ended, self.wall_s = vehicle_log, runner_log, ended, wall_s
+
+
+def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
+                boot_timeout_s=60.0, say=None):
+    """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`."""
+    from deepflight.autopilot_bridge.client import VehicleClient
+    from deepflight.common.clock import MonotonicClock
+
+    os.makedirs(workdir, exist_ok=True)
+    scene = os.path.join(workdir, "scene.json")
+    write_scene(scene, forest, start)
+    vlog, rlog = os.path.join(workdir, "vehicle.jsonl"), os.path.join(workdir, "runner.jsonl")
+    listen, runner_port, watch_port, cam_port = (free_udp_port() for _ in range(4))
+    py = [sys.executable, "-m", "deepflight.cli"]
+    vehicle = subprocess.Popen(py + ["sitl", "--obstacles", scene, "--speed", str(speed), "--autopilot", autopilot,
+                                     "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
+                                     "--target", "127.0.0.1:%d" % watch_port,
+                                     "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
+                               stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"))
+    runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend, "--arm", "--takeoff",
+                                    "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
+                                    "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
+                                    "--max-flight-time", "100000", "--geofence", "100000"],
+                              stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"))
+    clock = MonotonicClock()
+    watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, clock, source_system=254, source_component=190)
+    # Speak first, so the vehicle knows this ground station's address from the start.
+    watch.conn.last_address = ("127.0.0.1", listen)
+    t0_wall = time.monotonic()
+    t_control = None
+    ended = "timeout"
+    limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 else 1.0)
+    try:
+        while time.monotonic() - t0_wall < limit_wall:
+            watch.wait_readable(0.05)
+            watch.poll()
+            if vehicle.poll() is not None:
+                ended = "vehicle exited (%s)" % vehicle.returncode
+                break
+            if runner.poll() is not None:
+                ended = "runner exited (%s)" % runner.returncode
+                break
+            if any("collision" in text for _, _, text in watch.statustexts):
+                ended = "collision"
+                break
+            now_v = watch.vehicle_time_s
+            if t_control is None and watch.in_command_mode and now_v is not None:
+                t_control = now_v
+            if t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
+                ended = "time limit"
+                break
+    finally:
+        _stop(runner)
+        _stop(vehicle)
+        watch.close()
+    return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall)
+
+
+def episode_result(seed, run, forest, env_config, max_s=100.0):
+    """The :class:`~deepflight.policy.evaluate.EpisodeResult` of a full-stack episode, from its logs."""
+    from deepflight.policy.evaluate import EpisodeResult
+    from deepflight.sim.laser import per_cylinder_min_range
+    from deepflight.sim.metrics import EncounterTracker
+    from deepflight.sim.reward import reward
+
+    log = _read_jsonl(run.vehicle_log)
+    states = [r for r in log if r["type"] == "state"]
+    start = next((i for i, r in enumerate(states) if r["mode"] in IN_CONTROL_MODES), None)
+    if start is None:
+        raise RuntimeError("the runner never took control (%s); see %s" % (run.ended, run.vehicle_log))
+    t0 = states[start]["t_s"]
+    collisions = [r for r in log if r["type"] == "collision" and t0 <= r["t_s"] <= t0 + max_s]
+    t_end = collisions[0]["t_s"] if collisions else t0 + max_s
+    window = [r for r in states[start:] if r["t_s"] <= t_end + 1e-6]
+    tracker = EncounterTracker(env_config.reward.safe_distance_m)
+    reach = env_config.laser.range_m + float(np.max(forest.radius)) if len(forest.x) else 0.0
+    distance, total, path = 0.0, 0.0, []
+    for k, r in enumerate(window):
+        p = r["pose"]
+        if path:
+            distance += math.hypot(p["x"] - path[-1][0], p["y"] - path[-1][1])
+            total += reward(r["d_obs_m"], env_config.reward)
+        path.append((p["x"], p["y"]))
+        near = np.nonzero(np.hypot(forest.x - p["x"], forest.y - p["y"]) < reach)[0]
+        ranges = per_cylinder_min_range(env_config.laser, p["x"], p["y"], p["yaw"], forest.x[near], forest.y[near],
+                                        forest.radius[near])
+        tracker.update(near, ranges)
+    crashed = bool(collisions)
+    if crashed:  # the crash step: the env's -10, as its last reward
+        p = collisions[0]["pose"]
+        if path:
+            distance += math.hypot(p["x"] - path[-1][0], p["y"] - path[-1][1])
+        path.append((p["x"], p["y"]))
+        total += reward(collisions[0]["d_obs_m"], env_config.reward)
+    steps = max(1, int(round((t_end - t0) / 0.1)))
+    result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total))
+    result.path = path
+    return result
+
+
+def runner_summary(run):
+    ends = [r for r in _read_jsonl(run.runner_log) if r["type"] == "end"]
+    return ends[-1] if ends else None
