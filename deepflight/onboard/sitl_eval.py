@@ -170,7 +170,7 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
             distance += math.hypot(p["x"] - path[-1][0], p["y"] - path[-1][1])
         path.append((p["x"], p["y"]))
         total += reward(collisions[0]["d_obs_m"], env_config.reward)
-    steps = max(1, int(round((t_end - t0) / 0.1)))
+    steps = max(1, int(round((min(t_end, window[-1]["t_s"]) - t0) / 0.1)))
     result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total))
     result.path = path
     return result

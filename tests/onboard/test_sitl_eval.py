@@ -1,0 +1,90 @@
+"""Full-stack episodes: metrics read from the vehicle's log, the demo, and the shipped model's flight."""
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from deepflight.onboard.sitl_eval import EpisodeRun, episode_result, fly_episode, scene_for_seed, write_scene
+from deepflight.sim.config import EnvConfig
+from deepflight.sim.forest import scripted_forest
+from runner_helpers import ROOT
+
+SHIPPED_FOREST_SEED = 1000002  # the fixed forest the shipped model must fly for 30 s
+
+
+def _log(tmp_path, states, collision=None):
+    path = tmp_path / "vehicle.jsonl"
+    with open(path, "w") as f:
+        for r in states:
+            f.write(json.dumps(r) + "\n")
+        if collision:
+            f.write(json.dumps(collision) + "\n")
+    return EpisodeRun(str(path), str(tmp_path / "none.jsonl"), "test", 0.0)
+
+
+def _state(t, x, y, mode="OFFBOARD", d_obs=10.0):
+    return {"type": "state", "t_s": t, "pose": {"x": x, "y": y, "z": 2.0, "yaw": math.pi / 2}, "mode": mode,
+            "d_obs_m": d_obs}
+
+
+def test_episode_metrics_come_from_the_vehicle_log_as_the_env_counts_them(tmp_path):
+    forest = scripted_forest([(1.5, 10.0, 0.5), (30.0, 30.0, 0.5)], 6.0)
+    # Takeoff in hold (not counted), then north along x = 0 at 1 m/s past the cylinder at (1.5, 10).
+    states = [_state(t / 10, 0.0, 0.0, mode="AUTO.LOITER") for t in range(5)]
+    states += [_state(0.5 + k / 10, 0.0, k / 10) for k in range(200)]
+    r = episode_result(7, _log(tmp_path, states), forest, EnvConfig(), max_s=100.0)
+    assert (r.seed, r.crashed, r.obstacles_encountered) == (7, False, 1)  # passed within 1 m of its surface
+    assert r.distance_m == pytest.approx(19.9, abs=1e-6) and r.steps == 199
+    # A collision ends the episode there and costs the env's -10.
+    crash = {"type": "collision", "t_s": 10.5, "pose": {"x": 0.0, "y": 10.0, "z": 2.0, "yaw": 0.0}, "d_obs_m": 0.7}
+    r2 = episode_result(7, _log(tmp_path, states, crash), forest, EnvConfig(), max_s=100.0)
+    assert r2.crashed and r2.distance_m == pytest.approx(10.0, abs=1e-6) and r2.steps == 100
+    assert r2.episode_return == pytest.approx(r.episode_return / 199 * 100 - 10.0, abs=1e-6)
+    # Only 100 s under the policy count (the env's 1000 steps).
+    r3 = episode_result(7, _log(tmp_path, states), forest, EnvConfig(), max_s=5.0)
+    assert r3.distance_m == pytest.approx(5.0, abs=1e-6)
+
+
+def test_scene_is_the_in_process_episode(tmp_path):
+    from deepflight.sim.env import ForestEnv
+
+    env = ForestEnv()
+    forest, (x, y, yaw) = scene_for_seed(env, 1000003)
+    obs, info = env.reset(seed=1000003)
+    assert np.array_equal(forest.x, env.forest.x) and env.trajectory[0] == (x, y, yaw)
+    env.close()
+    write_scene(tmp_path / "scene.json", forest, (x, y, yaw))
+    scene = json.loads((tmp_path / "scene.json").read_text())
+    assert len(scene["obstacles"]) == len(forest.x)
+    assert scene["start"][2] == pytest.approx((90 - math.degrees(yaw)) % 360)  # compass heading for --start
+
+
+@pytest.mark.slow
+def test_demo_flies_and_reports(models, tmp_path):
+    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "demo", "--model", str(models / "dqn.ts"),
+                          "--duration", "3", "--speed", "3", "--plot", str(tmp_path / "demo.png"),
+                          "--workdir", str(tmp_path / "logs")],
+                         capture_output=True, text=True, timeout=120, cwd=str(ROOT))
+    assert res.returncode == 0, res.stdout + res.stderr
+    for line in ("flown:", "obstacles passed:", "collisions:", "setpoint rate:", "latency:"):
+        assert line in res.stdout
+    assert (tmp_path / "demo.png").stat().st_size > 10000
+    flown = float(res.stdout.split("flown:")[1].split("s of vehicle time")[0])
+    assert 2.5 <= flown <= 3.1 or "collisions:        1" in res.stdout
+
+
+@pytest.mark.slow
+def test_shipped_model_flies_30_s_of_a_fixed_forest_without_a_collision(shipped_model, tmp_path):
+    from deepflight.sim.env import ForestEnv
+
+    config = EnvConfig()
+    env = ForestEnv(config)
+    forest, start = scene_for_seed(env, SHIPPED_FOREST_SEED)
+    env.close()
+    run = fly_episode(str(shipped_model), forest, start, str(tmp_path), speed=2.0, max_s=30.0)
+    r = episode_result(SHIPPED_FOREST_SEED, run, forest, config, max_s=30.0)
+    assert run.ended == "time limit", run.ended
+    assert not r.crashed and r.steps >= 295 and r.distance_m > 20.0
