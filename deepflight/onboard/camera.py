@@ -14,6 +14,7 @@ Every source has ``fileno()`` (or None) for select, and ``read_latest()``: the n
 complete frame waiting, older ones dropped (a late frame is worthless to a reactive
 policy), or None. Python 3.6 compatible.
 """
+import threading
 from typing import NamedTuple
 
 from deepflight.autopilot_bridge.camera_stream import CameraStreamReader
@@ -23,7 +24,7 @@ DEFAULT_SOURCE = "udp:5600"
 
 class CameraFrame(NamedTuple):
     t_s: float  # capture time, seconds on the source's clock: what the stacker spaces by
-    recv_s: float  # the runner's clock when the frame was in hand: what staleness is judged by
+    recv_s: float  # the runner's clock when the loop took the frame: what staleness is judged by
     seq: int
     image: object  # uint8 (H, W, 3) RGB or (H, W) gray
 
@@ -55,9 +56,13 @@ class SimStreamCamera(object):
 
 
 class VideoCaptureCamera(object):
-    """Anything ``cv2.VideoCapture`` opens. ``realtime`` paces a video file at its frame rate."""
+    """Anything ``cv2.VideoCapture`` opens. ``realtime`` paces a video file at its frame rate.
 
-    def __init__(self, clock, source, realtime=None):
+    A live source (device, URL, pipeline) is read by a grabber thread that keeps only the
+    newest frame, so the control loop never blocks on the camera; a file is read in the loop.
+    """
+
+    def __init__(self, clock, source, realtime=None, live=None):
         import cv2
 
         self._cv2 = cv2
@@ -66,8 +71,9 @@ class VideoCaptureCamera(object):
         self.cap = cv2.VideoCapture(target)
         if not self.cap.isOpened():
             raise IOError("camera %r: OpenCV cannot open it" % (source,))
-        self.is_file = isinstance(target, str) and "://" not in target and "!" not in target \
+        looks_like_file = isinstance(target, str) and "://" not in target and "!" not in target \
             and not target.startswith("/dev/")
+        self.is_file = looks_like_file if live is None else not live
         fps = self.cap.get(cv2.CAP_PROP_FPS)
         self.fps = fps if fps and fps > 0 else 30.0
         self.realtime = self.is_file if realtime is None else realtime
@@ -75,26 +81,46 @@ class VideoCaptureCamera(object):
         self._t0 = None
         self._seq = 0
         self.ended = False
+        self._latest = None  # live sources: the grabber thread's newest CameraFrame
+        self._lock = threading.Lock()
+        self._running = not self.is_file
+        if self._running:
+            self._thread = threading.Thread(target=self._grab, name="camera-grabber", daemon=True)
+            self._thread.start()
+
+    def _grab(self):
+        while self._running:
+            ok, bgr = self.cap.read()
+            t_s = self.clock.now_s()
+            if not ok:
+                self.ended = True
+                return
+            image = self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else bgr
+            with self._lock:
+                self._latest = CameraFrame(t_s, t_s, self._seq, image)
+                self._seq += 1
 
     def fileno(self):
         return None
 
     def read_latest(self):
         """One frame per call when due; a file's frames are due at its frame rate."""
+        if not self.is_file:
+            with self._lock:
+                frame, self._latest = self._latest, None
+            if frame is not None:
+                frame = frame._replace(recv_s=self.clock.now_s())
+            return frame
         if self.ended:
             return None
         now = self.clock.now_s()
         if self._t0 is None:
             self._t0 = now
-        if self.is_file:
-            due = self._t0 + self._seq / self.fps
-            if self.realtime and now < due:
-                return None
-            ok, bgr = self.cap.read()
-            t_s = self._t0 + self._seq / self.fps
-        else:
-            ok, bgr = self.cap.read()  # a live device blocks until its next frame
-            t_s = self.clock.now_s()
+        due = self._t0 + self._seq / self.fps
+        if self.realtime and now < due:
+            return None
+        ok, bgr = self.cap.read()
+        t_s = due
         if not ok:
             self.ended = True
             return None
@@ -108,6 +134,9 @@ class VideoCaptureCamera(object):
         return self._t0 + self._seq / self.fps
 
     def close(self):
+        if self._running:
+            self._running = False
+            self._thread.join(timeout=2.0)
         self.cap.release()
 
 

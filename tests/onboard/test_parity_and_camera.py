@@ -110,6 +110,29 @@ def test_video_file_camera_source(tmp_path):
     assert runner.frames == 12 and runner.stacker.stack_now().shape == (4, 84, 84)
 
 
+def test_live_source_grabber_keeps_only_the_newest_frame(tmp_path):
+    """A live source (here the same kind of file, read as if it were a device) is read by a
+    thread: the loop gets the newest frame, with the grab time as capture time, never a backlog."""
+    import time
+
+    path = str(tmp_path / "live.avi")
+    w = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (64, 48))
+    for i in range(30):
+        w.write(np.full((48, 64, 3), 8 * i, np.uint8))
+    w.release()
+    from deepflight.common.clock import MonotonicClock
+
+    cam = VideoCaptureCamera(MonotonicClock(), path, live=True)
+    deadline = time.monotonic() + 5
+    while not cam.ended and time.monotonic() < deadline:
+        time.sleep(0.01)
+    f = cam.read_latest()
+    assert cam.ended and f is not None and f.seq == 29  # the newest of the 30, the rest dropped
+    assert abs(int(f.image.mean()) - 8 * 29) <= 4
+    assert cam.read_latest() is None  # nothing new since
+    cam.close()
+
+
 def test_camera_sources_that_cannot_open_are_errors(tmp_path):
     with pytest.raises(IOError, match="cannot open"):
         open_camera(str(tmp_path / "nothing.mp4"), SimClock())
