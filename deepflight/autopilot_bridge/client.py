@@ -247,7 +247,7 @@ class VehicleClient(object):
         result = self.command(M.MAV_CMD_DO_SET_MODE, self._mode_params(mode), feed=feed)
         if result != ACCEPTED:
             raise LinkError("%s refused mode %s (result %s)" % (self.autopilot, mode.value, result))
-        self._wait(lambda: self.mode is mode, timeout_s, feed, "mode %s" % mode.value)
+        self.wait_until(lambda: self.mode is mode, timeout_s, feed, "mode %s" % mode.value)
 
     def request_command_mode(self, feed=None):
         """OFFBOARD (PX4; ``feed`` must keep a setpoint stream live) or GUIDED (ArduPilot)."""
@@ -261,24 +261,25 @@ class VehicleClient(object):
         result = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], feed=feed)
         if result != ACCEPTED:
             raise LinkError("arming refused (result %s)" % result)
-        self._wait(lambda: self._armed, 3.0, feed, "armed")
+        self.wait_until(lambda: self._armed, 3.0, feed, "armed")
 
     def takeoff(self, altitude_m, feed=None, timeout_s=30.0):
         """Climb to ``altitude_m`` above home and wait until there (PX4: back in hold; ArduPilot: GUIDED)."""
         if self.autopilot == ARDUPILOT:
             alt = altitude_m  # ArduCopter: metres above home
         else:
-            self._wait(lambda: self._home_amsl is not None, 3.0, feed, "a position fix")
+            self.wait_until(lambda: self._home_amsl is not None, 3.0, feed, "a position fix")
             alt = self._home_amsl + altitude_m  # PX4: AMSL
         nan = float("nan")
         result = self.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, nan, nan, nan, alt], feed=feed)
         if result != ACCEPTED:
             raise LinkError("takeoff refused (result %s)" % result)
-        self._wait(lambda: self._rel_alt is not None and self._rel_alt >= altitude_m - 0.1
+        self.wait_until(lambda: self._rel_alt is not None and self._rel_alt >= altitude_m - 0.1
                    and (self.autopilot == ARDUPILOT or self.mode is Mode.HOLD), timeout_s, feed,
                    "takeoff to %.1f m" % altitude_m)
 
-    def _wait(self, cond, timeout_s, feed, what):
+    def wait_until(self, cond, timeout_s, feed, what):
+        """Poll the link (calling ``feed`` between reads) until ``cond()``; LinkError after ``timeout_s``."""
         deadline = self.clock.now_s() + timeout_s
         while not cond():
             if self.clock.now_s() > deadline:

@@ -63,6 +63,9 @@ def main(args):
         print("deepflight fly: %s" % text, file=sys.stderr, flush=True)
 
     # Everything that can refuse does so here, before the link is even opened.
+    if args.takeoff and not args.arm:
+        say("refusing to start: --takeoff needs --arm (without --arm the pilot arms and takes off)")
+        return EXIT_REFUSED
     try:
         limits = Limits(args.max_yaw_rate, args.max_speed, args.max_flight_time, args.geofence,
                         args.stale_frame, args.link_timeout)

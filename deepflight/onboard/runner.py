@@ -166,7 +166,7 @@ class Runner(object):
                 link.takeoff(cfg.takeoff_alt_m, feed=self._idle)
         else:
             self.say("waiting for the pilot to arm and take off")
-            link._wait(lambda: link.state.armed and not link.state.landed, math.inf, self._idle, "airborne")
+            link.wait_until(lambda: link.state.armed and not link.state.landed, math.inf, self._idle, "airborne")
         if link.mode is not Mode.OFFBOARD:
             if kind == "px4":  # OFFBOARD needs a live setpoint stream first (COM_OF_LOSS_T)
                 t_end = self.clock.now_s() + 0.3

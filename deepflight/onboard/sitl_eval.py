@@ -176,6 +176,23 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     return result
 
 
+def two_proportion_test(crashes_a, encountered_a, crashes_b, encountered_b, z_crit=1.959964):
+    """Two-proportion z-test of the crash-per-encounter rates (1 - avoidance rate) of two evaluations.
+
+    Returns ``(z, same)``: ``same`` when |z| < z_crit (95 %, two-sided): the two avoidance
+    rates are equal within statistical error.
+    """
+    if encountered_a == 0 or encountered_b == 0:
+        raise ValueError("both evaluations need encounters")
+    pa, pb = crashes_a / encountered_a, crashes_b / encountered_b
+    pooled = (crashes_a + crashes_b) / (encountered_a + encountered_b)
+    var = pooled * (1 - pooled) * (1.0 / encountered_a + 1.0 / encountered_b)
+    if var == 0:
+        return 0.0, pa == pb
+    z = (pa - pb) / math.sqrt(var)
+    return z, abs(z) < z_crit
+
+
 def runner_summary(run):
     ends = [r for r in _read_jsonl(run.runner_log) if r["type"] == "end"]
     return ends[-1] if ends else None

@@ -20,6 +20,9 @@ def configure(parser):
     parser.add_argument("--json", metavar="OUT.json", help="write the results as `deepflight eval --json` does")
     parser.add_argument("--plot", metavar="OUT.png", help="the collision-free curve (paper Fig. 8)")
     parser.add_argument("--workdir", metavar="DIR", help="keep every episode's logs here (default: a temp dir)")
+    parser.add_argument("--compare", action="store_true",
+                        help="also evaluate the model in process (`deepflight eval`) on the same forests and "
+                             "test the two avoidance rates for equality (two-proportion z-test, 95 %%)")
 
 
 def main(args):
@@ -35,7 +38,8 @@ def main(args):
     except ModelRefused as e:
         print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
         return 2
-    from deepflight.onboard.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
+    from deepflight.onboard.sitl_eval import (episode_result, fly_episode, runner_summary, scene_for_seed,
+                                              two_proportion_test)
     from deepflight.policy import evaluate as ev
     from deepflight.sim.config import EnvConfig
     from deepflight.sim.env import ForestEnv
@@ -73,7 +77,24 @@ def main(args):
         summary["full_stack"].update({"runner_latency_ms_p50_median": sorted(lat[0])[len(lat[0]) // 2],
                                       "runner_latency_ms_p99_max": max(lat[1]),
                                       "setpoint_rate_hz_min": min(lat[2])})
-    print(ev.format_table([summary]))
+    table = [summary]
+    if args.compare:
+        import functools
+
+        from deepflight.policy.baselines import make_policy
+
+        inproc = ev.summarize("dqn", ev.evaluate(functools.partial(make_policy, args.model), args.episodes,
+                                                 args.seed, config, progress=False), args.seed, config)
+        z, same = two_proportion_test(summary["crashes"], summary["obstacles_encountered"], inproc["crashes"],
+                                      inproc["obstacles_encountered"])
+        summary["in_process"] = {k: inproc[k] for k in ("obstacles_encountered", "crashes", "avoidance_rate",
+                                                        "mean_distance_m", "collision_free")}
+        summary["in_process"]["episodes_detail"] = inproc["episodes_detail"]
+        summary["two_proportion_test"] = {"z": z, "equal_at_95": same}
+        table.append(inproc)
+    print(ev.format_table(table))
+    if args.compare:
+        print("full stack vs in process: z = %.2f, %s at 95 %%" % (z, "equal" if same else "DIFFERENT"))
     if args.json:
         ev.write_json(summary, args.json)
         print("wrote %s" % args.json)

@@ -31,7 +31,7 @@ class Flight:
     vehicle's second telemetry port.
     """
 
-    def __init__(self, tmp_path, model, *runner_args, autopilot="px4", speed=2.0, camera=True, gcs=False,
+    def __init__(self, tmp_path, model, *runner_args, autopilot="px4", speed=3.0, camera=True, gcs=False,
                  vehicle_args=(), run_runner=True):
         self.tmp = Path(tmp_path)
         self.camera_port = free_udp_port()

@@ -37,7 +37,7 @@ def _takeover_free_flight_checks(f, rc, err, hold_mode):
 
 
 def test_px4_flight_streams_policy_setpoints_then_holds(flight, models, tmp_path):
-    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "5")
+    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "3")
     rc, err = f.wait_runner(90)
     time.sleep(0.5)
     log = _takeover_free_flight_checks(f, rc, err, "AUTO.LOITER")
@@ -46,16 +46,16 @@ def test_px4_flight_streams_policy_setpoints_then_holds(flight, models, tmp_path
 
 
 def test_ardupilot_personality_flown_by_the_same_runner(flight, models, tmp_path):
-    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "5", autopilot="ardupilot")
+    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "3", autopilot="ardupilot")
     rc, err = f.wait_runner(90)
     time.sleep(0.5)
     log = _takeover_free_flight_checks(f, rc, err, "LOITER")
     assert any(r.get("autopilot") == "ardupilot" for r in log)
 
 
-@pytest.mark.parametrize("bad", ["garbage", "checkpoint", "missing", "wrong_camera"])
+@pytest.mark.parametrize("bad", ["garbage", "checkpoint", "missing", "wrong_camera", "takeoff_without_arm"])
 def test_refuses_to_start_before_arming(flight, models, tmp_path, bad):
-    args = ["--arm", "--takeoff"]
+    args = ["--takeoff"] if bad == "takeoff_without_arm" else ["--arm", "--takeoff"]
     model = models / "dqn.ts"
     if bad == "garbage":
         model = tmp_path / "dqn.ts"
@@ -134,7 +134,7 @@ def test_stale_frames_hover_and_say_so_until_fresh_frames_return(flight, models,
 
 @pytest.mark.parametrize("policy", ["exit", "wait"])
 def test_link_loss_stops_commanding_then_exits_or_waits(flight, models, tmp_path, policy):
-    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "12", "--on-link-loss", policy,
+    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "9", "--on-link-loss", policy,
                autopilot="ardupilot")
     f.wait_in_control()
     time.sleep(1.0)
@@ -204,7 +204,7 @@ def test_limit_holds_position_and_hands_back(flight, models, tmp_path, rule):
 
 
 def test_speed_and_yaw_rate_limits_clamp_every_command(flight, models, tmp_path):
-    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "4", "--max-speed", "0.5",
+    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "3", "--max-speed", "0.5",
                "--max-yaw-rate", "0.2")
     rc, err = f.wait_runner(60)
     assert rc == 0, err

@@ -88,3 +88,15 @@ def test_shipped_model_flies_30_s_of_a_fixed_forest_without_a_collision(shipped_
     r = episode_result(SHIPPED_FOREST_SEED, run, forest, config, max_s=30.0)
     assert run.ended == "time limit", run.ended
     assert not r.crashed and r.steps >= 295 and r.distance_m > 20.0
+
+
+def test_two_proportion_test_of_avoidance_rates():
+    from deepflight.onboard.sitl_eval import two_proportion_test
+
+    assert two_proportion_test(21, 486, 21, 486) == (0.0, True)
+    z, same = two_proportion_test(10, 100, 30, 100)
+    assert z == pytest.approx(-0.2 / math.sqrt(0.2 * 0.8 * 0.02)) and not same
+    z, same = two_proportion_test(20, 100, 26, 110)
+    assert abs(z) < 1.96 and same
+    with pytest.raises(ValueError):
+        two_proportion_test(0, 0, 1, 10)
