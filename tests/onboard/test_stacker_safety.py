@@ -89,3 +89,22 @@ def test_setpoints_are_clamped_and_limits_validated():
     assert m.clamp(3.0, -2.0) == (1.0, -0.5)
     with pytest.raises(ValueError, match="geofence_m"):
         SafetyMonitor(Limits(geofence_m=-1.0))
+
+
+def test_vehicle_beyond_its_speed_or_yaw_rate_limit_for_half_a_second_is_handed_back():
+    m = monitor(max_forward_m_s=1.0, max_yaw_rate_rad_s=0.8)
+
+    def at(t, speed, rate):
+        m.heartbeat(t)
+        m.frame(t)
+        m.motion(t, speed, rate)
+        return m.check(t).action
+
+    assert [at(t, 1.2, 0.0) for t in (0.0, 0.3, 0.6)] == [FLY] * 3  # within the 25 % overshoot allowed
+    assert [at(t, 1.0, -1.1) for t in (0.7, 1.0)] == [FLY] * 2  # beyond, any sign, but for 0.3 s only
+    assert at(1.1, 1.0, 0.0) == FLY  # back within: the clock restarts
+    assert [at(t, 1.4, 0.0) for t in (1.2, 1.5)] == [FLY] * 2
+    assert at(1.7, 1.4, 0.0) == HAND_BACK
+    v = m.check(1.7)
+    assert "beyond its limits" in v.reason and not m.pilot_took_over
+    assert m.check(5.0) == v  # final
