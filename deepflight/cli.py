@@ -17,6 +17,8 @@ COMMANDS = {
     "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),
     "fly": ("deepflight.onboard.fly_cli", "the onboard runner: camera in, yaw-rate setpoints out over MAVLink"),
     "sitl-eval": ("deepflight.onboard.sitl_eval_cli", "evaluate a model end to end: vehicle and runner processes"),
+    "onboard-check": ("deepflight.onboard.check_cli", "on the companion computer: torch, CUDA, model backends, "
+                      "camera, autopilot link; non-zero on any failure"),
     "demo": ("deepflight.onboard.demo_cli", "fly one forest with the shipped model: vehicle, runner, summary, plot"),
 }
 

@@ -22,9 +22,12 @@ def configure(parser):
 
     lim = Limits()
     parser.add_argument("--model", default=DEFAULT_MODEL, help="exported model (default %s)" % DEFAULT_MODEL)
-    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto",
+    parser.add_argument("--config", metavar="FILE",
+                        help="settings from an onboard.conf (INI, see deployment/jetson); options given here "
+                             "with a value other than their default override the file's")
+    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx", "trt"), default="auto",
                         help="inference runtime; a format other than --model's flies its sibling file "
-                             "(dqn.ts, dqn_int8.ts, dqn.onnx) (default auto)")
+                             "(dqn.ts, dqn_int8.ts, dqn.onnx, dqn_fp16.engine) (default auto)")
     parser.add_argument("--mavlink", default=DEFAULT_MAVLINK, metavar="URL",
                         help="autopilot link: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
                              "serial:DEVICE:BAUD (default %s)" % DEFAULT_MAVLINK)
@@ -48,6 +51,9 @@ def configure(parser):
     g.add_argument("--stale-frame", type=_positive, default=lim.stale_frame_s, metavar="S",
                    help="hover when the newest frame is older (default %g)" % lim.stale_frame_s)
     g.add_argument("--link-timeout", type=_positive, default=lim.link_timeout_s, metavar="S")
+    # What each option is when not given, so --config knows which ones the command line set.
+    parser.set_defaults(_fly_defaults={k: v for k, v in vars(parser.parse_args([])).items()
+                                       if not k.startswith("_")})
 
 
 def main(args):
@@ -63,6 +69,14 @@ def main(args):
         print("deepflight fly: %s" % text, file=sys.stderr, flush=True)
 
     # Everything that can refuse does so here, before the link is even opened.
+    if getattr(args, "config", None):
+        from deepflight.onboard.config import ConfigError, load, merge_into
+
+        try:
+            merge_into(args, load(args.config), args._fly_defaults)
+        except ConfigError as e:
+            say("refusing to start: %s" % e)
+            return EXIT_REFUSED
     if args.takeoff and not args.arm:
         say("refusing to start: --takeoff needs --arm (without --arm the pilot arms and takes off)")
         return EXIT_REFUSED

@@ -6,6 +6,11 @@ Backends (``--backend``):
 - ``int8``: int8 TorchScript (``dqn_int8.ts``), run with the qnnpack engine where torch has
   it (the engine the file was calibrated for, ARM's), else the one torch has;
 - ``onnx``: ONNX Runtime (``dqn.onnx``);
+- ``trt``: a TensorRT engine (``dqn_fp16.engine``, built on the device from ``dqn.onnx`` by
+  ``deployment/jetson/build_trt_engine.sh``), run on the GPU through torch's CUDA buffers,
+  where the ``tensorrt`` module and CUDA are present. Engines have no portable file
+  signature: a ``.engine`` or ``.plan`` name marks one. ``auto`` never picks ``trt`` unless
+  ``--model`` is the engine itself;
 - ``auto``: the format the model file holds, or, when this machine lacks that runtime,
   the sibling file of another format that it can run.
 
@@ -25,8 +30,9 @@ import numpy as np
 
 INPUT_SHAPE = (1, 4, 84, 84)
 N_ACTIONS = 9
-BACKENDS = ("auto", "ts", "int8", "onnx")
-_FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx"}
+BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
+_FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx", "trt": "dqn_fp16.engine"}
+ENGINE_SUFFIXES = (".engine", ".plan")
 
 
 class ModelRefused(RuntimeError):
@@ -37,6 +43,8 @@ def file_format(path):
     """``ts``, ``int8`` or ``onnx`` from the file's content; ModelRefused otherwise."""
     if not os.path.isfile(path):
         raise ModelRefused("%s: no such model file" % path)
+    if path.endswith(ENGINE_SUFFIXES):
+        return "trt"
     with open(path, "rb") as f:
         head = f.read(4)
     if head == b"PK\x03\x04":
@@ -64,8 +72,22 @@ def _have(module):
         return False
 
 
+_RUNTIMES = {"onnx": "onnxruntime", "trt": "tensorrt", "ts": "torch", "int8": "torch"}
+
+
 def _runtime(fmt):
-    return "onnxruntime" if fmt == "onnx" else "torch"
+    return _RUNTIMES[fmt]
+
+
+def available(fmt):
+    """Whether this machine has the runtime for format ``fmt`` (TensorRT: and CUDA through torch)."""
+    if fmt == "trt":
+        if not (_have("tensorrt") and _have("torch")):
+            return False
+        import torch
+
+        return bool(torch.cuda.is_available())
+    return _have(_runtime(fmt))
 
 
 def sibling(path, fmt):
@@ -79,11 +101,11 @@ def resolve(path, backend="auto"):
         raise ModelRefused("unknown backend %r (choose from %s)" % (backend, ", ".join(BACKENDS)))
     fmt = file_format(path)
     if backend == "auto":
-        if _have(_runtime(fmt)):
+        if available(fmt):
             return path, fmt
         for other in ("onnx", "ts", "int8"):
             alt = sibling(path, other)
-            if other != fmt and _have(_runtime(other)) and os.path.isfile(alt):
+            if other != fmt and available(other) and os.path.isfile(alt):
                 return alt, file_format(alt)
         raise ModelRefused("%s: needs %s, which is not installed, and no sibling model this machine can run"
                            % (path, _runtime(fmt)))
@@ -97,6 +119,8 @@ def resolve(path, backend="auto"):
             raise ModelRefused("%s holds a %s model, not %s" % (path, fmt, backend))
     if not _have(_runtime(fmt)):
         raise ModelRefused("backend %s needs %s, which is not installed" % (backend, _runtime(fmt)))
+    if fmt == "trt" and not available("trt"):
+        raise ModelRefused("backend trt needs CUDA, which torch does not see here")
     return path, fmt
 
 
@@ -142,6 +166,69 @@ def _load_onnx(path):
     return run
 
 
+def _load_trt(path):
+    """A deserialized engine run on torch's CUDA stream; float32 input (0..255, as the ONNX's uint8)."""
+    import tensorrt as trt
+    import torch
+
+    logger = trt.Logger(trt.Logger.WARNING)
+    with open(path, "rb") as f:
+        engine = trt.Runtime(logger).deserialize_cuda_engine(f.read())
+    if engine is None:
+        raise ModelRefused("%s: TensorRT %s cannot deserialize it (built by another TensorRT version or "
+                           "on another GPU? rebuild it on this device)" % (path, trt.__version__))
+    context = engine.create_execution_context()
+    torch_dtype = {trt.float32: torch.float32, trt.float16: torch.float16}
+    if hasattr(engine, "num_io_tensors"):  # TensorRT >= 8.5 names its tensors
+        names = [engine.get_tensor_name(i) for i in range(engine.num_io_tensors)]
+        inputs = [n for n in names if engine.get_tensor_mode(n) == trt.TensorIOMode.INPUT]
+        outputs = [n for n in names if n not in inputs]
+        dtype_of = engine.get_tensor_dtype
+    else:  # TensorRT 8.2 (JetPack 4.6): bindings by index
+        names = [engine.get_binding_name(i) for i in range(engine.num_bindings)]
+        inputs = [n for i, n in enumerate(names) if engine.binding_is_input(i)]
+        outputs = [n for n in names if n not in inputs]
+
+        def dtype_of(name):
+            return engine.get_binding_dtype(names.index(name))
+    if len(inputs) != 1 or len(outputs) != 1:
+        raise ModelRefused("%s: expected one input and one output, the engine has %s" % (path, names))
+    for n in names:
+        if dtype_of(n) not in torch_dtype:
+            raise ModelRefused("%s: tensor %s is %s; build the engine with float32 I/O "
+                               "(build_trt_engine.sh does)" % (path, n, dtype_of(n)))
+    x = torch.zeros(INPUT_SHAPE, dtype=torch_dtype[dtype_of(inputs[0])], device="cuda")
+    y = torch.zeros((1, N_ACTIONS), dtype=torch_dtype[dtype_of(outputs[0])], device="cuda")
+    stream = torch.cuda.current_stream()
+    if hasattr(engine, "num_io_tensors"):
+        context.set_input_shape(inputs[0], INPUT_SHAPE)
+        context.set_tensor_address(inputs[0], x.data_ptr())
+        context.set_tensor_address(outputs[0], y.data_ptr())
+
+        def execute():
+            return context.execute_async_v3(stream.cuda_stream)
+    else:
+        i_in = names.index(inputs[0])
+        if -1 in tuple(engine.get_binding_shape(i_in)):
+            context.set_binding_shape(i_in, INPUT_SHAPE)
+        bindings = [0] * len(names)
+        bindings[i_in], bindings[names.index(outputs[0])] = x.data_ptr(), y.data_ptr()
+
+        def execute():
+            return context.execute_async_v2(bindings, stream.cuda_stream)
+
+    def run(frames):
+        x.copy_(torch.from_numpy(np.ascontiguousarray(frames, dtype=np.uint8)))
+        if not execute():
+            raise RuntimeError("TensorRT execution failed")
+        return y.float().cpu().numpy()  # .cpu() waits for the stream
+
+    return run
+
+
+_LOADERS = {"onnx": lambda path, fmt: _load_onnx(path), "trt": lambda path, fmt: _load_trt(path)}
+
+
 def _first_line(e):
     text = str(e).strip()
     return "%s: %s" % (type(e).__name__, text.splitlines()[0] if text else "")
@@ -154,7 +241,7 @@ class Policy(object):
         self.requested = path
         self.path, self.format = resolve(path, backend)
         try:
-            self._run = _load_onnx(self.path) if self.format == "onnx" else _load_torch(self.path, self.format)
+            self._run = _LOADERS.get(self.format, _load_torch)(self.path, self.format)
         except ModelRefused:
             raise
         except Exception as e:

@@ -1,0 +1,198 @@
+"""The onboard configuration file (``/etc/deepflight/onboard.conf`` on the aircraft) and its checks.
+
+An INI file (configparser, no interpolation: GStreamer pipelines hold ``%`` and ``!``) with
+five sections, every key optional (a missing key takes the ``deepflight fly`` default) and
+every unknown section or key an error, so a typo never silently flies the default::
+
+    [vehicle]  mavlink = serial:/dev/ttyTHS2:921600    on_link_loss = wait | exit
+    [camera]   source = <udp:PORT | device index | /dev/videoN | file | URL | GStreamer pipeline>
+    [model]    path = /opt/deepflight/models/dqn_int8.ts    backend = auto | ts | int8 | onnx | trt
+    [flight]   arm, takeoff (yes/no), altitude_m, duration_s (empty: no limit), log (empty: none)
+    [limits]   max_yaw_rate_rad_s, max_forward_m_s, max_flight_s, geofence_m, stale_frame_s,
+               link_timeout_s
+
+Limits have a range each (below): a value outside it is refused, because a geofence of
+10 km or a stale-frame allowance of a minute is a mistake, not a setting. A relative model
+path is taken from the configuration file's folder. :func:`load` raises
+:class:`ConfigError` whose text is one line naming the file, the key and what is wrong;
+the runner prints it and exits 2 before opening anything (the systemd unit does not restart
+on exit 2). Python 3.6 compatible.
+"""
+import configparser
+import math
+import os
+from typing import NamedTuple, Optional
+
+from deepflight.onboard.safety import Limits
+
+DEFAULT_PATH = "/etc/deepflight/onboard.conf"
+BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
+
+# key -> (Limits field, lowest allowed (exclusive), highest allowed (inclusive), unit)
+LIMIT_KEYS = {
+    "max_yaw_rate_rad_s": ("max_yaw_rate_rad_s", 0.0, 3.0, "rad/s"),  # the policy asks at most 0.8
+    "max_forward_m_s": ("max_forward_m_s", 0.0, 5.0, "m/s"),  # the policy flies at 1.0
+    "max_flight_s": ("max_flight_s", 0.0, 3600.0, "s"),
+    "geofence_m": ("geofence_m", 0.0, 1000.0, "m"),
+    "stale_frame_s": ("stale_frame_s", 0.0, 2.0, "s"),  # blind for longer is not "stale", it is lost
+    "link_timeout_s": ("link_timeout_s", 0.0, 10.0, "s"),
+}
+KEYS = {
+    "vehicle": ("mavlink", "on_link_loss"),
+    "camera": ("source",),
+    "model": ("path", "backend"),
+    "flight": ("arm", "takeoff", "altitude_m", "duration_s", "log"),
+    "limits": tuple(LIMIT_KEYS),
+}
+ALTITUDE_RANGE_M = (0.5, 20.0)
+MAX_DURATION_S = 3600.0
+
+
+class ConfigError(ValueError):
+    """The configuration cannot fly; the text is one line, naming the file and the key."""
+
+
+class OnboardConfig(NamedTuple):
+    """Everything ``deepflight fly`` takes, from the file (defaults: the fly command's)."""
+
+    mavlink: str
+    camera: str
+    model: str
+    backend: str
+    on_link_loss: str
+    arm: bool
+    takeoff: bool
+    altitude_m: float
+    duration_s: Optional[float]  # None: no limit but the flight-time limit
+    log: Optional[str]
+    limits: Limits
+    path: str  # the file it came from
+
+
+def _defaults():
+    from deepflight.onboard import fly_cli
+
+    return {"mavlink": fly_cli.DEFAULT_MAVLINK, "camera": fly_cli.DEFAULT_CAMERA, "model": fly_cli.DEFAULT_MODEL}
+
+
+def load(path, check_model=True):
+    """The :class:`OnboardConfig` in ``path``; :class:`ConfigError` (one line) if it cannot fly."""
+    parser = configparser.ConfigParser(interpolation=None, inline_comment_prefixes=None)
+    try:
+        with open(path) as f:
+            text = f.read()
+    except (IOError, OSError) as e:
+        raise ConfigError("%s: cannot read the configuration file (%s)" % (path, e.strerror or e))
+    try:
+        parser.read_string(text, source=path)
+    except configparser.Error as e:
+        raise ConfigError("%s: not a valid INI file (%s)" % (path, " ".join(str(e).split())))
+    return from_parser(parser, path, check_model)
+
+
+def from_parser(parser, path, check_model=True):
+    for section in parser.sections():
+        if section not in KEYS:
+            raise ConfigError("%s: unknown section [%s] (known: %s)" % (path, section, ", ".join(KEYS)))
+        for key in parser[section]:
+            if key not in KEYS[section]:
+                raise ConfigError("%s: [%s] unknown key %r (known: %s)"
+                                  % (path, section, key, ", ".join(KEYS[section])))
+    if parser.defaults():
+        raise ConfigError("%s: keys outside a section (%s)" % (path, ", ".join(parser.defaults())))
+
+    def get(section, key):
+        if parser.has_section(section) and parser.has_option(section, key):
+            return parser.get(section, key).strip()
+        return None
+
+    def where(section, key):
+        return "%s: [%s] %s = %s" % (path, section, key, get(section, key))
+
+    def number(section, key, low, high, unit, default, low_inclusive=False):
+        text = get(section, key)
+        if text is None or text == "":
+            return default
+        try:
+            v = float(text)
+        except ValueError:
+            raise ConfigError("%s: not a number" % where(section, key))
+        ok = math.isfinite(v) and (v >= low if low_inclusive else v > low) and v <= high
+        if not ok:
+            raise ConfigError("%s: out of range %s%g, %g] %s" % (where(section, key), "[" if low_inclusive else "(",
+                                                                  low, high, unit))
+        return v
+
+    def boolean(section, key):
+        text = get(section, key)
+        if text is None or text == "":
+            return False
+        low = text.lower()
+        if low in ("yes", "true", "on", "1"):
+            return True
+        if low in ("no", "false", "off", "0"):
+            return False
+        raise ConfigError("%s: expected yes or no" % where(section, key))
+
+    def choice(section, key, choices, default):
+        text = get(section, key)
+        if text is None or text == "":
+            return default
+        if text not in choices:
+            raise ConfigError("%s: expected one of %s" % (where(section, key), ", ".join(choices)))
+        return text
+
+    d = _defaults()
+    mavlink = get("vehicle", "mavlink") or d["mavlink"]
+    if mavlink.split(":", 1)[0] not in ("serial", "udpin", "udpout", "udp", "tcp", "tcpin"):
+        raise ConfigError("%s: expected serial:DEVICE:BAUD, udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT"
+                          % where("vehicle", "mavlink"))
+    if mavlink.startswith("serial:"):
+        device, _, baud = mavlink[len("serial:"):].rpartition(":")
+        if not device or not baud.isdigit():
+            raise ConfigError("%s: expected serial:DEVICE:BAUD" % where("vehicle", "mavlink"))
+    on_link_loss = choice("vehicle", "on_link_loss", ("wait", "exit"), "wait")
+    camera = get("camera", "source") or d["camera"]
+    model = get("model", "path") or d["model"]
+    if not os.path.isabs(model):
+        model = os.path.join(os.path.dirname(os.path.abspath(path)), model)
+    if check_model and not os.path.isfile(model):
+        raise ConfigError("%s: no such model file" % where("model", "path"))
+    backend = choice("model", "backend", BACKENDS, "auto")
+    lim = Limits()
+    values = {}
+    for key, (field, low, high, unit) in LIMIT_KEYS.items():
+        values[field] = number("limits", key, low, high, unit, getattr(lim, field))
+    duration = number("flight", "duration_s", 0.0, MAX_DURATION_S, "s", None)
+    log = get("flight", "log") or None
+    return OnboardConfig(
+        mavlink=mavlink, camera=camera, model=model, backend=backend, on_link_loss=on_link_loss,
+        arm=boolean("flight", "arm"), takeoff=boolean("flight", "takeoff"),
+        altitude_m=number("flight", "altitude_m", ALTITUDE_RANGE_M[0], ALTITUDE_RANGE_M[1], "m", 2.0,
+                          low_inclusive=True),
+        duration_s=duration, log=log, limits=Limits(**values), path=path)
+
+
+# fly's argparse destinations, and how each reads from an OnboardConfig
+FLY_ARGS = {
+    "model": lambda c: c.model, "backend": lambda c: c.backend, "mavlink": lambda c: c.mavlink,
+    "camera": lambda c: c.camera, "duration": lambda c: c.duration_s, "arm": lambda c: c.arm,
+    "takeoff": lambda c: c.takeoff, "altitude": lambda c: c.altitude_m, "log": lambda c: c.log,
+    "on_link_loss": lambda c: c.on_link_loss,
+    "max_yaw_rate": lambda c: c.limits.max_yaw_rate_rad_s, "max_speed": lambda c: c.limits.max_forward_m_s,
+    "max_flight_time": lambda c: c.limits.max_flight_s, "geofence": lambda c: c.limits.geofence_m,
+    "stale_frame": lambda c: c.limits.stale_frame_s, "link_timeout": lambda c: c.limits.link_timeout_s,
+}
+
+
+def merge_into(args, cfg, defaults):
+    """``args`` with the file's values, except where the command line gave a non-default value.
+
+    ``defaults``: the parser's value for each destination when no option is given.
+    """
+    for dest, read in FLY_ARGS.items():
+        if not hasattr(args, dest):
+            continue
+        if getattr(args, dest) == defaults.get(dest):
+            setattr(args, dest, read(cfg))
+    return args
