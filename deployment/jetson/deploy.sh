@@ -255,7 +255,7 @@ deploy_remote() {
     check_sources
     [[ $START == 1 ]] && args+=(--start)
     if [[ $DRY_RUN == 1 ]]; then
-        stage="<staging dir>"
+        stage="/tmp/deepflight-stage.XXXXXX"
     else
         stage="$(mktemp -d)"
         trap 'rm -rf "$stage"' EXIT
