@@ -165,6 +165,9 @@ def from_parser(parser, path, check_model=True):
         values[field] = number("limits", key, low, high, unit, getattr(lim, field))
     duration = number("flight", "duration_s", 0.0, MAX_DURATION_S, "s", None)
     log = get("flight", "log") or None
+    if boolean("flight", "takeoff") and not boolean("flight", "arm"):
+        raise ConfigError("%s: needs arm = yes (with arm = no the pilot arms and takes off)"
+                          % where("flight", "takeoff"))
     return OnboardConfig(
         mavlink=mavlink, camera=camera, model=model, backend=backend, on_link_loss=on_link_loss,
         arm=boolean("flight", "arm"), takeoff=boolean("flight", "takeoff"),

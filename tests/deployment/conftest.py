@@ -1,14 +1,12 @@
-"""Fixtures for the deployment tests: real exported models, deploy.sh's --root install, shellcheck."""
-import shutil
-import subprocess
+"""Fixtures for the deployment tests: real exported models, deploy.sh's --root install."""
 import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-JETSON = ROOT / "deployment" / "jetson"
-sys.path.insert(0, str(ROOT / "tests" / "autopilot_bridge"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from deploy_helpers import deploy  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -30,14 +28,6 @@ def models(tmp_path_factory):
     return out
 
 
-def deploy(*args, check=True):
-    res = subprocess.run(["bash", str(JETSON / "deploy.sh")] + [str(a) for a in args], capture_output=True,
-                         text=True, cwd=str(ROOT))
-    if check:
-        assert res.returncode == 0, res.stdout + res.stderr
-    return res
-
-
 @pytest.fixture(scope="module")
 def installed(models, tmp_path_factory):
     """A whole install into a local tree: (root dir, deploy.sh's output)."""
@@ -45,15 +35,3 @@ def installed(models, tmp_path_factory):
     res = deploy("--root", root, "--models", models)
     return root, res.stdout
 
-
-def ensure_tool(name, package):
-    """The tool's path; installs the Debian package if it is missing and we can; else skips."""
-    path = shutil.which(name)
-    if path:
-        return path
-    if shutil.which("apt-get") and hasattr(__import__("os"), "geteuid") and __import__("os").geteuid() == 0:
-        subprocess.run(["apt-get", "install", "-y", "-q", package], capture_output=True, timeout=300)
-        path = shutil.which(name)
-        if path:
-            return path
-    pytest.skip("%s is not installed and could not be installed (apt-get install %s)" % (name, package))

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from conftest import JETSON, ROOT
+from deploy_helpers import JETSON, ROOT
 from deepflight.onboard.config import ConfigError, load, merge_into
 from deepflight.onboard.safety import Limits
 
@@ -84,6 +84,7 @@ def test_empty_file_gives_flys_defaults(tmp_path):
     (("altitude_m = 3.5", "altitude_m = 0.1"), r"altitude_m = 0.1: out of range \[0.5, 20\] m"),
     (("path = models/dqn.ts", "path = models/nothing.ts"), r"\[model\] path = models/nothing.ts: no such model file"),
     (("[vehicle]", "mavlink = x\n[vehicle]"), r"not a valid INI file"),
+    (("arm = yes", "arm = no"), r"\[flight\] takeoff = true: needs arm = yes"),
 ])
 def test_bad_values_are_one_clear_line(tmp_path, edit, match):
     p = _write(tmp_path, GOOD.replace(*edit))

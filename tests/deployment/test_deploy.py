@@ -9,7 +9,7 @@ import zipfile
 
 import pytest
 
-from conftest import JETSON, ROOT, deploy, ensure_tool
+from deploy_helpers import JETSON, ROOT, deploy, ensure_tool
 from deepflight.onboard.config import load
 from deepflight.onboard.safety import Limits
 

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import ROOT
+from deploy_helpers import ROOT
 from sitl_helpers import Vehicle, free_udp_port
 
 pytestmark = pytest.mark.slow
