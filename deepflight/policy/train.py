@@ -271,8 +271,11 @@ class Trainer:
         if w is not None:
             for k in ("return", "length", "avoidance", "distance_m"):
                 w.add_scalar(f"validation/{k}", row[k], self.step)
-        if s["mean_return"] > self.best_validation:
-            self.best_validation = s["mean_return"]
+        # Best by the paper's metrics, not by return: in a dense forest a longer flight
+        # collects more near-obstacle penalties, so return falls as the policy improves.
+        score = s["avoidance_rate"] + 1e-3 * s["mean_distance_m"]
+        if score > self.best_validation:
+            self.best_validation = score
             self.save(os.path.join(self.out_dir, "best.pt"))
         return row
 
