@@ -1,5 +1,5 @@
-"""MAVLink: the simulated PX4/ArduPilot-like vehicle and the companion-side vehicle link.
+"""MAVLink: the simulated PX4/ArduPilot-like vehicle (``deepflight sitl``) and the
+companion-side vehicle link the onboard runner drives any MAVLink autopilot with.
 
-All MAVLink message knowledge of the project lives in this package. (Work in progress:
-see the issue tracker; nothing here is usable yet.)
+All MAVLink message knowledge of the project lives in this package.
 """

@@ -1,3 +1,3 @@
 """Policies: the straight-line and random baselines, evaluation against the paper's
-Table I and Fig. 8, and (in progress) the DQN.
+Table I and Fig. 8, the DQN (network, replay memory, trainer) and its exports.
 """
