@@ -62,6 +62,10 @@ def open_connection(url, source_system, source_component):
         device, _, baud = url[len("serial:"):].rpartition(":")
         if not device or not baud.isdigit():
             raise ValueError("serial URL must be serial:DEVICE:BAUD, got %r" % url)
+        try:
+            import serial  # noqa: F401  (pymavlink opens serial ports through pyserial)
+        except ImportError:
+            raise ValueError("serial links need pyserial: pip install pyserial") from None
         return mavutil.mavlink_connection(device, baud=int(baud), **kw)
     if not url.split(":", 1)[0] in ("udpin", "udpout", "udp", "tcp", "tcpin"):
         raise ValueError("unsupported MAVLink URL %r (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
