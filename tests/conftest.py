@@ -1,3 +1,4 @@
+"""Fixtures every test folder shares."""
 import pytest
 
 from deepflight.sim.config import EnvConfig
@@ -9,3 +10,22 @@ def env():
     e = ForestEnv(EnvConfig())
     yield e
     e.close()
+
+
+@pytest.fixture(scope="session")
+def models(tmp_path_factory):
+    """A folder with dqn.ts, dqn_int8.ts and dqn.onnx exported from a real (seeded, untrained) network."""
+    import torch
+
+    from deepflight.policy.checkpoint import save_checkpoint
+    from deepflight.policy.export import export
+    from deepflight.policy.network import QNetwork
+
+    root = tmp_path_factory.mktemp("models")
+    torch.manual_seed(5)
+    net = QNetwork()
+    ckpt = str(root / "net.pt")
+    save_checkpoint(ckpt, {"model": net.state_dict(), "n_actions": 9, "in_channels": 4})
+    out = root / "models"
+    export(ckpt, str(out), calibration_frames=16, heldout_frames=16, min_int8_agreement=0.0, log=lambda *_: None)
+    return out

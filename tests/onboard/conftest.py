@@ -14,25 +14,6 @@ from runner_helpers import ROOT, Flight  # noqa: E402
 
 
 @pytest.fixture(scope="session")
-def models(tmp_path_factory):
-    """A folder with dqn.ts, dqn_int8.ts and dqn.onnx exported from a real (seeded, untrained) network."""
-    import torch
-
-    from deepflight.policy.checkpoint import save_checkpoint
-    from deepflight.policy.export import export
-    from deepflight.policy.network import QNetwork
-
-    root = tmp_path_factory.mktemp("runner-models")
-    torch.manual_seed(5)
-    net = QNetwork()
-    ckpt = str(root / "net.pt")
-    save_checkpoint(ckpt, {"model": net.state_dict(), "n_actions": 9, "in_channels": 4})
-    out = root / "models"
-    export(ckpt, str(out), calibration_frames=16, heldout_frames=16, min_int8_agreement=0.0, log=lambda *_: None)
-    return out
-
-
-@pytest.fixture(scope="session")
 def shipped_model():
     path = ROOT / "models" / "dqn.ts"
     if not path.is_file():
