@@ -31,20 +31,11 @@ from pymavlink import mavutil  # noqa: E402
 
 from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter  # noqa: E402
 from deepflight.autopilot_bridge.px4_modes import px4_custom_mode  # noqa: E402
+from deepflight.onboard.sitl_eval import free_udp_port  # noqa: E402
 
 M = mavutil.mavlink
 BACKENDS = [("float32 TorchScript", "ts"), ("int8 TorchScript", "int8"), ("ONNX Runtime", "onnx")]
 CAMERA_HZ = 30.0
-
-
-def free_udp_port():
-    import socket
-
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def cpu_s(pid):

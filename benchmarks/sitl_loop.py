@@ -29,17 +29,10 @@ import subprocess
 import sys
 import time
 
+from deepflight.onboard.sitl_eval import free_udp_port
 
 # Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); the socket module names it only from Python 3.14.
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
-
-
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _sink():
@@ -114,9 +107,9 @@ def latency(samples: int):
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    cport, vport = _free_port(), _free_port()
+    cport, vport = free_udp_port(), free_udp_port()
     cmd = [sys.executable, "-m", "deepflight.cli", "sitl", "--listen", f"127.0.0.1:{vport}", "--target",
-           f"127.0.0.1:{cport}", "--camera-rate", "30", "--camera-target", f"127.0.0.1:{_free_port()}",
+           f"127.0.0.1:{cport}", "--camera-rate", "30", "--camera-target", f"127.0.0.1:{free_udp_port()}",
            "--speed", "1"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{cport}", source_system=255)

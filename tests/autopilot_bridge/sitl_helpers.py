@@ -1,7 +1,6 @@
 """A SITL vehicle in a subprocess on free loopback ports, and a raw pymavlink client for it."""
 import os
 import select
-import socket
 import subprocess
 import sys
 import time
@@ -11,13 +10,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from deepflight.onboard.sitl_eval import free_udp_port  # noqa: E402,F401  (the tests use it from here)
 
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class Vehicle:
