@@ -11,7 +11,16 @@ Every hyperparameter lives in :class:`TrainConfig`; two presets:
   reaches the states three steps before it in one update, where the dangerous decision
   was made); ε 1.0 → 0.05 over 100 k steps (the task needs little exploration once the
   camera shows what is ahead); 10 000 random steps and a 200 k replay; target update every
-  2 000 steps; Adam 2.5e-4; 500 k steps.
+  2 000 steps; Adam 2.5e-4; 500 k steps; held-out validation of 20 episodes every 25 k
+  steps (5 episodes picked ``best.pt`` by noise). And an *alive bonus* of +1 on every
+  transition that is not a crash, for learning only: in the calibrated forest 73 % of the
+  area lies within 2 m of a cylinder, so under the paper's reward a flight averages about
+  −0.6 per step and its discounted future (about −50) is worse than the −10 of crashing
+  now. The bonus makes staying airborne worth more than any crash without changing which
+  of two non-crash steps is better; logged returns and all evaluation use the paper's reward.
+
+``init_from`` fine-tunes a trained network (weights only; the optimiser, replay and
+schedule start afresh, and the warm-up flies the loaded network ε-greedily).
 
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
@@ -67,6 +76,12 @@ class TrainConfig:
     eval_episodes: int = 10
     log_every: int = 1_000
     device: str = "cpu"
+    # Added to the reward of every transition that is not a crash, for learning only (the
+    # logged returns and the evaluation stay the paper's reward). See the module docstring.
+    alive_bonus: float = 0.0
+    # Start from this checkpoint's network instead of random weights; the warm-up then flies
+    # the ε-greedy policy instead of uniform random actions.
+    init_from: str = ""
 
     def __post_init__(self):
         checks = {
@@ -79,6 +94,7 @@ class TrainConfig:
             "seed": 0 <= self.seed < TRAIN_SEED_LIMIT, "checkpoint_every": self.checkpoint_every >= 1,
             "eval_every": self.eval_every >= 1, "eval_episodes": self.eval_episodes >= 0,
             "device": self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
+            "alive_bonus": 0 <= self.alive_bonus <= 10,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -89,7 +105,8 @@ PRESETS = {
     "paper": TrainConfig(),
     "fast": TrainConfig(preset="fast", total_steps=500_000, learning_rate=2.5e-4, buffer_size=200_000,
                         learning_starts=10_000, target_update=2_000, eps_end=0.05, eps_decay_steps=100_000,
-                        double_dqn=True, n_step=3, envs=2, eval_every=50_000, eval_episodes=5),
+                        double_dqn=True, n_step=3, envs=2, eval_every=25_000, eval_episodes=20,
+                        alive_bonus=1.0),
 }
 
 
@@ -127,6 +144,10 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         self.q = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
         self.target = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
+        if cfg.init_from:
+            from deepflight.policy.checkpoint import load_qnetwork
+
+            self.q.load_state_dict(load_qnetwork(cfg.init_from).state_dict())
         self.target.load_state_dict(self.q.state_dict())
         # channels-last convolutions: a batch-32 Double-DQN update takes 38 ms instead of 50 ms
         # on one CPU thread (measured on the 2-core machine).
@@ -166,7 +187,8 @@ class Trainer:
         self.obs[i] = self.pool.refly(i, lane.seed, lane.actions)
 
     def _act(self) -> list:
-        eps = epsilon(self.cfg, self.step) if self.step >= self.cfg.learning_starts else 1.0
+        warm_up = self.step < self.cfg.learning_starts and not self.cfg.init_from
+        eps = 1.0 if warm_up else epsilon(self.cfg, self.step)
         explore = self.rng.random(self.cfg.envs) < eps
         random_actions = self.rng.integers(self.env_config.n_actions, size=self.cfg.envs)
         if explore.all():
@@ -223,7 +245,7 @@ class Trainer:
                     lane = self.lanes[i]
                     lane.actions.append(a)
                     lane.ret += r
-                    self.memory.add(i, a, r, term, obs[-1])
+                    self.memory.add(i, a, r if term else r + cfg.alive_bonus, term, obs[-1])
                     self.obs[i] = obs
                     self.step += 1
                     if term or trunc:

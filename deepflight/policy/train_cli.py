@@ -22,7 +22,45 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env-workers", type=int, default=0,
                    help="worker processes stepping the environments (default 0: in this process); on a "
                         "many-core machine set it to --envs. Results are the same either way")
+    p.add_argument("--init-from", metavar="CHECKPOINT", default=None,
+                   help="start from this checkpoint's network (fine-tuning); the warm-up flies it ε-greedily")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one TrainConfig field of the preset, e.g. --set eps_start=0.1 (repeatable)")
     p.add_argument("--no-progress", action="store_true")
+
+
+def parse_overrides(items: list) -> dict:
+    """``["eps_start=0.1", "double_dqn=false"]`` -> typed TrainConfig overrides (ValueError if bad)."""
+    from dataclasses import fields
+
+    from deepflight.policy.train import TrainConfig
+
+    types = {f.name: type(f.default) for f in fields(TrainConfig)}
+    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from"}
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not text.strip():
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        if key in fixed:
+            raise ValueError(f"--set {key}: use {fixed[key]}")
+        if key not in types:
+            raise ValueError(f"--set {key}: not a training setting; known: {', '.join(k for k in types if k not in fixed)}")
+        kind = types[key]
+        try:
+            if kind is bool:
+                low = text.strip().lower()
+                if low not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError(text)
+                out[key] = low in ("true", "1", "yes")
+            elif kind is int:
+                out[key] = int(float(text)) if float(text).is_integer() else int(text)
+            else:
+                out[key] = kind(text)
+        except ValueError:
+            raise ValueError(f"--set {key}={text}: not a valid {kind.__name__}") from None
+    return out
 
 
 def main(args) -> int:
@@ -35,8 +73,13 @@ def main(args) -> int:
         if args.threads < 1:
             raise ValueError(f"--threads {args.threads}: must be >= 1")
         torch.set_num_threads(args.threads)
+        overrides = parse_overrides(args.set)
+        if args.init_from is not None:
+            if not os.path.isfile(args.init_from):
+                raise ValueError(f"--init-from {args.init_from}: no such file")
+            overrides["init_from"] = os.path.abspath(args.init_from)
         cfg = preset(args.preset, total_steps=args.steps, device=args.device, envs=args.envs, seed=args.seed,
-                     buffer_size=args.buffer)
+                     buffer_size=args.buffer, **overrides)
         ckpt = os.path.join(args.out, "checkpoint.pt")
         if args.resume and not os.path.exists(ckpt):
             raise ValueError(f"--resume: no checkpoint in {args.out}")

@@ -123,3 +123,74 @@ def test_eval_curves_from_a_run_directory(tmp_path, capsys):
     png = os.path.join(out, "curves.png")
     assert os.path.getsize(png) > 10_000 and "encountered" not in capsys.readouterr().out
     assert main(["eval", "--curves", str(tmp_path)]) == 2
+
+
+def test_alive_bonus_is_added_to_every_transition_but_a_crash(tmp_path):
+    # All steps are warm-up (uniform random, same seed), so both runs fly the same episodes.
+    runs = {}
+    for bonus in (0.0, 1.5):
+        t = Trainer(tiny(total_steps=200, learning_starts=1000, alive_bonus=bonus), str(tmp_path / str(bonus)),
+                    progress=False)
+        try:
+            t.train()
+            runs[bonus] = t.memory
+        finally:
+            t.close()
+    plain, shaped = runs[0.0], runs[1.5]
+    stored = plain.has_next
+    assert np.array_equal(stored, shaped.has_next) and plain.terminal.any()  # crashes happened
+    crash, alive = stored & plain.terminal, stored & ~plain.terminal
+    assert np.array_equal(shaped.reward[crash], plain.reward[crash])
+    assert np.allclose(shaped.reward[alive], plain.reward[alive] + 1.5)
+
+
+def test_init_from_starts_from_the_checkpoint_and_warms_up_with_it(tmp_path):
+    src = Trainer(tiny(total_steps=60), str(tmp_path / "src"), progress=False)
+    try:
+        src.train()  # learned from step 40: weights differ from a fresh seed-0 network
+    finally:
+        src.close()
+    ckpt = str(tmp_path / "src" / "checkpoint.pt")
+    t = Trainer(tiny(init_from=ckpt, eps_start=0.0, eps_end=0.0, learning_starts=1000), str(tmp_path / "ft"),
+                progress=False)
+    try:
+        for name, w in src.q.state_dict().items():
+            assert torch.equal(t.q.state_dict()[name], w) and torch.equal(t.target.state_dict()[name], w)
+        t.train(until=2)  # lanes started
+        with torch.no_grad():
+            greedy = t.q(t._frames(np.stack(t.obs))).argmax(1).tolist()
+        assert t._act() == greedy  # warm-up flies the loaded policy (ε = 0), not uniform random actions
+    finally:
+        t.close()
+
+
+def test_set_overrides_reach_the_run_config(tmp_path):
+    out = tmp_path / "r"
+    assert main(["train", "--out", str(out), "--buffer", "2000", "--steps", "30", "--no-progress",
+                 "--set", "learning_starts=10", "--set", "eval_episodes=0", "--set", "double_dqn=false",
+                 "--set", "alive_bonus=0.5"]) == 0
+    cfg = torch.load(out / "checkpoint.pt", weights_only=False)["config"]
+    assert (cfg["learning_starts"], cfg["double_dqn"], cfg["alive_bonus"]) == (10, False, 0.5)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--set", "warp=9"], "not a training setting"),
+    (["--set", "eps_start"], "KEY=VALUE"),
+    (["--set", "n_step=two"], "not a valid int"),
+    (["--set", "double_dqn=maybe"], "not a valid bool"),
+    (["--set", "device=cuda"], "use --device"),
+    (["--set", "alive_bonus=-1"], "alive_bonus"),
+    (["--init-from", "missing.pt"], "no such file"),
+])
+def test_bad_overrides(argv, match, tmp_path, capsys):
+    assert main(["train", "--out", str(tmp_path / "r"), "--buffer", "2000", *argv]) == 2
+    assert match in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "r")
+
+
+def test_init_from_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
+    bad = tmp_path / "weights.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["train", "--out", str(tmp_path / "r"), "--buffer", "2000", "--init-from", str(bad)]) == 2
+    assert "not a readable checkpoint" in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "r" / "checkpoint.pt")
