@@ -1,5 +1,6 @@
 """The paper's two baselines (paper IV-B): fly straight, or pick a uniformly random yaw rate;
-``make_policy`` also builds a trained model's policy from its file."""
+beside them the privileged ``expert`` (an upper bound that reads the map). ``make_policy``
+also builds a trained model's policy from its file."""
 from __future__ import annotations
 
 import os
@@ -37,7 +38,32 @@ class RandomPolicy:
         return int(self._rng.integers(self.n_actions))
 
 
-BASELINES = {"straight": StraightPolicy, "random": RandomPolicy}
+class ExpertPolicy:
+    """The privileged planner (:mod:`deepflight.sim.expert`): reads the forest map, not the
+    camera. An upper bound on what the forest allows, not a policy a UAV could fly."""
+
+    name = "expert"
+    needs_env = True  # run_episode attaches the env before each episode
+
+    def __init__(self):
+        from deepflight.sim.expert import PrivilegedPlanner
+
+        self._planner = PrivilegedPlanner()
+        self._env = None
+
+    def attach(self, env) -> None:
+        self._env = env
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> int:
+        if self._env is None:
+            raise RuntimeError("the expert policy reads the forest: attach(env) before act()")
+        return self._planner.act_in(self._env)
+
+
+BASELINES = {"straight": StraightPolicy, "random": RandomPolicy, "expert": ExpertPolicy}
 
 
 MODEL_SUFFIXES = (".pt", ".pth", ".ts", ".onnx")

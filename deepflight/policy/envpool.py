@@ -1,7 +1,9 @@
 """The trainer's environments: in this process, or spread over worker processes.
 
 Both pools have the same small surface — ``reset(lane, seed)``, ``refly(lane, seed,
-actions)``, ``step(actions)`` (one action per lane, all lanes at once) and ``close()`` — and
+actions)``, ``step(actions)`` (one action per lane, all lanes at once),
+``expert_actions(lanes)`` (the privileged planner's choice, for demonstrations) and
+``close()`` — and
 give identical results, since every lane is its own deterministic environment: worker
 processes only change how many cores step the simulators. On a many-core machine (a GPU
 box has 16) the environments stop being the bottleneck.
@@ -14,7 +16,8 @@ from deepflight.sim.config import EnvConfig
 
 
 def _small(info: dict) -> dict:
-    return {"crashed": bool(info["crashed"]), "obstacles_encountered": int(info["obstacles_encountered"])}
+    return {"crashed": bool(info["crashed"]), "obstacles_encountered": int(info["obstacles_encountered"]),
+            "displacement_m": float(info["displacement_m"])}
 
 
 class _Lanes:
@@ -24,6 +27,8 @@ class _Lanes:
         from deepflight.sim.env import ForestEnv
 
         self.envs = {lane: ForestEnv(config) for lane in lanes}
+        self._config = config
+        self._planner = None
 
     def reset(self, lane: int, seed: int):
         return self.envs[lane].reset(seed=seed)[0]
@@ -40,6 +45,14 @@ class _Lanes:
             obs, r, term, trunc, info = self.envs[lane].step(a)
             out.append((obs, float(r), bool(term), bool(trunc), _small(info)))
         return out
+
+    def expert_actions(self, lanes: list) -> list:
+        """The privileged planner's action (:mod:`deepflight.sim.expert`) for each lane, now."""
+        if self._planner is None:
+            from deepflight.sim.expert import PrivilegedPlanner
+
+            self._planner = PrivilegedPlanner(self._config)
+        return [self._planner.act_in(self.envs[lane]) for lane in lanes]
 
     def close(self) -> None:
         for e in self.envs.values():
@@ -59,6 +72,9 @@ class LocalPool:
 
     def step(self, actions: list) -> list:
         return self._lanes.step(list(enumerate(actions)))
+
+    def expert_actions(self, lanes: list) -> list:
+        return self._lanes.expert_actions(lanes)
 
     def close(self) -> None:
         self._lanes.close()
@@ -119,6 +135,13 @@ class ProcessPool:
             for lane, res in zip(range(w, self.n, self.workers), results):
                 out[lane] = res
         return out
+
+    def expert_actions(self, lanes: list) -> list:
+        asked = [w for w in range(self.workers) if any(lane % self.workers == w for lane in lanes)]
+        for w in asked:
+            self._conns[w].send(("expert_actions", [lane for lane in lanes if lane % self.workers == w]))
+        answers = {w: iter(self._conns[w].recv()) for w in asked}
+        return [next(answers[lane % self.workers]) for lane in lanes]
 
     def close(self) -> None:
         for conn in self._conns:

@@ -37,6 +37,8 @@ class EpisodeResult:
 def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResult:
     """Fly one episode of ``policy`` in ``env`` (a ForestEnv) from the forest of ``seed``."""
     obs, info = env.reset(seed=seed)
+    if getattr(policy, "needs_env", False):
+        policy.attach(env.unwrapped)
     policy.reset(seed)
     total, steps = 0.0, 0
     while True:

@@ -40,6 +40,7 @@ class ReplayMemory:
         self.reward = np.zeros(shape, np.float32)
         self.terminal = np.zeros(shape, bool)
         self.has_next = np.zeros(shape, bool)
+        self.demo = np.zeros(shape, bool)  # the action was a demonstrator's (train.py, expert_fraction)
         self.age = np.zeros(shape, np.uint16)
         self.head = np.zeros(lanes, np.int64)  # next slot to write
         self.size = np.zeros(lanes, np.int64)  # slots holding data
@@ -47,7 +48,7 @@ class ReplayMemory:
     @property
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.frames, self.action, self.reward, self.terminal, self.has_next,
-                                      self.age))
+                                      self.demo, self.age))
 
     def __len__(self) -> int:
         return int(self.size.sum())
@@ -59,6 +60,7 @@ class ReplayMemory:
         self.age[lane, h] = min(age, np.iinfo(np.uint16).max)
         self.has_next[lane, h] = False
         self.terminal[lane, h] = False
+        self.demo[lane, h] = False
         self.head[lane] = (h + 1) % self.lane_capacity
         self.size[lane] = min(self.size[lane] + 1, self.lane_capacity)
 
@@ -66,14 +68,17 @@ class ReplayMemory:
         """Store an episode's first frame (the newest frame of its first observation)."""
         self._write_frame(lane, first_frame, 0)
 
-    def add(self, lane: int, action: int, reward: float, terminal: bool, next_frame: np.ndarray) -> None:
-        """Store one step from the lane's newest frame: its action, reward, crash flag and the frame after."""
+    def add(self, lane: int, action: int, reward: float, terminal: bool, next_frame: np.ndarray,
+            demo: bool = False) -> None:
+        """Store one step from the lane's newest frame: its action, reward, crash flag and the frame
+        after; ``demo`` marks an action a demonstrator chose."""
         if self.size[lane] == 0:
             raise RuntimeError("start_episode() must come before add()")
         last = (self.head[lane] - 1) % self.lane_capacity
         self.action[lane, last] = action
         self.reward[lane, last] = reward
         self.terminal[lane, last] = terminal
+        self.demo[lane, last] = demo
         age = int(self.age[lane, last]) + 1
         self._write_frame(lane, next_frame, age)
         self.has_next[lane, last] = True
@@ -97,7 +102,7 @@ class ReplayMemory:
         return self.frames[lane[:, None], idx]
 
     def sample(self, batch: int, rng: np.random.Generator):
-        """A batch: (obs, action, n-step return, next_obs, done, discount) as numpy arrays."""
+        """A batch: (obs, action, n-step return, next_obs, done, discount, demo) as numpy arrays."""
         if len(self) == 0:
             raise RuntimeError("replay memory is empty")
         lanes, slots = [], []
@@ -134,14 +139,16 @@ class ReplayMemory:
         boot = (slot + steps) % cap
         discount = np.where(done, 0.0, self.gamma ** steps).astype(np.float32)
         return (self._stacks(lane, slot), self.action[lane, slot].astype(np.int64), ret,
-                self._stacks(lane, boot), done, discount)
+                self._stacks(lane, boot), done, discount, self.demo[lane, slot])
 
     # -- persistence --------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("frames", "action", "reward", "terminal", "has_next", "age",
-                                             "head", "size")}
+        return {k: getattr(self, k) for k in ("frames", "action", "reward", "terminal", "has_next", "demo",
+                                             "age", "head", "size")}
 
     def load_state_dict(self, state: dict) -> None:
+        if "demo" not in state:  # saved before demonstrations existed: none are
+            self.demo[...] = False
         for k, v in state.items():
             cur = getattr(self, k)
             if cur.shape != v.shape or cur.dtype != v.dtype:

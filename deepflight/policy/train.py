@@ -79,6 +79,14 @@ class TrainConfig:
     # Added to the reward of every transition that is not a crash, for learning only (the
     # logged returns and the evaluation stay the paper's reward). See the module docstring.
     alive_bonus: float = 0.0
+    progress_bonus: float = 0.0  # per step, times the metres gained away from the start / step length
+    # Demonstrations: this share of episodes (falling linearly to 0 at expert_until; 0 there:
+    # never falls) is flown by the privileged planner, ε-greedily; its actions get DQfD's
+    # large-margin loss, weighted expert_weight, on top of the TD loss.
+    expert_fraction: float = 0.0
+    expert_until: int = 0
+    expert_margin: float = 0.8
+    expert_weight: float = 1.0
     # Start from this checkpoint's network instead of random weights; the warm-up then flies
     # the ε-greedy policy instead of uniform random actions.
     init_from: str = ""
@@ -94,7 +102,9 @@ class TrainConfig:
             "seed": 0 <= self.seed < TRAIN_SEED_LIMIT, "checkpoint_every": self.checkpoint_every >= 1,
             "eval_every": self.eval_every >= 1, "eval_episodes": self.eval_episodes >= 0,
             "device": self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
-            "alive_bonus": 0 <= self.alive_bonus <= 10,
+            "alive_bonus": 0 <= self.alive_bonus <= 10, "progress_bonus": 0 <= self.progress_bonus <= 10,
+            "expert_fraction": 0 <= self.expert_fraction <= 1, "expert_until": self.expert_until >= 0,
+            "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -105,9 +115,11 @@ PRESETS = {
     "paper": TrainConfig(),
     "fast": TrainConfig(preset="fast", total_steps=500_000, learning_rate=2.5e-4, buffer_size=200_000,
                         learning_starts=10_000, target_update=2_000, eps_end=0.05, eps_decay_steps=100_000,
-                        double_dqn=True, n_step=3, envs=2, eval_every=25_000, eval_episodes=20,
-                        alive_bonus=1.0),
+                        double_dqn=True, n_step=3, envs=2, eval_every=25_000, eval_episodes=20),
 }
+PRESETS["finetune"] = replace(
+    PRESETS["fast"], preset="finetune", total_steps=250_000, learning_starts=5_000, eps_start=0.1, eps_end=0.02,
+    progress_bonus=1.0, expert_fraction=0.5, expert_until=150_000)
 
 
 def preset(name: str, **overrides) -> TrainConfig:
@@ -121,6 +133,13 @@ def epsilon(cfg: TrainConfig, step: int) -> float:
     return cfg.eps_start + frac * (cfg.eps_end - cfg.eps_start)
 
 
+def expert_share(cfg: TrainConfig, step: int) -> float:
+    """The chance that an episode starting at ``step`` is a demonstration."""
+    if cfg.expert_until == 0:
+        return cfg.expert_fraction
+    return cfg.expert_fraction * max(0.0, 1.0 - step / cfg.expert_until)
+
+
 @dataclass
 class Lane:
     """One environment: the forest it flies and the actions so far (enough to re-fly it)."""
@@ -129,6 +148,8 @@ class Lane:
     seed: int = 0
     actions: list = field(default_factory=list)
     ret: float = 0.0
+    expert: bool = False  # this episode is a demonstration
+    displacement_m: float = 0.0  # from the episode's start, after the last step
 
 
 class Trainer:
@@ -163,6 +184,8 @@ class Trainer:
         self.step = 0  # environment steps, all lanes
         self.updates = 0
         self.episodes = 0
+        self.demonstrations = 0  # episodes the planner flew (not in ``recent``)
+        self._step_m = self.env_config.forward_speed_m_s / self.env_config.policy_hz
         self.recent: list = []  # (return, length, crashed, encountered) of recent episodes
         self.last_loss = float("nan")
         self.best_validation = -math.inf
@@ -176,7 +199,8 @@ class Trainer:
     def _begin_episode(self, i: int) -> None:
         lane = self.lanes[i]
         lane.seed = self._lane_seed(i, lane.episode)
-        lane.actions, lane.ret = [], 0.0
+        lane.actions, lane.ret, lane.displacement_m = [], 0.0, 0.0
+        lane.expert = bool(self.cfg.expert_fraction) and self.rng.random() < expert_share(self.cfg, self.step)
         obs = self.pool.reset(i, lane.seed)
         self.obs[i] = obs
         self.memory.start_episode(i, obs[-1])
@@ -190,20 +214,23 @@ class Trainer:
         warm_up = self.step < self.cfg.learning_starts and not self.cfg.init_from
         eps = 1.0 if warm_up else epsilon(self.cfg, self.step)
         explore = self.rng.random(self.cfg.envs) < eps
-        random_actions = self.rng.integers(self.env_config.n_actions, size=self.cfg.envs)
-        if explore.all():
-            return random_actions.tolist()
-        with torch.no_grad():
-            x = self._frames(np.stack(self.obs))
-            greedy = self.q(x).argmax(1).cpu().numpy()
-        return np.where(explore, random_actions, greedy).tolist()
+        actions = self.rng.integers(self.env_config.n_actions, size=self.cfg.envs)
+        demo = np.array([lane.expert for lane in self.lanes]) & ~explore
+        learner = ~explore & ~demo
+        if learner.any():
+            with torch.no_grad():
+                x = self._frames(np.stack(self.obs))
+                actions = np.where(learner, self.q(x).argmax(1).cpu().numpy(), actions)
+        if demo.any():
+            actions[demo] = self.pool.expert_actions(np.flatnonzero(demo).tolist())
+        return actions.tolist(), demo.tolist()
 
     # -- learning -------------------------------------------------------------------------
     def _frames(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device).contiguous(memory_format=self._fmt)
 
     def _update(self) -> float:
-        obs, act, ret, nxt, done, disc = self.memory.sample(self.cfg.batch_size, self.rng)
+        obs, act, ret, nxt, done, disc, demo = self.memory.sample(self.cfg.batch_size, self.rng)
         dev = self.device
         obs, nxt = self._frames(obs), self._frames(nxt)
         act = torch.as_tensor(act, device=dev)
@@ -215,14 +242,25 @@ class Trainer:
             else:
                 boot = self.target(nxt).max(1).values
             y = ret + disc * boot
-        q = self.q(obs).gather(1, act[:, None]).squeeze(1)
+        q_all = self.q(obs)
+        q = q_all.gather(1, act[:, None]).squeeze(1)
         loss = F.smooth_l1_loss(q, y)  # Huber
+        if self.cfg.expert_weight and demo.any():
+            # DQfD's large-margin loss: the demonstrated action must beat every other by the margin.
+            margin = torch.full_like(q_all, self.cfg.expert_margin).scatter_(1, act[:, None], 0.0)
+            shortfall = (q_all + margin).max(1).values - q
+            loss = loss + self.cfg.expert_weight * (shortfall * torch.as_tensor(demo, device=dev)).mean()
         self.opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
         self.opt.step()
         self.updates += 1
         return loss.item()
+
+    def _bonus(self, lane: Lane, info: dict) -> float:
+        """The learning-only reward added to a step that did not crash."""
+        gained = (info["displacement_m"] - lane.displacement_m) / self._step_m
+        return self.cfg.alive_bonus + self.cfg.progress_bonus * gained
 
     # -- the loop -------------------------------------------------------------------------
     def train(self, until: int | None = None) -> None:
@@ -240,17 +278,21 @@ class Trainer:
         try:
             while self.step < until:
                 before = self.step
-                actions = self._act()
+                actions, demo = self._act()
                 for i, (a, (obs, r, term, trunc, info)) in enumerate(zip(actions, self.pool.step(actions))):
                     lane = self.lanes[i]
                     lane.actions.append(a)
                     lane.ret += r
-                    self.memory.add(i, a, r if term else r + cfg.alive_bonus, term, obs[-1])
+                    self.memory.add(i, a, r if term else r + self._bonus(lane, info), term, obs[-1], demo[i])
+                    lane.displacement_m = info["displacement_m"]
                     self.obs[i] = obs
                     self.step += 1
                     if term or trunc:
-                        self.recent = (self.recent + [(lane.ret, len(lane.actions), bool(info["crashed"]),
-                                                       int(info["obstacles_encountered"]))])[-100:]
+                        if lane.expert:
+                            self.demonstrations += 1
+                        else:
+                            self.recent = (self.recent + [(lane.ret, len(lane.actions), bool(info["crashed"]),
+                                                           int(info["obstacles_encountered"]))])[-100:]
                         self.episodes += 1
                         lane.episode += 1
                         self._begin_episode(i)
@@ -311,7 +353,8 @@ class Trainer:
 
     def _log(self, elapsed: float, steps: int) -> None:
         row = {"step": self.step, "kind": "train", "epsilon": epsilon(self.cfg, self.step), "loss": self.last_loss,
-               "updates": self.updates, "episodes": self.episodes, "env_steps_per_s": steps / max(elapsed, 1e-9)}
+               "updates": self.updates, "episodes": self.episodes, "demonstrations": self.demonstrations,
+               "env_steps_per_s": steps / max(elapsed, 1e-9)}
         if self.recent:
             rets, lens, crashes, enc = zip(*self.recent[-20:])
             row.update({"return": float(np.mean(rets)), "length": float(np.mean(lens)),
@@ -351,6 +394,7 @@ class Trainer:
             "model": self.q.state_dict(), "target": self.target.state_dict(), "optimizer": self.opt.state_dict(),
             "n_actions": self.env_config.n_actions, "in_channels": self.env_config.stack,
             "config": asdict(self.cfg), "step": self.step, "updates": self.updates, "episodes": self.episodes,
+            "demonstrations": self.demonstrations,
             "lanes": [asdict(lane) for lane in self.lanes], "recent": self.recent, "last_loss": self.last_loss,
             "best_validation": self.best_validation, "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
@@ -376,6 +420,7 @@ class Trainer:
         self.target.load_state_dict(st["target"])
         self.opt.load_state_dict(st["optimizer"])
         self.step, self.updates, self.episodes = st["step"], st["updates"], st["episodes"]
+        self.demonstrations = st.get("demonstrations", 0)
         self.lanes = [Lane(**d) for d in st["lanes"]]
         self.recent, self.last_loss = [tuple(r) for r in st["recent"]], st["last_loss"]
         self.best_validation = st["best_validation"]

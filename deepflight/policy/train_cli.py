@@ -7,7 +7,8 @@ import sys
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--preset", default="fast", help="paper (SPEC §2 as written) or fast (default)")
+    p.add_argument("--preset", default="fast", help="paper (SPEC §2 as written), fast (default) or finetune "
+                   "(after fast, with --init-from: demonstrations and a progress bonus)")
     p.add_argument("--steps", type=int, default=None, help="environment steps in all (default: the preset's)")
     p.add_argument("--out", required=True, metavar="runs/NAME", help="run directory: checkpoints, metrics, TensorBoard")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")

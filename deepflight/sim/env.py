@@ -177,7 +177,8 @@ class ForestEnv(gym.Env):
         return {
             "d_obs_m": d_obs,
             "crashed": bool(crashed),
-            "distance_m": self._distance_m,
+            "distance_m": self._distance_m,  # path length flown
+            "displacement_m": math.hypot(s.x - self.trajectory[0][0], s.y - self.trajectory[0][1]),  # from the start
             "obstacles_encountered": self._tracker.count,
             "pose": (s.x, s.y, s.yaw),
             "t_s": s.t_s,

@@ -1,5 +1,6 @@
 import json
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -159,7 +160,7 @@ def test_init_from_starts_from_the_checkpoint_and_warms_up_with_it(tmp_path):
         t.train(until=2)  # lanes started
         with torch.no_grad():
             greedy = t.q(t._frames(np.stack(t.obs))).argmax(1).tolist()
-        assert t._act() == greedy  # warm-up flies the loaded policy (ε = 0), not uniform random actions
+        assert t._act()[0] == greedy  # warm-up flies the loaded policy (ε = 0), not uniform random actions
     finally:
         t.close()
 
@@ -194,3 +195,67 @@ def test_init_from_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
     assert main(["train", "--out", str(tmp_path / "r"), "--buffer", "2000", "--init-from", str(bad)]) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "r" / "checkpoint.pt")
+
+
+def test_progress_bonus_pays_the_metres_gained_away_from_the_start(tmp_path):
+    runs = {}
+    for bonus in (0.0, 1.5):
+        t = Trainer(tiny(total_steps=150, learning_starts=1000, envs=1, progress_bonus=bonus),
+                    str(tmp_path / str(bonus)), progress=False)
+        seen, step = [], t.pool.step
+        t.pool.step = lambda actions: [seen.append(res[4]["displacement_m"]) or res for res in step(actions)]
+        try:
+            t.train()
+            runs[bonus] = (t.memory, seen)
+        finally:
+            t.close()
+    (plain, disp), (shaped, _) = runs[0.0], runs[1.5]
+    stored = np.flatnonzero(plain.has_next[0])
+    assert len(stored) == len(disp)
+    prev = 0.0
+    for slot, d in zip(stored, disp):  # one episode after another; a new one starts from 0 m
+        gain = 0.0 if plain.terminal[0, slot] else 1.5 * (d - prev) / 0.1
+        assert shaped.reward[0, slot] == pytest.approx(plain.reward[0, slot] + gain, abs=1e-4)
+        prev = 0.0 if plain.terminal[0, slot] or not plain.has_next[0, (slot + 1) % plain.lane_capacity] else d
+    assert max(disp) > 1.0
+
+
+def test_demonstration_episodes_fly_the_planner_and_are_marked(tmp_path):
+    from deepflight.sim.expert import PrivilegedPlanner
+
+    planner = PrivilegedPlanner()
+    t = Trainer(tiny(total_steps=80, learning_starts=40, expert_fraction=1.0, eps_start=0.0, eps_end=0.0,
+                     init_from=""), str(tmp_path), progress=False)
+    try:
+        t.train(until=40)  # warm-up: uniform random, nothing marked
+        assert not t.memory.demo.any()
+        t.train(until=42)
+        env = t.pool._lanes.envs[0]
+        want = planner.act_in(env)
+        actions, demo = t._act()
+        assert demo == [True, True] and actions[0] == want
+        t.train()
+        marked = t.memory.demo & t.memory.has_next
+        assert marked.sum() >= 30 and t.demonstrations + t.episodes > 0
+        batch = t.memory.sample(32, np.random.default_rng(1))
+        assert batch[-1].any()
+    finally:
+        t.close()
+
+
+def test_margin_loss_raises_the_demonstrated_action(tmp_path):
+    t = Trainer(tiny(expert_fraction=1.0, eps_start=0.0, eps_end=0.0, learning_rate=1e-3), str(tmp_path),
+                progress=False)
+    try:
+        t.train(until=60)
+        obs, act, ret, nxt, done, disc, demo = t.memory.sample(16, np.random.default_rng(0))
+        demo[:] = True
+        t.cfg = replace(t.cfg, expert_weight=5.0)
+        t.memory.sample = lambda *a, **k: (obs, act, ret, nxt, done, disc, demo)
+        for _ in range(60):
+            t._update()
+        with torch.no_grad():
+            chosen = t.q(t._frames(obs)).argmax(1).numpy()
+        assert (chosen == act).mean() >= 0.9
+    finally:
+        t.close()
