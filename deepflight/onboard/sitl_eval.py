@@ -171,7 +171,8 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
         path.append((p["x"], p["y"]))
         total += reward(collisions[0]["d_obs_m"], env_config.reward)
     steps = max(1, int(round((min(t_end, window[-1]["t_s"]) - t0) / 0.1)))
-    result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total))
+    displacement = math.hypot(path[-1][0] - path[0][0], path[-1][1] - path[0][1]) if path else 0.0
+    result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total), displacement)
     result.path = path
     return result
 

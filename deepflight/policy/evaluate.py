@@ -30,6 +30,7 @@ class EpisodeResult:
     crashed: bool
     obstacles_encountered: int
     episode_return: float
+    displacement_m: float = 0.0  # from the start at the end: far below distance_m means circling
     path: list = field(default_factory=list, repr=False)  # [(x, y), ...] per step
     cylinders: list = field(default_factory=list, repr=False)  # [(x, y, r)] near the path
 
@@ -56,7 +57,8 @@ def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResul
         sel = (f.x > lo[0]) & (f.x < hi[0]) & (f.y > lo[1]) & (f.y < hi[1])
         cylinders = list(zip(f.x[sel].tolist(), f.y[sel].tolist(), f.radius[sel].tolist()))
     return EpisodeResult(seed, steps, float(info["distance_m"]), bool(info["crashed"]),
-                         int(info["obstacles_encountered"]), float(total), path, cylinders)
+                         int(info["obstacles_encountered"]), float(total), float(info["displacement_m"]), path,
+                         cylinders)
 
 
 def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | None = None) -> dict:
@@ -73,6 +75,10 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
         "crashes": crashes,
         "avoidance_rate": avoidance_rate(crashes, encountered),
         "mean_distance_m": float(np.mean([r.distance_m for r in results])) if results else 0.0,
+        # Net distance from the start over path length. A policy that circles in a clearing
+        # never crashes and scores a perfect avoidance rate; this ratio (near 0) gives it away.
+        "net_over_path": (float(sum(r.displacement_m for r in results) / sum(r.distance_m for r in results))
+                          if results and sum(r.distance_m for r in results) > 0 else 0.0),
         "mean_return": float(np.mean([r.episode_return for r in results])) if results else 0.0,
         "collision_free": {str(k): v for k, v in km.items()},
         "density_per_m2": config.forest.density_per_m2,
@@ -167,14 +173,14 @@ def _advance(bar, results) -> None:
 def format_table(summaries: list) -> str:
     """Table I of the paper, our rows beside the paper's."""
     head = f"{'policy':<12}{'episodes':>9}{'encountered':>13}{'crashes':>9}{'avoidance':>11}" \
-           f"{'P(50 m)':>9}{'mean dist':>11}   paper (enc / crashes / avoid)"
+           f"{'P(50 m)':>9}{'mean dist':>11}{'net/path':>10}   paper (enc / crashes / avoid)"
     lines = [head, "-" * len(head)]
     for s in summaries:
         p = s.get("paper")
         ref = f"{p['obstacles_encountered']} / {p['crashes']} / {100 * p['avoidance_rate']:.0f} %" if p else "-"
         lines.append(f"{s['policy']:<12}{s['episodes']:>9}{s['obstacles_encountered']:>13}{s['crashes']:>9}"
                      f"{100 * s['avoidance_rate']:>10.1f}%{s['collision_free']['50']:>9.2f}"
-                     f"{s['mean_distance_m']:>10.1f}m   {ref}")
+                     f"{s['mean_distance_m']:>10.1f}m{s.get('net_over_path', float('nan')):>10.2f}   {ref}")
     return "\n".join(lines)
 
 

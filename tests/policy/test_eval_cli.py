@@ -68,3 +68,22 @@ def test_calibration_record_matches_the_default_density():
     rec = json.loads(files("deepflight.sim").joinpath("density_calibration.json").read_text())
     assert rec["density_per_m2"] == DEFAULT_DENSITY_PER_M2
     assert rec["episodes"] >= 500 and abs(rec["straight"]["S_12m"] - 0.20) <= 0.05
+
+
+def test_a_circling_policy_scores_perfect_avoidance_and_its_net_over_path_gives_it_away():
+    from deepflight.policy.evaluate import evaluate, format_table, summarize
+
+    class HardLeft:
+        name = "circle"
+
+        def reset(self, seed=None):
+            pass
+
+        def act(self, obs):
+            return 8  # +0.8 rad/s: a 1.25 m circle around the cleared start
+
+    results = evaluate(HardLeft, 2, 1_000_001, progress=False)
+    s = summarize("circle", results, 1_000_001)
+    assert s["crashes"] == 0 and s["mean_distance_m"] > 99.0
+    assert s["net_over_path"] < 0.05
+    assert "net/path" in format_table([s])
