@@ -24,44 +24,36 @@ the trainer.
 """
 import os
 import time
-import zipfile
 
 import numpy as np
 
-INPUT_SHAPE = (1, 4, 84, 84)
-N_ACTIONS = 9
+from deepflight.common import modelfile
+from deepflight.common.modelfile import ModelFileError, first_line, quantized_engine
+
+INPUT_SHAPE = (1,) + modelfile.INPUT_SHAPE
+N_ACTIONS = modelfile.N_ACTIONS
 BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
 _FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx", "trt": "dqn_fp16.engine"}
 ENGINE_SUFFIXES = (".engine", ".plan")
+__all__ = ["BACKENDS", "ModelRefused", "Policy", "available", "file_format", "quantized_engine", "resolve"]
 
 
-class ModelRefused(RuntimeError):
+class ModelRefused(ModelFileError):
     """The model file cannot fly: it does not load or has the wrong input/output shape."""
 
 
 def file_format(path):
-    """``ts``, ``int8`` or ``onnx`` from the file's content; ModelRefused otherwise."""
-    if not os.path.isfile(path):
-        raise ModelRefused("%s: no such model file" % path)
-    if path.endswith(ENGINE_SUFFIXES):
+    """``ts``, ``int8``, ``onnx`` or ``trt`` (an engine, by its name); ModelRefused otherwise."""
+    if path.endswith(ENGINE_SUFFIXES) and os.path.isfile(path):
         return "trt"
-    with open(path, "rb") as f:
-        head = f.read(4)
-    if head == b"PK\x03\x04":
-        try:
-            with zipfile.ZipFile(path) as z:
-                names = z.namelist()
-                code = [n for n in names if "/code/" in n and n.endswith(".py")]
-                if not code:
-                    raise ModelRefused("%s: a zip archive but not TorchScript (a training checkpoint? "
-                                       "run `deepflight export` first)" % path)
-                quantized = any(b"quantized" in z.read(n) for n in code)
-        except (zipfile.BadZipFile, OSError) as e:
-            raise ModelRefused("%s: damaged archive (%s)" % (path, e))
-        return "int8" if quantized else "ts"
-    if head[:1] == b"\x08":  # an ONNX ModelProto starts with field 1 (ir_version), varint
-        return "onnx"
-    raise ModelRefused("%s: not a TorchScript or ONNX model file" % path)
+    try:
+        fmt = modelfile.file_format(path)
+    except ModelFileError as e:
+        raise ModelRefused(str(e))
+    if fmt == "checkpoint":
+        raise ModelRefused("%s: a training checkpoint, not a model the runner flies: run `deepflight export` "
+                           "first" % path)
+    return fmt
 
 
 def _have(module):
@@ -124,48 +116,6 @@ def resolve(path, backend="auto"):
     return path, fmt
 
 
-def quantized_engine():
-    import torch
-
-    engines = torch.backends.quantized.supported_engines
-    return "qnnpack" if "qnnpack" in engines else [e for e in engines if e != "none"][-1]
-
-
-def _load_torch(path, fmt):
-    import torch
-
-    torch.set_num_threads(1)
-    if fmt == "int8":
-        # Quantized weights are packed for the engine active at load time and run with it.
-        torch.backends.quantized.engine = quantized_engine()
-    module = torch.jit.load(path, map_location="cpu").eval()
-
-    def run(frames):
-        with torch.no_grad():
-            return module(torch.from_numpy(frames)).numpy()
-
-    return run
-
-
-def _load_onnx(path):
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 1
-    opts.inter_op_num_threads = 1
-    session = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
-    inputs = session.get_inputs()
-    if len(inputs) != 1 or inputs[0].type != "tensor(uint8)":
-        raise ModelRefused("%s: the ONNX model must take one uint8 tensor (N, 4, 84, 84); it takes %s"
-                           % (path, ", ".join("%s %s" % (i.type, i.shape) for i in inputs)))
-    name = inputs[0].name
-
-    def run(frames):
-        return session.run(None, {name: frames})[0]
-
-    return run
-
-
 def _load_trt(path):
     """A deserialized engine run on torch's CUDA stream; float32 input (0..255, as the ONNX's uint8)."""
     import tensorrt as trt
@@ -226,12 +176,8 @@ def _load_trt(path):
     return run
 
 
-_LOADERS = {"onnx": lambda path, fmt: _load_onnx(path), "trt": lambda path, fmt: _load_trt(path)}
-
-
-def _first_line(e):
-    text = str(e).strip()
-    return "%s: %s" % (type(e).__name__, text.splitlines()[0] if text else "")
+_LOADERS = {"onnx": modelfile.load_onnx, "trt": _load_trt, "ts": modelfile.load_torchscript,
+            "int8": modelfile.load_torchscript}
 
 
 class Policy(object):
@@ -241,31 +187,20 @@ class Policy(object):
         self.requested = path
         self.path, self.format = resolve(path, backend)
         try:
-            self._run = _LOADERS.get(self.format, _load_torch)(self.path, self.format)
+            self._run = _LOADERS[self.format](self.path)
+            modelfile.check_io(self.path, self._run)
         except ModelRefused:
             raise
+        except ModelFileError as e:
+            raise ModelRefused(str(e))
         except Exception as e:
-            raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, _first_line(e)))
+            raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, first_line(e)))
         self.engine = quantized_engine() if self.format == "int8" else None
-        self._check()
         t0 = time.perf_counter()
         dummy = np.zeros(INPUT_SHAPE, np.uint8)
         for _ in range(warmup):
             self._run(dummy)
         self.warmup_ms = (time.perf_counter() - t0) * 1e3 / max(1, warmup)
-
-    def _check(self):
-        for fill in (0, 255):
-            try:
-                out = np.asarray(self._run(np.full(INPUT_SHAPE, fill, np.uint8)))
-            except Exception as e:
-                raise ModelRefused("%s: the model does not take uint8 %s frames (%s)"
-                                   % (self.path, INPUT_SHAPE, _first_line(e)))
-            if out.shape != (1, N_ACTIONS) or out.dtype != np.float32:
-                raise ModelRefused("%s: the model gives %s %s for one observation; expected float32 (1, %d)"
-                                   % (self.path, out.dtype, out.shape, N_ACTIONS))
-            if not np.all(np.isfinite(out)):
-                raise ModelRefused("%s: the model gives non-finite Q-values" % self.path)
 
     def describe(self):
         extra = " (%s engine)" % self.engine if self.engine else ""

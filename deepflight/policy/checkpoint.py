@@ -11,14 +11,13 @@ import os
 
 import torch
 
+from deepflight.common.modelfile import ModelFileError
 from deepflight.policy.network import QNetwork
+
+__all__ = ["ModelFileError", "load_checkpoint", "load_qnetwork", "save_checkpoint"]
 
 CHECKPOINT_FORMAT = "deepflight-dqn-checkpoint"
 CHECKPOINT_VERSION = 1
-
-
-class ModelFileError(ValueError):
-    """A model or checkpoint file that is missing, truncated, or of the wrong kind or shape."""
 
 
 def save_checkpoint(path: str, state: dict) -> None:

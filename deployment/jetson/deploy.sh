@@ -49,6 +49,7 @@ SOURCES=(
     deepflight/cli.py
     deepflight/common/__init__.py
     deepflight/common/clock.py
+    deepflight/common/modelfile.py
     deepflight/common/preprocess.py
     deepflight/autopilot_bridge/__init__.py
     deepflight/autopilot_bridge/camera_stream.py
