@@ -26,10 +26,12 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--density", type=float, default=None,
                    help="override the obstacle density (cylinders per m²); default: the calibrated value")
     p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel (default: 1)")
-    p.add_argument("--curves", metavar="RUN_DIR",
+    p.add_argument("--curves", metavar="RUN_DIR", nargs="+",
                    help="draw train/test return, episode length and avoidance against steps from a training run "
-                        "directory (paper Fig. 5-7); alone, without --policy, evaluates nothing")
-    p.add_argument("--curves-out", metavar="OUT.png", help="where --curves draws (default: RUN_DIR/curves.png)")
+                        "directory (paper Fig. 5-7); several: stages of one model (fast, then finetune), drawn "
+                        "one after the other; alone, without --policy, evaluates nothing")
+    p.add_argument("--curves-out", metavar="OUT.png",
+                   help="where --curves draws (default: the last RUN_DIR/curves.png)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -43,8 +45,9 @@ def main(args) -> int:
     curves_only = args.curves is not None and args.policy is None
     args.policy = args.policy or ["straight"]
     try:
-        if args.curves is not None and not os.path.isfile(os.path.join(args.curves, "metrics.jsonl")):
-            raise ValueError(f"--curves {args.curves}: no metrics.jsonl there (not a training run directory)")
+        for run_dir in args.curves or []:
+            if not os.path.isfile(os.path.join(run_dir, "metrics.jsonl")):
+                raise ValueError(f"--curves {run_dir}: no metrics.jsonl there (not a training run directory)")
         if args.episodes < 1:
             raise ValueError(f"--episodes {args.episodes}: must be >= 1")
         if args.seed < 0:
@@ -69,8 +72,12 @@ def main(args) -> int:
     if args.curves is not None:
         from deepflight.policy.curves import plot_curves
 
-        out = args.curves_out or os.path.join(args.curves, "curves.png")
-        plot_curves(args.curves, out)
+        out = args.curves_out or os.path.join(args.curves[-1], "curves.png")
+        try:
+            plot_curves(args.curves, out)
+        except ValueError as e:
+            print(f"deepflight eval: error: {e}", file=sys.stderr)
+            return 2
         print(f"wrote {out}")
         if curves_only:
             return 0

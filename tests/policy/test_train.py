@@ -259,3 +259,26 @@ def test_margin_loss_raises_the_demonstrated_action(tmp_path):
         assert (chosen == act).mean() >= 0.9
     finally:
         t.close()
+
+
+def test_curves_chain_the_stages_of_one_model(tmp_path, capsys):
+    from deepflight.policy.curves import chained_metrics
+
+    for name, last in (("fast", 300), ("finetune", 200)):
+        (tmp_path / name).mkdir()
+        rows = [{"step": s, "kind": "train", "return": -1.0, "length": 50.0, "avoidance": 0.5}
+                for s in range(100, last + 1, 100)]
+        rows.append({"step": last, "kind": "validation", "return": -2.0, "length": 60.0, "avoidance": 0.6,
+                     "distance_m": 6.0})
+        (tmp_path / name / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    runs = [str(tmp_path / "fast"), str(tmp_path / "finetune")]
+    rows, stages = chained_metrics(runs)
+    assert stages == [(0, "fast"), (300, "finetune")]
+    assert [r["step"] for r in rows if r["kind"] == "validation"] == [300, 500]
+    out = tmp_path / "both.png"
+    assert main(["eval", "--curves", *runs, "--curves-out", str(out)]) == 0
+    assert out.stat().st_size > 10_000
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "metrics.jsonl").write_text("")
+    assert main(["eval", "--curves", str(tmp_path / "empty")]) == 2
+    assert "no episodes yet" in capsys.readouterr().err
