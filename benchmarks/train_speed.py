@@ -47,13 +47,14 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=2000, help="learning-phase environment steps per device")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--preset", default="fast", help="fast (default) or finetune (with demonstrations)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    print(f"torch {torch.__version__}, {args.threads} intra-op thread(s)")
+    print(f"torch {torch.__version__}, {args.threads} intra-op thread(s), preset {args.preset}")
     for dev in devices:
         warm = 1000
-        cfg = preset("fast", total_steps=warm + args.steps, learning_starts=warm, buffer_size=20_000,
+        cfg = preset(args.preset, total_steps=warm + args.steps, learning_starts=warm, buffer_size=20_000,
                      eval_episodes=0, checkpoint_every=10 ** 9, log_every=10 ** 9, device=dev)
         with tempfile.TemporaryDirectory() as d:
             t = Trainer(cfg, d, progress=False)
