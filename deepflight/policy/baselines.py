@@ -45,10 +45,10 @@ class ExpertPolicy:
     name = "expert"
     needs_env = True  # run_episode attaches the env before each episode
 
-    def __init__(self):
+    def __init__(self, seen_frames: int = 0):
         from deepflight.sim.expert import PrivilegedPlanner
 
-        self._planner = PrivilegedPlanner()
+        self._planner = PrivilegedPlanner(seen_frames=seen_frames)
         self._env = None
 
     def attach(self, env) -> None:
@@ -63,7 +63,17 @@ class ExpertPolicy:
         return self._planner.act_in(self._env)
 
 
-BASELINES = {"straight": StraightPolicy, "random": RandomPolicy, "expert": ExpertPolicy}
+class ExpertFovPolicy(ExpertPolicy):
+    """The planner knowing only the cylinders the camera saw in the observation's 4 frames."""
+
+    name = "expert-fov"
+
+    def __init__(self):
+        super().__init__(seen_frames=4)
+
+
+BASELINES = {"straight": StraightPolicy, "random": RandomPolicy, "expert": ExpertPolicy,
+             "expert-fov": ExpertFovPolicy}
 
 
 MODEL_SUFFIXES = (".pt", ".pth", ".ts", ".onnx")

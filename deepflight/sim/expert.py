@@ -3,7 +3,10 @@ whose short look-ahead stays clear longest.
 
 It is not a policy a real UAV could run (it reads the map, not the camera): it gives an
 upper bound on what the geometry of a forest allows, and demonstrations for training
-(:mod:`deepflight.policy.train`, ``expert_fraction``).
+(:mod:`deepflight.policy.train`, ``expert_fraction``). With ``seen_frames=k`` it knows only
+the cylinders the camera's field of view covered in the last ``k`` frames — what the
+policy's 4-frame observation could show, with perfect depth — which bounds what a camera
+policy can do.
 
 Each step it rolls out every two-segment plan — action ``a`` for ``hold_steps`` policy
 steps, then action ``b`` until ``horizon_steps`` — on a unicycle at the env's forward speed
@@ -25,13 +28,17 @@ from deepflight.sim.config import EnvConfig
 
 class PrivilegedPlanner:
     def __init__(self, config: EnvConfig | None = None, horizon_steps: int = 30, hold_steps: int = 5,
-                 margin_m: float = 0.9):
+                 margin_m: float = 0.9, seen_frames: int = 0):
         cfg = config if config is not None else EnvConfig()
+        if seen_frames < 0:
+            raise ValueError(f"seen_frames={seen_frames} must be >= 0 (0: the whole map)")
         if not 1 <= hold_steps <= horizon_steps:
             raise ValueError(f"hold_steps={hold_steps} must be in 1..horizon_steps ({horizon_steps})")
         if margin_m < cfg.reward.crash_distance_m:
             raise ValueError(f"margin_m={margin_m} is below the crash distance ({cfg.reward.crash_distance_m} m)")
-        self.horizon, self.margin_m = horizon_steps, margin_m
+        self.horizon, self.margin_m, self.seen_frames = horizon_steps, margin_m, seen_frames
+        self.half_hfov = math.radians(cfg.camera.hfov_deg) / 2
+        self.camera_range_m = cfg.camera.range_m
         self.dt_s = 1.0 / cfg.policy_hz
         self.step_m = cfg.forward_speed_m_s * self.dt_s
         self.safe_m = cfg.reward.safe_distance_m
@@ -45,10 +52,12 @@ class PrivilegedPlanner:
         self._rates = np.where(t < hold_steps, rates[self.first][:, None], rates[second][:, None])
         self._reach_m = horizon_steps * self.step_m + margin_m + 1.0
 
-    def act(self, x: float, y: float, yaw: float, forest, origin=None) -> int:
+    def act(self, x: float, y: float, yaw: float, forest, origin=None, idx=None) -> int:
         """The action (index) to fly now from pose (x, y, yaw) in ``forest``; with ``origin``
-        (x, y), plans that end farther from it are preferred among equally safe ones."""
-        idx = forest.near(x, y, self._reach_m)
+        (x, y), plans that end farther from it are preferred among equally safe ones. ``idx``
+        limits the cylinders it knows of."""
+        near = forest.near(x, y, self._reach_m)
+        idx = near if idx is None else np.intersect1d(near, idx)
         if idx.size == 0 and origin is None:
             return self.straight
         cx, cy, cr = forest.x[idx][None], forest.y[idx][None], forest.radius[idx][None]
@@ -77,4 +86,20 @@ class PrivilegedPlanner:
         """The action for a :class:`~deepflight.sim.env.ForestEnv` mid-episode: away from its start."""
         e = env.unwrapped
         s = e.world.state()
-        return self.act(s.x, s.y, s.yaw, e.forest, origin=e.trajectory[0][:2])
+        known = None
+        if self.seen_frames:
+            known = self.seen(e.forest, e.trajectory[-self.seen_frames:])
+        return self.act(s.x, s.y, s.yaw, e.forest, origin=e.trajectory[0][:2], idx=known)
+
+    def seen(self, forest, poses) -> np.ndarray:
+        """Indices of the cylinders some part of which lay inside the camera's horizontal field
+        of view and range from any of ``poses`` [(x, y, yaw)] (occlusion ignored: generous)."""
+        out = []
+        for x, y, yaw in poses:
+            idx = forest.near(x, y, self.camera_range_m)
+            dx, dy = forest.x[idx] - x, forest.y[idx] - y
+            dist = np.maximum(np.hypot(dx, dy), 1e-6)
+            half_width = np.arcsin(np.minimum(1.0, forest.radius[idx] / dist))
+            rel = (np.arctan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
+            out.append(idx[np.abs(rel) <= self.half_hfov + half_width])
+        return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)

@@ -62,6 +62,7 @@ def test_keeps_going_away_from_the_start_instead_of_circling(env):
     (dict(hold_steps=0), "hold_steps"),
     (dict(hold_steps=40, horizon_steps=30), "hold_steps"),
     (dict(margin_m=0.5), "crash distance"),
+    (dict(seen_frames=-1), "seen_frames"),
 ])
 def test_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -80,3 +81,22 @@ def test_expert_baseline_in_eval_beats_the_straight_line(tmp_path, capsys):
     assert expert["policy"] == "expert"
     assert expert["crashes"] < straight["crashes"] and expert["mean_distance_m"] > 2 * straight["mean_distance_m"]
     assert math.isfinite(expert["avoidance_rate"])
+
+
+def test_seen_cylinders_are_those_in_the_cameras_field_of_view():
+    planner = PrivilegedPlanner(seen_frames=4)
+    # ahead (0 deg), 25 deg left, beside (90 deg), behind, and ahead but beyond the 30 m range
+    forest = scripted_forest([(5.0, 0.0, 0.5), (5 * math.cos(0.436), 5 * math.sin(0.436), 0.5), (0.0, 5.0, 0.5),
+                              (-5.0, 0.0, 0.5), (35.0, 0.0, 0.5)], 6.0)
+    assert planner.seen(forest, [(0.0, 0.0, 0.0)]).tolist() == [0, 1]
+    # turning left by 90 degrees over the frames brings the one beside into view
+    assert planner.seen(forest, [(0.0, 0.0, 0.0), (0.0, 0.0, math.pi / 2)]).tolist() == [0, 1, 2]
+
+
+def test_a_cylinder_the_camera_never_saw_does_not_steer_the_fov_limited_planner(env):
+    # One cylinder just right of the path, beside the UAV (out of view): the full planner
+    # turns left, away from it; the field-of-view planner does not know it is there.
+    scene = [(0.5, -1.4, 0.5)]
+    env.reset(options={"obstacles": scene, "start": (0.0, 0.0, 0.0)})
+    assert PrivilegedPlanner().act_in(env) > STRAIGHT
+    assert PrivilegedPlanner(seen_frames=4).act_in(env) == STRAIGHT
