@@ -1,6 +1,6 @@
 """DQN training (paper III-D, SPEC §2): readable top to bottom, CleanRL-style, but importable.
 
-Every hyperparameter lives in :class:`TrainConfig`; two presets:
+Every hyperparameter lives in :class:`TrainConfig`; three presets:
 
 * ``paper`` — SPEC §2 as written: batch 32, target update every 10 000 steps, a gradient
   step every 4 environment steps, Huber loss, Adam 1e-4, replay 1e6, ε 1.0 → 0.1 over 1e6
@@ -12,15 +12,25 @@ Every hyperparameter lives in :class:`TrainConfig`; two presets:
   was made); ε 1.0 → 0.05 over 100 k steps (the task needs little exploration once the
   camera shows what is ahead); 10 000 random steps and a 200 k replay; target update every
   2 000 steps; Adam 2.5e-4; 500 k steps; held-out validation of 20 episodes every 25 k
-  steps (5 episodes picked ``best.pt`` by noise). And an *alive bonus* of +1 on every
-  transition that is not a crash, for learning only: in the calibrated forest 73 % of the
-  area lies within 2 m of a cylinder, so under the paper's reward a flight averages about
-  −0.6 per step and its discounted future (about −50) is worse than the −10 of crashing
-  now. The bonus makes staying airborne worth more than any crash without changing which
-  of two non-crash steps is better; logged returns and all evaluation use the paper's reward.
+  steps (5 episodes picked ``best.pt`` by noise). On one CPU core its avoidance rate
+  levelled off near 80 % after about 70 k steps.
+* ``finetune`` — the second stage, from a ``fast`` network (``init_from``: weights only;
+  optimiser, replay and schedule start afresh, and the 5 000-step warm-up flies the loaded
+  network ε-greedily; ε 0.1 → 0.02). Two additions, for learning only (logged returns,
+  validation and evaluation keep the paper's reward):
 
-``init_from`` fine-tunes a trained network (weights only; the optimiser, replay and
-schedule start afresh, and the warm-up flies the loaded network ε-greedily).
+  - *demonstrations*: half the episodes at first, falling to none at 150 k steps, are
+    flown ε-greedily by the privileged planner (:mod:`deepflight.sim.expert`, 99 %
+    avoidance), and DQfD's large-margin loss (margin 0.8, weight 1) makes the network
+    rank the demonstrated action first — the TD loss alone learns from those transitions
+    as slowly as from its own;
+  - a *progress bonus* of +1 per 0.1 m gained away from the episode's start. In the
+    calibrated forest 73 % of the area lies within 2 m of a cylinder, so under the paper's
+    reward a flight averages about −0.6 per step and its discounted future (about −50) is
+    worse than the −10 of crashing now; and a policy circling in the cleared start area
+    never crashes at all. The bonus makes flying on through the forest worth more than
+    either. (``alive_bonus``, a flat +1 per step, fixes the first and not the second; 50 k
+    steps of it did not move the avoidance rate.)
 
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
