@@ -28,7 +28,7 @@ class _Lanes:
 
         self.envs = {lane: ForestEnv(config) for lane in lanes}
         self._config = config
-        self._planner = None
+        self._planners = {}
 
     def reset(self, lane: int, seed: int):
         return self.envs[lane].reset(seed=seed)[0]
@@ -46,13 +46,14 @@ class _Lanes:
             out.append((obs, float(r), bool(term), bool(trunc), _small(info)))
         return out
 
-    def expert_actions(self, lanes: list) -> list:
+    def expert_actions(self, lanes: list, seen_frames: int = 0) -> list:
         """The privileged planner's action (:mod:`deepflight.sim.expert`) for each lane, now."""
-        if self._planner is None:
+        if seen_frames not in self._planners:
             from deepflight.sim.expert import PrivilegedPlanner
 
-            self._planner = PrivilegedPlanner(self._config)
-        return [self._planner.act_in(self.envs[lane]) for lane in lanes]
+            self._planners[seen_frames] = PrivilegedPlanner(self._config, seen_frames=seen_frames)
+        planner = self._planners[seen_frames]
+        return [planner.act_in(self.envs[lane]) for lane in lanes]
 
     def close(self) -> None:
         for e in self.envs.values():
@@ -73,8 +74,8 @@ class LocalPool:
     def step(self, actions: list) -> list:
         return self._lanes.step(list(enumerate(actions)))
 
-    def expert_actions(self, lanes: list) -> list:
-        return self._lanes.expert_actions(lanes)
+    def expert_actions(self, lanes: list, seen_frames: int = 0) -> list:
+        return self._lanes.expert_actions(lanes, seen_frames)
 
     def close(self) -> None:
         self._lanes.close()
@@ -136,10 +137,11 @@ class ProcessPool:
                 out[lane] = res
         return out
 
-    def expert_actions(self, lanes: list) -> list:
+    def expert_actions(self, lanes: list, seen_frames: int = 0) -> list:
         asked = [w for w in range(self.workers) if any(lane % self.workers == w for lane in lanes)]
         for w in asked:
-            self._conns[w].send(("expert_actions", [lane for lane in lanes if lane % self.workers == w]))
+            self._conns[w].send(("expert_actions", [lane for lane in lanes if lane % self.workers == w],
+                                 seen_frames))
         answers = {w: iter(self._conns[w].recv()) for w in asked}
         return [next(answers[lane % self.workers]) for lane in lanes]
 

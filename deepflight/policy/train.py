@@ -97,6 +97,7 @@ class TrainConfig:
     expert_until: int = 0
     expert_margin: float = 0.8
     expert_weight: float = 1.0
+    expert_seen_frames: int = 0  # 0: the planner reads the whole map; k: only what the camera saw in k frames
     # Start from this checkpoint's network instead of random weights; the warm-up then flies
     # the ε-greedy policy instead of uniform random actions.
     init_from: str = ""
@@ -115,6 +116,7 @@ class TrainConfig:
             "alive_bonus": 0 <= self.alive_bonus <= 10, "progress_bonus": 0 <= self.progress_bonus <= 10,
             "expert_fraction": 0 <= self.expert_fraction <= 1, "expert_until": self.expert_until >= 0,
             "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
+            "expert_seen_frames": 0 <= self.expert_seen_frames <= 100,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -232,7 +234,7 @@ class Trainer:
                 x = self._frames(np.stack(self.obs))
                 actions = np.where(learner, self.q(x).argmax(1).cpu().numpy(), actions)
         if demo.any():
-            actions[demo] = self.pool.expert_actions(np.flatnonzero(demo).tolist())
+            actions[demo] = self.pool.expert_actions(np.flatnonzero(demo).tolist(), self.cfg.expert_seen_frames)
         return actions.tolist(), demo.tolist()
 
     # -- learning -------------------------------------------------------------------------

@@ -282,3 +282,21 @@ def test_curves_chain_the_stages_of_one_model(tmp_path, capsys):
     (tmp_path / "empty" / "metrics.jsonl").write_text("")
     assert main(["eval", "--curves", str(tmp_path / "empty")]) == 2
     assert "no episodes yet" in capsys.readouterr().err
+
+
+def test_worker_pools_give_the_planners_actions_of_in_process_envs():
+    from deepflight.policy.envpool import make_pool
+    from deepflight.sim.config import EnvConfig
+
+    local, workers = make_pool(EnvConfig(), 2, 0), make_pool(EnvConfig(), 2, 2)
+    try:
+        for pool in (local, workers):
+            pool.reset(0, 11)
+            pool.reset(1, 12)
+            pool.step([4, 6])
+        for seen in (0, 4):
+            assert local.expert_actions([0, 1], seen) == workers.expert_actions([0, 1], seen)
+            assert workers.expert_actions([1], seen) == local.expert_actions([1], seen)
+    finally:
+        local.close()
+        workers.close()
