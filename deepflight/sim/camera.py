@@ -23,7 +23,7 @@ import math
 
 import cv2
 import numpy as np
-import pybullet as p
+from deepflight.sim._pybullet import connect_direct, p
 
 from deepflight.sim.config import CameraConfig
 from deepflight.sim.forest import Forest
@@ -50,7 +50,7 @@ class ForestCamera:
         # A render-only pybullet client: it holds nothing but the visible cylinders, so the
         # physics never steps the pool and the renderer never sees ground or airframe
         # collision shapes (TinyRenderer draws those when a body has no visual shape).
-        self._client = p.connect(p.DIRECT)
+        self._client = connect_direct()
         client = self._client
         self._full_scene = full_scene  # draw every cylinder in range (reference for tests)
         self._proj = p.computeProjectionMatrixFOV(cfg.vfov_deg, cfg.aspect, cfg.near_m, cfg.range_m,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import pybullet as p
+from deepflight.sim._pybullet import p
 
 from deepflight.sim.config import VehicleConfig
 

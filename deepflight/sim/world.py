@@ -5,7 +5,7 @@ and the MAVLink SITL vehicle, so both fly the same physics.
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
+from deepflight.sim._pybullet import connect_direct, p
 
 from deepflight.common.clock import SimClock
 from deepflight.sim import laser
@@ -25,7 +25,7 @@ class ForestWorld:
                  full_scene: bool = False):
         self.vehicle_cfg, self.camera_cfg, self.laser_cfg = vehicle, camera, laser_cfg
         self.clock = clock or SimClock()
-        self.client = p.connect(p.DIRECT)
+        self.client = connect_direct()
         c = self.client
         p.setGravity(0, 0, -9.81, physicsClientId=c)
         p.setTimeStep(1.0 / vehicle.physics_hz, physicsClientId=c)

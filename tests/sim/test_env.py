@@ -150,3 +150,13 @@ def test_action_8_turns_counter_clockwise_1_6_rad_in_2_s(env):
     for _ in range(20):
         *_, info = env.step(0)
     assert info["pose"][2] == pytest.approx(-1.6, abs=0.05)  # action 0: clockwise
+
+
+def test_the_simulator_keeps_pybullets_banner_off_the_terminal():
+    import subprocess
+    import sys
+
+    code = "from deepflight.sim.env import ForestEnv; e = ForestEnv(); e.reset(seed=1); e.close(); print('ok')"
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout == "ok\n", res.stderr
+    assert "pybullet build time" not in res.stderr
