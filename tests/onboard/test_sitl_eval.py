@@ -15,8 +15,9 @@ from runner_helpers import ROOT
 # The fixed forest the shipped model must fly for 30 s: evaluation forest 1000002 grown at
 # 0.03 cylinders/m² instead of the calibrated 0.066. Full-stack flights are not bit-for-bit
 # repeatable (frames and setpoints cross real sockets), and at the calibrated density a
-# model with 84 % avoidance crashes within 30 s in about one flight in six of any forest;
-# here it passes 2-3 cylinders in each flight and flew 10 of 10 without a collision.
+# model with 84 % avoidance crashed within 30 s now and then even in the forests it flies
+# best (1 of 9 flights of 1000047, 1 of 3 of 1000002); here it passes 3 cylinders in each
+# flight and flew 10 of 10 without a collision.
 SHIPPED_FOREST_SEED = 1000002
 SHIPPED_FOREST_DENSITY = 0.03
 
