@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from deepflight.sim.config import EnvConfig
+from deepflight.sim.laser import wrap_angle
 
 
 class PrivilegedPlanner:
@@ -68,7 +69,7 @@ class PrivilegedPlanner:
         for t in range(self.horizon if idx.size else 0):
             dx, dy = cx - px[:, t:t + 1], cy - py[:, t:t + 1]
             d = np.hypot(dx, dy) - cr
-            rel = (np.arctan2(dy, dx) - heading[:, t:t + 1] + math.pi) % (2 * math.pi) - math.pi
+            rel = wrap_angle(np.arctan2(dy, dx) - heading[:, t:t + 1])
             clear[:, t] = np.where(np.abs(rel) <= self.half_fov, d, np.inf).min(axis=1)
         hit = clear < self.margin_m
         survive = np.where(hit.any(axis=1), hit.argmax(axis=1), self.horizon)
@@ -100,6 +101,6 @@ class PrivilegedPlanner:
             dx, dy = forest.x[idx] - x, forest.y[idx] - y
             dist = np.maximum(np.hypot(dx, dy), 1e-6)
             half_width = np.arcsin(np.minimum(1.0, forest.radius[idx] / dist))
-            rel = (np.arctan2(dy, dx) - yaw + math.pi) % (2 * math.pi) - math.pi
+            rel = wrap_angle(np.arctan2(dy, dx) - yaw)
             out.append(idx[np.abs(rel) <= self.half_hfov + half_width])
         return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 from deepflight.sim._pybullet import p
-
 from deepflight.sim.config import VehicleConfig
 
 GRAVITY_M_S2 = 9.81

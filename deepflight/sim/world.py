@@ -5,10 +5,10 @@ and the MAVLink SITL vehicle, so both fly the same physics.
 from __future__ import annotations
 
 import numpy as np
-from deepflight.sim._pybullet import connect_direct, p
 
 from deepflight.common.clock import SimClock
 from deepflight.sim import laser
+from deepflight.sim._pybullet import connect_direct, p
 from deepflight.sim.camera import ForestCamera, look_at
 from deepflight.sim.config import CameraConfig, LaserConfig, VehicleConfig
 from deepflight.sim.forest import Forest
