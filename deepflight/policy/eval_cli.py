@@ -12,8 +12,8 @@ EVAL_SEED_BASE = 1_000_000
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", nargs="+", default=None, metavar="POLICY",
-                   help="one or more of: straight, random, expert (a privileged planner that reads the map: "
-                        "an upper bound), or a model file: a checkpoint (.pt), "
+                   help="one or more of: straight, random, expert and expert-fov (a privileged planner that reads "
+                        "the map, or only what the camera saw: upper bounds), or a model file: a checkpoint (.pt), "
                         "TorchScript (.ts) or ONNX (.onnx), e.g. models/dqn.ts (default: straight)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per policy (default: 50, as the paper)")
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE,

@@ -67,6 +67,7 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
     crashes = sum(r.crashed for r in results)
     encountered = sum(r.obstacles_encountered for r in results)
     km = kaplan_meier([r.distance_m for r in results], [r.crashed for r in results], DISTANCES_M)
+    path_m = sum(r.distance_m for r in results)
     return {
         "policy": policy_name,
         "episodes": len(results),
@@ -77,8 +78,7 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
         "mean_distance_m": float(np.mean([r.distance_m for r in results])) if results else 0.0,
         # Net distance from the start over path length. A policy that circles in a clearing
         # never crashes and scores a perfect avoidance rate; this ratio (near 0) gives it away.
-        "net_over_path": (float(sum(r.displacement_m for r in results) / sum(r.distance_m for r in results))
-                          if results and sum(r.distance_m for r in results) > 0 else 0.0),
+        "net_over_path": float(sum(r.displacement_m for r in results) / path_m) if path_m > 0 else 0.0,
         "mean_return": float(np.mean([r.episode_return for r in results])) if results else 0.0,
         "collision_free": {str(k): v for k, v in km.items()},
         "density_per_m2": config.forest.density_per_m2,
@@ -180,7 +180,7 @@ def format_table(summaries: list) -> str:
         ref = f"{p['obstacles_encountered']} / {p['crashes']} / {100 * p['avoidance_rate']:.0f} %" if p else "-"
         lines.append(f"{s['policy']:<12}{s['episodes']:>9}{s['obstacles_encountered']:>13}{s['crashes']:>9}"
                      f"{100 * s['avoidance_rate']:>10.1f}%{s['collision_free']['50']:>9.2f}"
-                     f"{s['mean_distance_m']:>10.1f}m{s.get('net_over_path', float('nan')):>10.2f}   {ref}")
+                     f"{s['mean_distance_m']:>10.1f}m{s['net_over_path']:>10.2f}   {ref}")
     return "\n".join(lines)
 
 
