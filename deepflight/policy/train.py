@@ -222,7 +222,8 @@ class Trainer:
         lane = self.lanes[i]
         self.obs[i] = self.pool.refly(i, lane.seed, lane.actions)
 
-    def _act(self) -> list:
+    def _act(self) -> tuple:
+        """(action per lane, whether each is a demonstration) for this round."""
         warm_up = self.step < self.cfg.learning_starts and not self.cfg.init_from
         eps = 1.0 if warm_up else epsilon(self.cfg, self.step)
         explore = self.rng.random(self.cfg.envs) < eps

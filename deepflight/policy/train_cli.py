@@ -55,8 +55,11 @@ def parse_overrides(items: list) -> dict:
                 if low not in ("true", "false", "1", "0", "yes", "no"):
                     raise ValueError(text)
                 out[key] = low in ("true", "1", "yes")
-            elif kind is int:
-                out[key] = int(float(text)) if float(text).is_integer() else int(text)
+            elif kind is int:  # also 1e5 or 500_000
+                value = float(text)
+                if not value.is_integer():
+                    raise ValueError(text)
+                out[key] = int(value)
             else:
                 out[key] = kind(text)
         except ValueError:
