@@ -16,8 +16,7 @@ from runner_helpers import ROOT, Flight  # noqa: E402
 @pytest.fixture(scope="session")
 def shipped_model():
     path = ROOT / "models" / "dqn.ts"
-    if not path.is_file():
-        pytest.skip("no shipped model at models/dqn.ts yet (the trained DQN lands there on main)")
+    assert path.is_file(), "no shipped model at models/dqn.ts: main ships one (deepflight export writes it)"
     return path
 
 
