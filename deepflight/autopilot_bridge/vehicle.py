@@ -260,6 +260,7 @@ class Autopilot:
                 return Result.DENIED
             self.mode = Mode.OFFBOARD
             self._alt_latch = None
+            self._end_takeoff_or_landing()
             s = self._state
             if s is not None:
                 self._hold = (s.x, s.y, s.z if self.landed != Landed.ON_GROUND else self.rest_z_m, s.yaw)
@@ -271,13 +272,19 @@ class Autopilot:
         if mode is Mode.RTL and self.landed == Landed.ON_GROUND:
             self.say(4, "RTL denied: landed")
             return Result.DENIED
-        if self.landed == Landed.TAKEOFF:
+        self._end_takeoff_or_landing()
+        self._enter_hold(mode)
+        return Result.ACCEPTED
+
+    def _end_takeoff_or_landing(self) -> None:
+        """A mode commanded while climbing or landing ends the climb or the landing, as PX4's
+        commander and ArduCopter do (SPEC §4): the vehicle is simply in the air, and the new
+        mode flies it from where it is. Without this, the tick's takeoff branch kept climbing
+        and then overrode the new mode with Hold (issue 11: MAVSDK's offboard.start() during
+        the climb was ACCEPTED, then lost to "Takeoff complete, holding")."""
+        if self.landed in (Landed.TAKEOFF, Landed.LANDING):
             self.landed = Landed.IN_AIR
         self._takeoff_z = None
-        self._enter_hold(mode)
-        if self.landed == Landed.LANDING:
-            self.landed = Landed.IN_AIR
-        return Result.ACCEPTED
 
     # -- setpoints ----------------------------------------------------------------------
     def on_setpoint(self, sp: Setpoint) -> bool:
@@ -364,7 +371,9 @@ class Autopilot:
             if s.z >= hz - 0.05:
                 self.landed = Landed.IN_AIR
                 self._takeoff_z = None
-                if not self.ardupilot:
+                # Hold only if still in Takeoff: a mode commanded during the climb stands
+                # (set_mode ends the takeoff, so this guards what it does not cover).
+                if not self.ardupilot and self.mode is Mode.TAKEOFF:
                     self.mode = Mode.HOLD
                     self.say(6, "Takeoff complete, holding")
                 self._hold = (hx, hy, hz, hyaw)

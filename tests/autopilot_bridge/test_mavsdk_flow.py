@@ -82,3 +82,42 @@ def test_mavsdk_arm_takeoff_offboard_land():
     finally:
         sdk.destroy()
         vehicle.stop()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("start_at_m", [0.5, 1.0, 1.4])
+def test_mavsdk_offboard_started_during_the_climb(start_at_m):
+    """Issue 11's flow: arm, takeoff, and while the climb is still below 1.5 m,
+    ``set_velocity_body`` then ``offboard.start()``. As against PX4, the mode commanded during
+    the takeoff stands: OFFBOARD a few seconds later, flying the setpoint (north, nose first),
+    not Hold at the takeoff altitude."""
+    speed = 2.0  # the climb from 1.4 m to 2.0 m lasts ~0.7 wall s: far longer than a command's round trip
+    vehicle = Vehicle(speed=speed)
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
+        system = sdk.first_autopilot(20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        _wait(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 20,
+              "healthy global position and home")
+        action.arm()
+        _wait(tel.armed, 5, "armed")
+        action.takeoff()
+        _wait(lambda: tel.position().relative_altitude_m >= start_at_m, 20, f"the climb past {start_at_m} m")
+        assert tel.position().relative_altitude_m < 1.5  # still climbing (MIS_TAKEOFF_ALT is 2 m)
+        start = tel.position()
+        offboard.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 0.0))
+        offboard.start()
+        time.sleep(3.0 / speed)  # 3 simulated s: the takeoff would have ended (and switched to Hold) by then
+        assert tel.flight_mode() == FlightMode.OFFBOARD
+        time.sleep(1.0 / speed)
+        assert tel.flight_mode() == FlightMode.OFFBOARD
+        pos = tel.position()
+        assert pos.latitude_deg > start.latitude_deg  # flew the setpoint: north
+        assert pos.relative_altitude_m < 1.95  # and did not finish the climb to the takeoff altitude
+        offboard.stop()
+        _wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5, "HOLD after offboard stop")
+    finally:
+        sdk.destroy()
+        vehicle.stop()
