@@ -20,6 +20,8 @@ import time
 import numpy as np
 
 from deepflight.sim.camera import look_at
+from deepflight.cli import add_forest_option
+from deepflight.sim.config import forest_config
 from deepflight.sim.env import ForestEnv
 from deepflight.sim.world import ForestWorld
 
@@ -28,9 +30,10 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
+    add_forest_option(ap)
     args = ap.parse_args()
 
-    env = ForestEnv()
+    env = ForestEnv(forest=forest_config(args.forest))
     rng = np.random.default_rng(args.seed)
     env.reset(seed=args.seed)
     for _ in range(50):  # warm-up
@@ -74,7 +77,7 @@ def main() -> None:
     full_bare = (time.perf_counter() - t0) / 50
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
-    print(f"forest: {len(env.forest)} cylinders; in the render scene: mean {statistics.mean(visible):.1f}, "
+    print(f"forest {env.config.forest.name!r}: {len(env.forest)} cylinders; in the render scene: mean {statistics.mean(visible):.1f}, "
           f"max {max(visible)}")
     print(f"env steps/s (one process, resets included): {steps_per_s:.0f}   [target >= 500]")
     print(f"env step: mean {1e3 * mean_step:.2f} ms, p50 {1e3 * statistics.median(step_s):.2f} ms, "

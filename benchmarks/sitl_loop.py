@@ -29,6 +29,7 @@ import subprocess
 import sys
 import time
 
+from deepflight.cli import add_forest_option
 from deepflight.onboard.sitl_eval import free_udp_port
 
 # Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); the socket module names it only from Python 3.14.
@@ -42,20 +43,22 @@ def _sink():
     return s
 
 
-def _hovering_sitl(speed: float):
+def _hovering_sitl(speed: float, forest=None):
     from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
+    from deepflight.sim.config import EnvConfig, forest_config
 
     tel, cam = _sink(), _sink()
     cfg = SitlConfig(listen_host="127.0.0.1", listen_port=0, targets=(tel.getsockname(),),
-                     camera_targets=(cam.getsockname(),), camera_rate_hz=30.0, speed=speed, seed=1)
+                     camera_targets=(cam.getsockname(),), camera_rate_hz=30.0, speed=speed, seed=1,
+                     env=EnvConfig(forest=forest_config(forest)))
     sitl = Sitl(cfg)
     sitl.autopilot.arm()
     sitl.autopilot.takeoff(2.0)
     return sitl, (tel, cam)
 
 
-def realtime_factor(sim_seconds: float):
-    sitl, socks = _hovering_sitl(0.0)
+def realtime_factor(sim_seconds: float, forest=None):
+    sitl, socks = _hovering_sitl(0.0, forest)
     try:
         sitl.run(3.0)  # take off first
         summary = sitl.run(sim_seconds)
@@ -67,8 +70,8 @@ def realtime_factor(sim_seconds: float):
     return summary["speed_held"], frames
 
 
-def paced_check(speed: float, sim_seconds: float):
-    sitl, socks = _hovering_sitl(speed)
+def paced_check(speed: float, sim_seconds: float, forest=None):
+    sitl, socks = _hovering_sitl(speed, forest)
     try:
         summary = sitl.run(sim_seconds)
     finally:
@@ -190,13 +193,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sim-seconds", type=float, default=20.0)
     ap.add_argument("--samples", type=int, default=300)
+    add_forest_option(ap)
     args = ap.parse_args(argv)
     if (os.cpu_count() or 1) >= 2:
         os.sched_setaffinity(0, {0})  # one core
-    factor, frames = realtime_factor(args.sim_seconds)
+    factor, frames = realtime_factor(args.sim_seconds, args.forest)
     print(f"highest real-time factor (unpaced, one core, default telemetry + 30 Hz camera, "
           f"{frames} frames): {factor:.1f}x  (target >= 5x)")
-    paced = paced_check(5.0, 10.0)
+    paced = paced_check(5.0, 10.0, args.forest)
     print(f"paced at 5x for 10 simulated s: held {paced['speed_held']:.2f}x, lag records: {paced['lag_events']}")
     os.sched_setaffinity(0, set(range(os.cpu_count() or 1)))
     lat, lat_client, interference = latency(args.samples)

@@ -15,6 +15,7 @@ import time
 
 import torch
 
+from deepflight.cli import add_forest_option
 from deepflight.policy.train import Trainer, preset
 
 
@@ -48,14 +49,17 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000, help="learning-phase environment steps per device")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--preset", default="fast", help="fast (default) or finetune (with demonstrations)")
+    add_forest_option(ap, several=True)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    print(f"torch {torch.__version__}, {args.threads} intra-op thread(s), preset {args.preset}")
+    print(f"torch {torch.__version__}, {args.threads} intra-op thread(s), preset {args.preset}, "
+          f"forest {','.join(args.forest or ['paper'])}")
     for dev in devices:
         warm = 1000
         cfg = preset(args.preset, total_steps=warm + args.steps, learning_starts=warm, buffer_size=20_000,
-                     eval_episodes=0, checkpoint_every=10 ** 9, log_every=10 ** 9, device=dev)
+                     eval_episodes=0, checkpoint_every=10 ** 9, log_every=10 ** 9, device=dev,
+                     forests=",".join(args.forest) if args.forest else None)
         with tempfile.TemporaryDirectory() as d:
             t = Trainer(cfg, d, progress=False)
             t0 = time.perf_counter()

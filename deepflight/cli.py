@@ -23,6 +23,26 @@ COMMANDS = {
 }
 
 
+def _forest_name(text: str) -> str:
+    from deepflight.sim.config import forest_config  # imported only when --forest is given
+
+    try:
+        forest_config(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def add_forest_option(parser, several=False) -> None:
+    """``--forest NAME``: one of SPEC §1's named forests (deepflight.sim.config.FORESTS); an
+    unknown name is argparse's usage error (exit 2) listing the choices. Absent: None, which
+    ``forest_config`` reads as the default forest."""
+    parser.add_argument("--forest", default=None, metavar="NAME", nargs="+" if several else None, type=_forest_name,
+                        help="the forest (SPEC §1): paper (default), the authors' jittered grid, 0.033/m²; "
+                             "or dense, uniform random at 0.066/m²" + ("; several: the lanes take them in turn"
+                                                                        if several else ""))
+
+
 def build_parser(only=None) -> argparse.ArgumentParser:
     """The parser; with ``only``, that subcommand's module alone is imported to configure it
     (so ``deepflight fly`` on the Jetson's Python 3.6 never imports the simulator's modules)."""

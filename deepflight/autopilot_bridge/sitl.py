@@ -37,7 +37,7 @@ from deepflight.autopilot_bridge.px4_modes import mode_name
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.sim.config import EnvConfig
-from deepflight.sim.forest import random_forest, scripted_forest
+from deepflight.sim.forest import scripted_forest, start_yaw_and_forest
 from deepflight.sim.vehicle import ControlCommand
 from deepflight.sim.world import ForestWorld
 
@@ -113,7 +113,8 @@ class Sitl:
         if cfg.obstacles is not None:
             forest = scripted_forest(cfg.obstacles, env.forest.cylinder_height_m)
         else:
-            forest = random_forest(env.forest, np.random.default_rng(cfg.seed), cfg.start[:2])
+            # the env's draw order: the same seed gives the env's forest (SPEC §1)
+            forest = start_yaw_and_forest(env.forest, np.random.default_rng(cfg.seed), cfg.start[:2])[1]
         self.forest = forest
         self.rest_z_m = env.vehicle.size_m[2] / 2
         x, y, yaw = cfg.start
@@ -121,6 +122,10 @@ class Sitl:
         self.world.quad.armed = False
         self.clock = self.world.clock
         self.log = RunLog(cfg.log_path)
+        # which world this run flew: a named forest of SPEC §1 and its seed, or a scripted scene
+        self.log.write({"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
+                        "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
+                        "start": list(cfg.start)})
         self.autopilot = Autopilot(ardupilot=cfg.autopilot == "ardupilot", rest_z_m=self.rest_z_m,
                                    notify=self._notify, clock=self.clock)
         self.peers: dict = {}

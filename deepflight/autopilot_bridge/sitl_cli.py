@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+
+from deepflight.cli import add_forest_option
 
 
 def _hostport(text: str):
@@ -27,7 +30,9 @@ def _start(text: str):
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
                         help="personality: PX4 (default) or ArduCopter")
-    parser.add_argument("--seed", type=int, default=0, help="random forest seed (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="random forest seed (default 0): the forest of "
+                        "`ForestEnv.reset(seed=S)` in the same --forest")
+    add_forest_option(parser)
     parser.add_argument("--obstacles", metavar="FILE.json",
                         help='scripted scene: [[x, y, radius], ...] or {"obstacles": [...], "start": [x, y, heading_deg]}')
     parser.add_argument("--start", type=_start, metavar="X,Y,HEADING_DEG",
@@ -49,10 +54,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def main(args) -> int:
     import json
     import signal
-    import sys
 
     from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
+    from deepflight.sim.config import EnvConfig, forest_config
 
+    try:
+        env = EnvConfig(forest=forest_config(args.forest))
+    except ValueError as e:
+        print(f"deepflight sitl: error: {e}", file=sys.stderr)
+        return 2
     obstacles, start = None, None
     if args.obstacles:
         with open(args.obstacles) as f:
@@ -73,7 +83,7 @@ def main(args) -> int:
                      targets=tuple(args.target or (("127.0.0.1", 14540), ("127.0.0.1", 14550))),
                      camera_targets=tuple(args.camera_target or (("127.0.0.1", 5600),)),
                      camera_rate_hz=args.camera_rate, speed=args.speed, seed=args.seed, obstacles=obstacles,
-                     log_path=args.log, **({"start": start} if start is not None else {}))
+                     log_path=args.log, env=env, **({"start": start} if start is not None else {}))
     sitl = Sitl(cfg)
 
     def _term(signum, frame):

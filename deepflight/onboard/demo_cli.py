@@ -7,6 +7,8 @@ top-down plot of the flight.
 import os
 import sys
 
+from deepflight.cli import add_forest_option
+
 
 def configure(parser):
     parser.add_argument("--model", default="models/dqn.ts", help="exported model (default: the shipped models/dqn.ts)")
@@ -15,6 +17,7 @@ def configure(parser):
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of flight under the policy (default 60)")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's real-time factor (default 1)")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    add_forest_option(parser)
     parser.add_argument("--plot", default="demo.png", metavar="OUT.png", help="top-down plot (default demo.png)")
     parser.add_argument("--workdir", metavar="DIR", help="keep the vehicle's and runner's logs here")
 
@@ -36,16 +39,20 @@ def main(args):
         print("deepflight demo: error: --duration must be in [1, 100] s and --speed in [0.1, 20]", file=sys.stderr)
         return 2
     from deepflight.onboard.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
-    from deepflight.sim.config import EnvConfig
+    from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
-    config = EnvConfig()
+    try:
+        config = EnvConfig(forest=forest_config(args.forest))
+    except ValueError as e:
+        print("deepflight demo: error: %s" % e, file=sys.stderr)
+        return 2
     env = ForestEnv(config)
     forest, start = scene_for_seed(env, args.seed)
     env.close()
     workdir = args.workdir or tempfile.mkdtemp(prefix="deepflight-demo-")
-    print("deepflight demo: %s flies forest %d for %.0f s (vehicle at %gx); logs in %s"
-          % (policy.describe(), args.seed, args.duration, args.speed, workdir), flush=True)
+    print("deepflight demo: %s flies %s forest %d for %.0f s (vehicle at %gx); logs in %s"
+          % (policy.describe(), config.forest.name, args.seed, args.duration, args.speed, workdir), flush=True)
     run = fly_episode(args.model, forest, start, workdir, speed=args.speed, max_s=args.duration,
                       backend=args.backend, autopilot=args.autopilot)
     try:
@@ -64,7 +71,7 @@ def main(args):
           % (s.get("setpoint_rate_hz", 0.0), s.get("decision_rate_camera_hz", 0.0)))
     print("  latency:           %s frame-to-setpoint (inference p50 %.2f ms)"
           % (lat, s.get("infer_ms_p50") or float("nan")))
-    _plot(forest, r, args.plot, "forest %d: %.0f m, %s" % (args.seed, r.distance_m,
+    _plot(forest, r, args.plot, "%s forest %d: %.0f m, %s" % (config.forest.name, args.seed, r.distance_m,
                                                           "collision" if r.crashed else "no collision"))
     print("wrote %s" % args.plot)
     return 0

@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 
+from deepflight.cli import add_forest_option
+
 EVAL_SEED_BASE = 1000000  # as `deepflight eval`: evaluation forests from here up
 
 
@@ -17,6 +19,7 @@ def configure(parser):
                         help="episode i flies forest seed+i, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's real-time factor F (default 1)")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    add_forest_option(parser)
     parser.add_argument("--json", metavar="OUT.json", help="write the results as `deepflight eval --json` does")
     parser.add_argument("--plot", metavar="OUT.png", help="the collision-free curve (paper Fig. 8)")
     parser.add_argument("--workdir", metavar="DIR", help="keep every episode's logs here (default: a temp dir)")
@@ -41,10 +44,14 @@ def main(args):
     from deepflight.onboard.sitl_eval import (episode_result, fly_episode, runner_summary, scene_for_seed,
                                               two_proportion_test)
     from deepflight.policy import evaluate as ev
-    from deepflight.sim.config import EnvConfig
+    from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
-    config = EnvConfig()
+    try:
+        config = EnvConfig(forest=forest_config(args.forest))
+    except ValueError as e:
+        print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
+        return 2
     env = ForestEnv(config)
     workdir = args.workdir or tempfile.mkdtemp(prefix="sitl-eval-")
     results, latencies = [], []

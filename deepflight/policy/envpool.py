@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import multiprocessing as mp
 
-from deepflight.sim.config import EnvConfig
-
 
 def _small(info: dict) -> dict:
     return {"crashed": bool(info["crashed"]), "obstacles_encountered": int(info["obstacles_encountered"]),
@@ -21,13 +19,13 @@ def _small(info: dict) -> dict:
 
 
 class _Lanes:
-    """Environments for some lanes, stepped in this process."""
+    """Environments for some lanes (``{lane: EnvConfig}``), stepped in this process."""
 
-    def __init__(self, config: EnvConfig, lanes: list):
+    def __init__(self, configs: dict):
         from deepflight.sim.env import ForestEnv
 
-        self.envs = {lane: ForestEnv(config) for lane in lanes}
-        self._config = config
+        self.envs = {lane: ForestEnv(config) for lane, config in configs.items()}
+        self._config = next(iter(configs.values()))  # the planner needs only the flight and reward settings
         self._planners = {}
 
     def reset(self, lane: int, seed: int):
@@ -61,9 +59,9 @@ class _Lanes:
 
 
 class LocalPool:
-    def __init__(self, config: EnvConfig, n_lanes: int):
-        self.n = n_lanes
-        self._lanes = _Lanes(config, list(range(n_lanes)))
+    def __init__(self, configs: list):
+        self.n = len(configs)
+        self._lanes = _Lanes(dict(enumerate(configs)))
 
     def reset(self, lane, seed):
         return self._lanes.reset(lane, seed)
@@ -81,11 +79,11 @@ class LocalPool:
         self._lanes.close()
 
 
-def _worker(conn, config: EnvConfig, lanes: list) -> None:
+def _worker(conn, configs: dict) -> None:
     import torch
 
     torch.set_num_threads(1)
-    envs = _Lanes(config, lanes)
+    envs = _Lanes(configs)
     try:
         while True:
             cmd, *args = conn.recv()
@@ -102,7 +100,8 @@ def _worker(conn, config: EnvConfig, lanes: list) -> None:
 class ProcessPool:
     """Lane ``l`` lives in worker ``l % workers``."""
 
-    def __init__(self, config: EnvConfig, n_lanes: int, workers: int):
+    def __init__(self, configs: list, workers: int):
+        n_lanes = len(configs)
         if not 1 <= workers <= n_lanes:
             raise ValueError(f"env workers={workers} must be in 1..envs ({n_lanes})")
         ctx = mp.get_context("spawn")
@@ -110,7 +109,8 @@ class ProcessPool:
         self._conns, self._procs = [], []
         for w in range(workers):
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, args=(child, config, list(range(w, n_lanes, workers))), daemon=True)
+            mine = {lane: configs[lane] for lane in range(w, n_lanes, workers)}
+            p = ctx.Process(target=_worker, args=(child, mine), daemon=True)
             p.start()
             child.close()
             self._conns.append(parent)
@@ -157,6 +157,7 @@ class ProcessPool:
                 p.terminate()
 
 
-def make_pool(config: EnvConfig, n_lanes: int, workers: int = 0):
-    """``workers`` 0: every lane in this process; otherwise that many worker processes."""
-    return LocalPool(config, n_lanes) if workers == 0 else ProcessPool(config, n_lanes, workers)
+def make_pool(configs: list, workers: int = 0):
+    """One lane per EnvConfig in ``configs`` (each may fly another forest); ``workers`` 0:
+    every lane in this process; otherwise that many worker processes."""
+    return LocalPool(configs) if workers == 0 else ProcessPool(configs, workers)

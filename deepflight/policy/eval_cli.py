@@ -6,6 +6,8 @@ import functools
 import os
 import sys
 
+from deepflight.cli import add_forest_option
+
 # Evaluation forests use seeds from here up; training draws its forests below it.
 EVAL_SEED_BASE = 1_000_000
 
@@ -23,8 +25,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trajectories", metavar="OUT.png",
                    help="draw top-down paths of the first episodes (paper Fig. 9); first policy only")
     p.add_argument("--trajectory-count", type=int, default=6, help="episodes drawn by --trajectories (default: 6)")
+    add_forest_option(p)
     p.add_argument("--density", type=float, default=None,
-                   help="override the obstacle density (cylinders per m²); default: the calibrated value")
+                   help="with --forest dense: override its density (cylinders per m²); default: the calibrated value")
     p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel (default: 1)")
     p.add_argument("--curves", metavar="RUN_DIR", nargs="+",
                    help="draw train/test return, episode length and avoidance against steps from a training run "
@@ -40,7 +43,7 @@ def main(args) -> int:
 
     from deepflight.policy import evaluate as ev
     from deepflight.policy.baselines import is_model_path, make_policy, policy_label
-    from deepflight.sim.config import EnvConfig
+    from deepflight.sim.config import EnvConfig, forest_config
 
     curves_only = args.curves is not None and args.policy is None
     args.policy = args.policy or ["straight"]
@@ -59,8 +62,10 @@ def main(args) -> int:
         for name in args.policy:
             make_policy(name)  # a bad name or model file fails here, before any episode
         labels = [policy_label(name) for name in args.policy]
-        config = EnvConfig()
+        config = EnvConfig(forest=forest_config(args.forest))
         if args.density is not None:
+            if config.forest.layout != "poisson":
+                raise ValueError(f"--density applies to a uniform forest (--forest dense), not to {config.forest.name!r}")
             config = replace(config, forest=replace(config.forest, density_per_m2=args.density))
         for path in (args.json, args.plot, args.trajectories):
             if path and not os.path.isdir(os.path.dirname(os.path.abspath(path))):

@@ -81,7 +81,9 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
         "net_over_path": float(sum(r.displacement_m for r in results) / path_m) if path_m > 0 else 0.0,
         "mean_return": float(np.mean([r.episode_return for r in results])) if results else 0.0,
         "collision_free": {str(k): v for k, v in km.items()},
-        "density_per_m2": config.forest.density_per_m2,
+        "forest": config.forest.name,
+        "layout": config.forest.layout,
+        "density_per_m2": config.forest.mean_density_per_m2,
         "paper": _paper_row(policy_name),
         "episodes_detail": [{k: v for k, v in asdict(r).items() if k not in ("path", "cylinders")}
                             for r in results],

@@ -55,7 +55,7 @@ import torch.nn.functional as F
 from deepflight.policy.checkpoint import load_checkpoint, save_checkpoint
 from deepflight.policy.network import QNetwork
 from deepflight.policy.replay import ReplayMemory
-from deepflight.sim.config import EnvConfig
+from deepflight.sim.config import EnvConfig, forest_config
 from deepflight.sim.metrics import avoidance_rate
 
 TRAIN_SEED_LIMIT = 1_000_000  # training forests stay below the evaluation seeds
@@ -86,6 +86,9 @@ class TrainConfig:
     eval_episodes: int = 10
     log_every: int = 1_000
     device: str = "cpu"
+    # The named forests (SPEC §1) the lanes fly, comma-separated: lane l flies the
+    # (l mod k)-th. Validation flies each of them and scores their mean.
+    forests: str = "paper"
     # Added to the reward of every transition that is not a crash, for learning only (the
     # logged returns and the evaluation stay the paper's reward). See the module docstring.
     alive_bonus: float = 0.0
@@ -121,6 +124,12 @@ class TrainConfig:
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"TrainConfig: {bad[0]}={getattr(self, bad[0])!r} is out of range")
+        for name in self.forest_names:
+            forest_config(name)  # ValueError naming the choices
+
+    @property
+    def forest_names(self) -> list:
+        return [n.strip() for n in self.forests.split(",")]
 
 
 PRESETS = {
@@ -190,7 +199,10 @@ class Trainer:
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.learning_rate)
         self.memory = ReplayMemory(cfg.buffer_size, cfg.envs, n_step=cfg.n_step, gamma=cfg.gamma)
         self.rng = np.random.default_rng(cfg.seed)
-        self.pool = make_pool(self.env_config, cfg.envs, env_workers)
+        # One EnvConfig per training forest; lane l flies forest l mod k.
+        self.forest_configs = [replace(self.env_config, forest=forest_config(n)) for n in cfg.forest_names]
+        self.pool = make_pool([self.forest_configs[i % len(self.forest_configs)] for i in range(cfg.envs)],
+                              env_workers)
         self.lanes = [Lane() for _ in range(cfg.envs)]
         self.obs = [None] * cfg.envs
         self.step = 0  # environment steps, all lanes
@@ -334,27 +346,36 @@ class Trainer:
 
     # -- evaluation, logging, checkpoints ---------------------------------------------------
     def validate(self) -> dict:
-        """Greedy episodes on held-out forests (seeds from VALIDATION_SEED_BASE)."""
+        """Greedy episodes on held-out forests (seeds from VALIDATION_SEED_BASE), in each
+        training forest; the network is also kept as ``snapshots/step_N.pt``."""
         from deepflight.policy.evaluate import evaluate, summarize
 
-        res = evaluate(_GreedyFactory(self.q.state_dict(), self.env_config), self.cfg.eval_episodes,
-                       VALIDATION_SEED_BASE, self.env_config, progress=False)
-        s = summarize("dqn", res, VALIDATION_SEED_BASE, self.env_config)
-        row = {"step": self.step, "kind": "validation", "return": s["mean_return"],
-               "length": float(np.mean([r.steps for r in res])), "avoidance": s["avoidance_rate"],
-               "distance_m": s["mean_distance_m"]}
-        self._append_metrics(row)
+        rows = []
+        for env_config in self.forest_configs:
+            res = evaluate(_GreedyFactory(self.q.state_dict(), env_config), self.cfg.eval_episodes,
+                           VALIDATION_SEED_BASE, env_config, progress=False)
+            s = summarize("dqn", res, VALIDATION_SEED_BASE, env_config)
+            rows.append({"step": self.step, "kind": "validation", "forest": env_config.forest.name,
+                         "return": s["mean_return"], "length": float(np.mean([r.steps for r in res])),
+                         "avoidance": s["avoidance_rate"], "collision_free_50m": s["collision_free"]["50"],
+                         "distance_m": s["mean_distance_m"]})
         w = self._tb()
-        if w is not None:
-            for k in ("return", "length", "avoidance", "distance_m"):
-                w.add_scalar(f"validation/{k}", row[k], self.step)
+        for row in rows:
+            self._append_metrics(row)
+            if w is not None:
+                tag = "validation" if len(rows) == 1 else f"validation_{row['forest']}"
+                for k in ("return", "length", "avoidance", "collision_free_50m", "distance_m"):
+                    w.add_scalar(f"{tag}/{k}", row[k], self.step)
+        snapshots = os.path.join(self.out_dir, "snapshots")
+        os.makedirs(snapshots, exist_ok=True)
+        self.save(os.path.join(snapshots, f"step_{self.step}.pt"))
         # Best by the paper's metrics, not by return: in a dense forest a longer flight
         # collects more near-obstacle penalties, so return falls as the policy improves.
-        score = s["avoidance_rate"] + 1e-3 * s["mean_distance_m"]
+        score = float(np.mean([r["avoidance"] + 1e-3 * r["distance_m"] for r in rows]))
         if score > self.best_validation:
             self.best_validation = score
             self.save(os.path.join(self.out_dir, "best.pt"))
-        return row
+        return rows[0] if len(rows) == 1 else {"step": self.step, "kind": "validation", "forests": rows}
 
     def _postfix(self) -> dict:
         if not self.recent:

@@ -5,10 +5,13 @@ import argparse
 import os
 import sys
 
+from deepflight.cli import add_forest_option
+
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="fast", help="paper (SPEC §2 as written), fast (default) or finetune "
                    "(after fast, with --init-from: demonstrations and a progress bonus)")
+    add_forest_option(p, several=True)  # --forest paper dense with --envs 2: one lane each; validation in each
     p.add_argument("--steps", type=int, default=None, help="environment steps in all (default: the preset's)")
     p.add_argument("--out", required=True, metavar="runs/NAME", help="run directory: checkpoints, metrics, TensorBoard")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
@@ -37,7 +40,7 @@ def parse_overrides(items: list) -> dict:
     from deepflight.policy.train import TrainConfig
 
     types = {f.name: type(f.default) for f in fields(TrainConfig)}
-    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from"}
+    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from", "forests": "--forest"}
     out = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -78,12 +81,15 @@ def main(args) -> int:
             raise ValueError(f"--threads {args.threads}: must be >= 1")
         torch.set_num_threads(args.threads)
         overrides = parse_overrides(args.set)
+        if args.forest is not None:
+            overrides["forests"] = ",".join(args.forest)
         if args.init_from is not None:
             if not os.path.isfile(args.init_from):
                 raise ValueError(f"--init-from {args.init_from}: no such file")
             overrides["init_from"] = os.path.abspath(args.init_from)
-        cfg = preset(args.preset, total_steps=args.steps, device=args.device, envs=args.envs, seed=args.seed,
-                     buffer_size=args.buffer, **overrides)
+        options = dict(total_steps=args.steps, device=args.device, envs=args.envs, seed=args.seed,
+                       buffer_size=args.buffer)
+        cfg = preset(args.preset, **{**options, **overrides})  # --set wins over an option left at None
         ckpt = os.path.join(args.out, "checkpoint.pt")
         if args.resume and not os.path.exists(ckpt):
             raise ValueError(f"--resume: no checkpoint in {args.out}")

@@ -26,26 +26,78 @@ def _finite(obj) -> None:
 # deepflight/sim/density_calibration.json for the run: `python benchmarks/calibrate_density.py`.
 DEFAULT_DENSITY_PER_M2 = 0.066
 
+LAYOUTS = ("grid", "poisson")
+
 
 @dataclass(frozen=True)
 class ForestConfig:
-    """The cylinder forest (SPEC §1)."""
+    """The cylinder forest (SPEC §1). ``layout`` picks the generator:
 
+    * ``grid`` — the authors' released generator (code: ``make_a_brave_new_forest`` in
+      ``envs/navigate_envs/gazebo_forest_cylinder_nav.py`` of their ``deep_flight``
+      repository, 15 × 10 trees): one cylinder per cell of a grid whose axes are world x/y,
+      cells ``row_spacing_x_m`` × ``row_spacing_y_m``, each cylinder displaced uniformly
+      within ±``jitter_x_m`` / ±``jitter_y_m`` (code: spacing/3 and spacing). Here the grid is
+      tiled without end around the start with a random phase per episode.
+    * ``poisson`` — uniform random centres at ``density_per_m2`` (a homogeneous Poisson process).
+
+    The named forests are :data:`FORESTS`; :func:`forest_config` looks one up.
+    """
+
+    name: str = "paper"  # what a run log, an eval JSON and a checkpoint record
+    layout: str = "grid"
     cylinder_radius_m: float = 0.5  # (code)
     cylinder_height_m: float = 6.0  # (code)
-    density_per_m2: float = DEFAULT_DENSITY_PER_M2  # cylinder centres per m², Poisson
+    row_spacing_x_m: float = 6.0  # (code) grid rows along world x
+    row_spacing_y_m: float = 5.0  # (code) grid rows along world y
+    jitter_x_m: float = 1.0  # (code) ±1.0 m
+    jitter_y_m: float = 2.5  # (code) ±2.5 m
+    density_per_m2: float = DEFAULT_DENSITY_PER_M2  # cylinder centres per m², poisson layout only
     clear_radius_m: float = 3.0  # no cylinder surface within this of the start
     # Forest half-width: 100 m of flight in any direction plus the 30 m sensor range.
     half_extent_m: float = 135.0
 
     def __post_init__(self):
         _finite(self)
+        _check(bool(self.name) and isinstance(self.name, str), "name", self.name, "must be a non-empty string")
+        _check(self.layout in LAYOUTS, "layout", self.layout, f"must be one of {', '.join(LAYOUTS)}")
         _check(self.cylinder_radius_m > 0, "cylinder_radius_m", self.cylinder_radius_m, "must be > 0")
         _check(self.cylinder_height_m > 0, "cylinder_height_m", self.cylinder_height_m, "must be > 0")
+        _check(0.5 <= self.row_spacing_x_m <= 100, "row_spacing_x_m", self.row_spacing_x_m, "must be in [0.5, 100]")
+        _check(0.5 <= self.row_spacing_y_m <= 100, "row_spacing_y_m", self.row_spacing_y_m, "must be in [0.5, 100]")
+        _check(0 <= self.jitter_x_m <= 100, "jitter_x_m", self.jitter_x_m, "must be in [0, 100]")
+        _check(0 <= self.jitter_y_m <= 100, "jitter_y_m", self.jitter_y_m, "must be in [0, 100]")
         _check(0 <= self.density_per_m2 <= 0.5, "density_per_m2", self.density_per_m2, "must be in [0, 0.5]")
         _check(self.clear_radius_m >= 0, "clear_radius_m", self.clear_radius_m, "must be >= 0")
         _check(self.half_extent_m > self.clear_radius_m, "half_extent_m", self.half_extent_m,
                "must exceed clear_radius_m")
+
+    @property
+    def mean_density_per_m2(self) -> float:
+        """Cylinder centres per m² (grid: one per cell, 1/30 = 0.033 for the paper's forest)."""
+        if self.layout == "grid":
+            return 1.0 / (self.row_spacing_x_m * self.row_spacing_y_m)
+        return self.density_per_m2
+
+
+# The named forests of SPEC §1. ``paper`` is the default everywhere.
+FORESTS = {
+    "paper": ForestConfig(),
+    "dense": ForestConfig(name="dense", layout="poisson"),
+}
+DEFAULT_FOREST = "paper"
+
+
+def forest_config(name=None) -> ForestConfig:
+    """The named forest ``name`` (None: the default; a ForestConfig passes through);
+    ValueError listing the choices."""
+    if isinstance(name, ForestConfig):
+        return name
+    if name is None:
+        name = DEFAULT_FOREST
+    if name not in FORESTS:
+        raise ValueError(f"unknown forest {name!r}: choose one of {', '.join(FORESTS)}")
+    return FORESTS[name]
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,12 @@ The forest centre (0, 0) at 2.0 m, yaw uniform in [0, 2π), already flying at 1.
 No cylinder surface within 3 m of the start. A new layout every episode, drawn from the
 episode's seed; the forest reaches at least 100 m in every direction.
 
+## Forests
+``gym.make("deepflight/Forest-v0", forest="dense")`` picks one of SPEC §1's named forests
+(:data:`deepflight.sim.config.FORESTS`): ``paper`` (the default), the authors' released
+generator — one cylinder per 6 × 5 m cell of a jittered grid on the world axes, 0.033/m²,
+with free lanes between the rows — or ``dense``, uniform random centres at 0.066/m².
+
 ## Episode end
 Terminated on a crash (``d_obs < 0.75`` m); truncated after 1000 steps (100 s).
 
@@ -41,14 +47,15 @@ builds a scripted scene instead of a random one; either key may be given alone.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from deepflight.common.preprocess import POLICY_FRAME_SIZE, to_policy_frame
-from deepflight.sim.config import EnvConfig
-from deepflight.sim.forest import Forest, random_forest, scripted_forest
+from deepflight.sim.config import EnvConfig, forest_config
+from deepflight.sim.forest import Forest, scripted_forest, start_yaw_and_forest
 from deepflight.sim.metrics import EncounterTracker
 from deepflight.sim.reward import is_crash, reward
 from deepflight.sim.vehicle import ControlCommand
@@ -68,10 +75,12 @@ def _parse_start(start):
 class ForestEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None):
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, forest=None):
         self.config = config if config is not None else EnvConfig()
         if not isinstance(self.config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(self.config).__name__}")
+        if forest is not None:  # a name of SPEC §1 ("paper", "dense") or a ForestConfig
+            self.config = replace(self.config, forest=forest_config(forest))
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
                              f"{self.metadata['render_modes']} or None")
@@ -98,14 +107,15 @@ class ForestEnv(gym.Env):
         unknown = set(options) - {"obstacles", "start"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: 'obstacles', 'start'")
-        if "start" in options:
-            x, y, yaw = _parse_start(options["start"])
-        else:
-            x, y, yaw = 0.0, 0.0, float(self.np_random.uniform(0.0, 2 * math.pi))
+        start = _parse_start(options["start"]) if "start" in options else None
+        x, y = start[:2] if start else (0.0, 0.0)
         if "obstacles" in options:
+            yaw = float(self.np_random.uniform(0.0, 2 * math.pi))
             forest = scripted_forest(options["obstacles"], cfg.forest.cylinder_height_m)
         else:
-            forest = random_forest(cfg.forest, self.np_random, (x, y))
+            yaw, forest = start_yaw_and_forest(cfg.forest, self.np_random, (x, y))
+        if start:
+            yaw = start[2]
         self.forest = forest
         self.world.reset(forest, x, y, cfg.altitude_m, yaw, cfg.forward_speed_m_s)
         self._tracker.reset()

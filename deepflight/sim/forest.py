@@ -1,9 +1,11 @@
-"""Cylinder forests: random Poisson layouts reproducible from a seed, or scripted ones.
+"""Cylinder forests: random layouts reproducible from a seed, or scripted ones.
 
 A forest is three arrays (x, y, radius) in the ENU world frame, metres. Random forests
-cover a square of half-width ``ForestConfig.half_extent_m`` around the start with uniform
-density (a homogeneous Poisson process), then clear every cylinder whose surface lies
-within ``clear_radius_m`` of the start. The full forest lives only in numpy; the world puts
+cover a square of half-width ``ForestConfig.half_extent_m`` around the start, laid out as
+the config says (SPEC §1): ``grid``, the authors' released generator — one cylinder per
+cell of a jittered grid on the world axes, tiled around the start with a random phase —
+or ``poisson``, uniform density. Either way every cylinder whose surface lies within
+``clear_radius_m`` of the start is then cleared. The full forest lives only in numpy; the world puts
 into pybullet just the part its sensors can reach (see :mod:`deepflight.sim.camera`).
 """
 from __future__ import annotations
@@ -45,14 +47,41 @@ class Forest:
 
 
 def random_forest(cfg: ForestConfig, rng: np.random.Generator, start_xy=(0.0, 0.0)) -> Forest:
-    """A uniform random forest around ``start_xy`` drawn from ``rng``."""
-    side = 2.0 * cfg.half_extent_m
-    n = int(rng.poisson(cfg.density_per_m2 * side * side))
-    x = rng.uniform(-cfg.half_extent_m, cfg.half_extent_m, n) + start_xy[0]
-    y = rng.uniform(-cfg.half_extent_m, cfg.half_extent_m, n) + start_xy[1]
+    """A random forest of ``cfg``'s layout around ``start_xy`` drawn from ``rng``."""
+    x, y = (_grid if cfg.layout == "grid" else _poisson)(cfg, rng)
+    x, y = x + start_xy[0], y + start_xy[1]
     keep = np.hypot(x - start_xy[0], y - start_xy[1]) >= cfg.clear_radius_m + cfg.cylinder_radius_m
     x, y = x[keep], y[keep]
     return Forest(x=x, y=y, radius=np.full(x.shape, cfg.cylinder_radius_m), height_m=cfg.cylinder_height_m)
+
+
+def start_yaw_and_forest(cfg: ForestConfig, rng: np.random.Generator, start_xy=(0.0, 0.0)):
+    """(start yaw, forest) drawn in the env's order: ``ForestEnv.reset(seed=s)`` and a SITL
+    vehicle started with seed ``s`` both call this on ``np.random.default_rng(s)`` (which is
+    what gymnasium seeds ``np_random`` with), so the same seed gives the same forest in both."""
+    yaw = float(rng.uniform(0.0, 2 * math.pi))
+    return yaw, random_forest(cfg, rng, start_xy)
+
+
+def _poisson(cfg: ForestConfig, rng: np.random.Generator):
+    side = 2.0 * cfg.half_extent_m
+    n = int(rng.poisson(cfg.density_per_m2 * side * side))
+    return rng.uniform(-cfg.half_extent_m, cfg.half_extent_m, n), rng.uniform(-cfg.half_extent_m, cfg.half_extent_m, n)
+
+
+def _grid(cfg: ForestConfig, rng: np.random.Generator):
+    """Cell centres at ``phase + k * spacing`` on each world axis (phase uniform over one cell),
+    covering the square, each cylinder displaced uniformly within the jitter bounds."""
+    axes = []
+    for spacing in (cfg.row_spacing_x_m, cfg.row_spacing_y_m):
+        phase = rng.uniform(0.0, spacing)
+        k = np.arange(math.floor((-cfg.half_extent_m - phase) / spacing),
+                      math.ceil((cfg.half_extent_m - phase) / spacing) + 1)
+        axes.append(phase + k * spacing)
+    cx, cy = (a.ravel() for a in np.meshgrid(axes[0], axes[1], indexing="ij"))
+    x = cx + rng.uniform(-cfg.jitter_x_m, cfg.jitter_x_m, cx.shape)
+    y = cy + rng.uniform(-cfg.jitter_y_m, cfg.jitter_y_m, cy.shape)
+    return x, y
 
 
 def scripted_forest(obstacles, height_m: float) -> Forest:

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from deepflight.onboard.sitl_eval import EpisodeRun, episode_result, fly_episode, scene_for_seed, write_scene
-from deepflight.sim.config import EnvConfig
+from deepflight.sim.config import FORESTS, EnvConfig
 from deepflight.sim.forest import scripted_forest
 from runner_helpers import ROOT
 
-# The fixed forest the shipped model must fly for 30 s: evaluation forest 1000002 grown at
-# 0.03 cylinders/m² instead of the calibrated 0.066. Full-stack flights are not bit-for-bit
+# The fixed forest the shipped model must fly for 30 s: evaluation forest 1000002 of the
+# uniform (dense) layout grown at 0.03 cylinders/m² instead of the calibrated 0.066. Full-stack flights are not bit-for-bit
 # repeatable (frames and setpoints cross real sockets), and at the calibrated density a
 # model with 84 % avoidance crashed within 30 s now and then even in the forests it flies
 # best (1 of 9 flights of 1000047, 1 of 3 of 1000002); here it passes 3 cylinders in each
@@ -78,6 +78,7 @@ def test_demo_flies_and_reports(models, tmp_path):
     assert res.returncode == 0, res.stdout + res.stderr
     for line in ("flown:", "obstacles passed:", "collisions:", "setpoint rate:", "latency:"):
         assert line in res.stdout
+    assert "flies paper forest 1000000" in res.stdout  # the default forest (SPEC §1)
     assert (tmp_path / "demo.png").stat().st_size > 10000
     flown = float(res.stdout.split("flown:")[1].split("s of vehicle time")[0])
     assert 2.5 <= flown <= 3.1 or "collisions:        1" in res.stdout
@@ -90,7 +91,7 @@ def test_shipped_model_flies_30_s_of_a_fixed_forest_without_a_collision(shipped_
     from dataclasses import replace
 
     config = EnvConfig()
-    env = ForestEnv(replace(config, forest=replace(config.forest, density_per_m2=SHIPPED_FOREST_DENSITY)))
+    env = ForestEnv(replace(config, forest=replace(FORESTS["dense"], density_per_m2=SHIPPED_FOREST_DENSITY)))
     forest, start = scene_for_seed(env, SHIPPED_FOREST_SEED)
     env.close()
     run = fly_episode(str(shipped_model), forest, start, str(tmp_path), speed=2.0, max_s=30.0)

@@ -42,7 +42,9 @@ def test_same_seed_same_evaluation(tmp_path):
     (["--policy", "dqn-from-nowhere"], "unknown policy"),
     (["--episodes", "0"], "--episodes"),
     (["--workers", "0"], "--workers"),
-    (["--density", "-1"], "density_per_m2"),
+    (["--forest", "dense", "--density", "-1"], "density_per_m2"),
+    (["--density", "0.05"], "--forest dense"),
+    (["--forest", "jungle"], "choose one of paper, dense"),
 ])
 def test_bad_arguments_give_a_clear_error_and_exit_2(argv, match, tmp_path):
     out = tmp_path / "never.json"

@@ -224,8 +224,9 @@ def test_demonstration_episodes_fly_the_planner_and_are_marked(tmp_path):
     from deepflight.sim.expert import PrivilegedPlanner
 
     planner = PrivilegedPlanner()
+    # the dense forest: random warm-up flights there crash within 40 steps, so episodes end
     t = Trainer(tiny(total_steps=80, learning_starts=40, expert_fraction=1.0, eps_start=0.0, eps_end=0.0,
-                     init_from=""), str(tmp_path), progress=False)
+                     init_from="", forests="dense"), str(tmp_path), progress=False)
     try:
         t.train(until=40)  # warm-up: uniform random, nothing marked
         assert not t.memory.demo.any()
@@ -286,9 +287,11 @@ def test_curves_chain_the_stages_of_one_model(tmp_path, capsys):
 
 def test_worker_pools_give_the_planners_actions_of_in_process_envs():
     from deepflight.policy.envpool import make_pool
-    from deepflight.sim.config import EnvConfig
+    from deepflight.sim.config import FORESTS, EnvConfig
 
-    local, workers = make_pool(EnvConfig(), 2, 0), make_pool(EnvConfig(), 2, 2)
+    # one lane in each forest: the workers get each lane's own config
+    configs = [EnvConfig(), EnvConfig(forest=FORESTS["dense"])]
+    local, workers = make_pool(configs, 0), make_pool(configs, 2)
     try:
         for pool in (local, workers):
             pool.reset(0, 11)

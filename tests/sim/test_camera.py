@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from deepflight.sim.config import ForestConfig
+from deepflight.sim.config import FORESTS
 from deepflight.sim.forest import random_forest, scripted_forest
 from deepflight.sim.world import ForestWorld
 
@@ -15,12 +15,13 @@ def worlds():
     culled.close(), full.close()
 
 
-def test_culled_scene_renders_exactly_what_the_full_scene_renders(worlds):
+@pytest.mark.parametrize("forest", sorted(FORESTS))
+def test_culled_scene_renders_exactly_what_the_full_scene_renders(worlds, forest):
     culled, full = worlds
     rng = np.random.default_rng(42)
     frames = 0
     for _ in range(6):
-        f = random_forest(ForestConfig(), rng)
+        f = random_forest(FORESTS[forest], rng)
         for w in worlds:
             w.reset(f, 0, 0, 2.0, 0.0)
         for _ in range(10):

@@ -160,3 +160,19 @@ def test_the_simulator_keeps_pybullets_banner_off_the_terminal():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and res.stdout == "ok\n", res.stderr
     assert "pybullet build time" not in res.stderr
+
+
+def test_forest_is_chosen_by_name_at_make_and_recorded_in_the_config():
+    paper, dense = gym.make("deepflight/Forest-v0"), gym.make("deepflight/Forest-v0", forest="dense")
+    try:
+        assert paper.unwrapped.config.forest.name == "paper" and dense.unwrapped.config.forest.name == "dense"
+        paper.reset(seed=4)
+        dense.reset(seed=4)
+        # half the density: in the 100 m square around the start the grid has about half the trees
+        near = [int(np.sum((np.abs(e.unwrapped.forest.x) < 50) & (np.abs(e.unwrapped.forest.y) < 50)))
+                for e in (paper, dense)]
+        assert 300 < near[0] < 360 and 600 < near[1] < 720
+    finally:
+        paper.close(), dense.close()
+    with pytest.raises(ValueError, match="choose one of paper, dense"):
+        gym.make("deepflight/Forest-v0", forest="jungle")

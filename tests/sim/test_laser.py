@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import numpy as np
 import pybullet as p
@@ -7,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from deepflight.sim import laser
-from deepflight.sim.config import ForestConfig, LaserConfig
+from deepflight.sim.config import FORESTS, LaserConfig
 from deepflight.sim.forest import random_forest
 
 CFG = LaserConfig()
@@ -32,10 +33,11 @@ def raycast_scan(x, y, z, yaw, cx, cy, cr, height=6.0):
         p.disconnect(c)
 
 
+@pytest.mark.parametrize("forest", sorted(FORESTS))
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_scan_matches_pybullet_ray_casting_to_1cm(seed):
+def test_scan_matches_pybullet_ray_casting_to_1cm(seed, forest):
     rng = np.random.default_rng(seed)
-    f = random_forest(ForestConfig(half_extent_m=35.0), rng)
+    f = random_forest(replace(FORESTS[forest], half_extent_m=35.0), rng)
     yaw = rng.uniform(0, 2 * np.pi)
     near = f.near(0, 0, CFG.range_m)
     cx, cy, cr = f.x[near], f.y[near], f.radius[near]
