@@ -71,13 +71,14 @@ def main(args):
           % (s.get("setpoint_rate_hz", 0.0), s.get("decision_rate_camera_hz", 0.0)))
     print("  latency:           %s frame-to-setpoint (inference p50 %.2f ms)"
           % (lat, s.get("infer_ms_p50") or float("nan")))
-    _plot(forest, r, args.plot, "%s forest %d: %.0f m, %s" % (config.forest.name, args.seed, r.distance_m,
-                                                          "collision" if r.crashed else "no collision"))
+    title = "%s forest %d: %.0f m, %s" % (config.forest.name, args.seed, r.distance_m,
+                                          "collision" if r.crashed else "no collision")
+    _plot(forest, r, args.plot, config.reward.safe_distance_m, title)
     print("wrote %s" % args.plot)
     return 0
 
 
-def _plot(forest, result, path, title):
+def _plot(forest, result, path, zone_m, title):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -86,7 +87,8 @@ def _plot(forest, result, path, title):
     from deepflight.sim.topdown import draw_topdown
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    draw_topdown(ax, forest, [result.path], crashed=[result.crashed])
+    draw_topdown(ax, forest, [result.path], crashed=[result.crashed], zone_m=zone_m)
+    ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     d = os.path.dirname(os.path.abspath(path))

@@ -239,7 +239,8 @@ def plot_trajectories(env_config: EnvConfig, results: list, path: str, title: st
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
     for ax, r in zip(axes.ravel(), kept):
         forest = scripted_forest(r.cylinders, env_config.forest.cylinder_height_m)
-        draw_topdown(ax, forest, [r.path], margin_m=_PLOT_MARGIN_M, crashed=[r.crashed])
+        draw_topdown(ax, forest, [r.path], margin_m=_PLOT_MARGIN_M, crashed=[r.crashed],
+                     zone_m=env_config.reward.safe_distance_m)
         ax.set_title(f"seed {r.seed}: {r.distance_m:.0f} m, {'crash' if r.crashed else 'no crash'}", fontsize=9)
     for ax in axes.ravel()[n:]:
         ax.axis("off")

@@ -16,7 +16,8 @@
   Verified with onnxruntime against the TorchScript file at batch 1 and batch 8.
 
 Calibration frames come from forests of seeds ``CALIBRATION_SEED_BASE`` up, held-out frames
-from ``HELDOUT_SEED_BASE`` up: both apart from training seeds (below 1 000 000) and
+from ``HELDOUT_SEED_BASE`` up, in both forests of SPEC §1 (the held-out set half from each,
+agreement reported per forest), flown by the network with 30 % random actions: both apart from training seeds (below 1 000 000) and
 evaluation seeds (from 1 000 000). Everything is written into a temporary folder inside the
 output folder and moved into place only when every check passed, so a failed export leaves
 no partial files. ``export.json`` records the verification figures.
@@ -102,20 +103,24 @@ def quantized_engine(name: str):
 
 # -- frames from the simulator ---------------------------------------------------------------
 def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, epsilon: float = 0.3,
-                   max_episode_steps: int = 200) -> np.ndarray:
+                   max_episode_steps: int = 200, forests=None) -> np.ndarray:
     """``count`` observations ``uint8 (count, 4, 84, 84)`` from rollouts in fresh forests.
 
     The network flies (greedy, with ``epsilon`` random actions), so the frames are the ones it
-    meets in flight; every ``stride``-th step is kept, so neighbouring frames are less alike.
-    Episode ``k`` flies the forest of seed ``seed_base + k``.
+    meets in flight, mixed with what off-policy actions lead to; every ``stride``-th step is
+    kept, so neighbouring frames are less alike. Episode ``k`` flies the forest of seed
+    ``seed_base + k`` of the named forest ``forests[k mod len(forests)]`` (default: every
+    forest of SPEC §1, so the frames come from all of them).
     """
+    from deepflight.sim.config import FORESTS
     from deepflight.sim.env import ForestEnv
 
-    env = ForestEnv()
+    envs = [ForestEnv(forest=name) for name in (forests or list(FORESTS))]
     frames = []
     try:
         for k in range(10 * count + 10):
             seed = seed_base + k
+            env = envs[k % len(envs)]
             rng = np.random.default_rng(seed)
             obs, _ = env.reset(seed=seed)
             for step in range(max_episode_steps):
@@ -132,8 +137,18 @@ def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, 
                 if terminated or truncated:
                     break
     finally:
-        env.close()
+        for env in envs:
+            env.close()
     raise ExportError(f"collected only {len(frames)} of {count} frames")  # unreachable in practice
+
+
+def heldout_frames(net: nn.Module, count: int) -> dict:
+    """The export's held-out frames, ``{forest name: frames}``: ``count`` in all, an equal
+    share from each forest of SPEC §1 (seeds ``HELDOUT_SEED_BASE`` up)."""
+    from deepflight.sim.config import FORESTS
+
+    return {name: collect_frames(net, count // len(FORESTS) + (i < count % len(FORESTS)), HELDOUT_SEED_BASE,
+                                 forests=[name]) for i, name in enumerate(FORESTS)}
 
 
 # -- int8 --------------------------------------------------------------------------------------
@@ -254,11 +269,14 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
     log(f"collecting {n_calib} calibration frames (seeds {CALIBRATION_SEED_BASE}+) and "
         f"{n_heldout} held-out frames (seeds {HELDOUT_SEED_BASE}+)")
     calib = collect_frames(net, n_calib, CALIBRATION_SEED_BASE)
-    held = collect_frames(net, n_heldout, HELDOUT_SEED_BASE)
+    by_forest = heldout_frames(net, n_heldout)
+    held = np.concatenate(list(by_forest.values()))
     q_float = _q(net, held)
     report = {"torch": torch.__version__, "onnx": onnx.__version__, "onnxruntime": onnxruntime.__version__,
               "calibration_frames": n_calib, "calibration_seed_base": CALIBRATION_SEED_BASE,
-              "heldout_frames": n_heldout, "heldout_seed_base": HELDOUT_SEED_BASE}
+              "heldout_frames": n_heldout, "heldout_seed_base": HELDOUT_SEED_BASE,
+              "heldout_forests": {name: len(f) for name, f in by_forest.items()},
+              "frames_policy": "the network flies with 30 % random actions (epsilon 0.3)"}
 
     # float32 TorchScript
     ts_path = os.path.join(tmp, "dqn.ts")
@@ -281,14 +299,20 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
         if engine not in torch.backends.quantized.supported_engines:
             continue
         q8 = load_model(int8_path, engine=engine)
-        agreement = float(np.mean(q8(held).argmax(1) == float_actions))
+        same = q8(held).argmax(1) == float_actions
+        agreement = float(np.mean(same))
         entry[f"argmax_agreement_{engine}"] = agreement
+        start = 0
+        for name, f in by_forest.items():
+            entry[f"argmax_agreement_{engine}_{name}"] = float(np.mean(same[start:start + len(f)]))
+            start += len(f)
         log(f"dqn_int8.ts ({engine}): argmax agrees with float32 on {100 * agreement:.2f} % of "
             f"{n_heldout} held-out frames")
         if not agreement >= min_agreement:
             raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
                               f"{100 * agreement:.2f} % of held-out frames (need {100 * min_agreement:.1f} %)")
-    entry["argmax_agreement"] = min(v for k, v in entry.items() if k.startswith("argmax_agreement_"))
+    entry["argmax_agreement"] = min(entry[f"argmax_agreement_{e}"] for e in ("qnnpack", "fbgemm") if
+                                    f"argmax_agreement_{e}" in entry)
     report["dqn_int8.ts"] = entry
 
     # ONNX, against the TorchScript file

@@ -23,6 +23,8 @@ def exported(tmp_path_factory):
 @pytest.fixture(scope="session")
 def heldout_frames(exported):
     """The export's held-out frames, collected again (the same seeds give the same frames)."""
-    from deepflight.policy.export import HELDOUT_SEED_BASE, collect_frames
+    import numpy as np
 
-    return collect_frames(exported[2], HELDOUT_FRAMES, HELDOUT_SEED_BASE)
+    from deepflight.policy.export import heldout_frames
+
+    return np.concatenate(list(heldout_frames(exported[2], HELDOUT_FRAMES).values()))
