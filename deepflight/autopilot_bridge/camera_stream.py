@@ -25,6 +25,8 @@ Pixel bytes are row-major, top row first. Chunks carry at most ``CHUNK_BYTES`` p
 bytes, so every datagram fits a 64 KiB UDP payload; an 84x84 RGB frame is one datagram.
 A reader keeps the newest frame being assembled and drops an incomplete one as soon as a
 newer sequence number arrives (UDP may lose or reorder chunks; a late frame is worthless).
+It expects one frame size, fixed when it is made, and drops (and counts) every datagram
+that does not fit it: see :class:`CameraStreamReader`.
 
 Python 3.6 compatible: the onboard runner reads the stream with :class:`CameraStreamReader`.
 """
@@ -42,6 +44,37 @@ RGB8, GRAY8 = 1, 2
 HEADER = struct.Struct("<4sBBHHHHHIQQI")
 CHUNK_BYTES = 60000
 DEFAULT_PORT = 5600
+POLICY_SIZE = (84, 84)  # (width, height) px: the simulator's default render (SPEC §1), what the policy sees
+# The largest frame a reader accepts, per side: a 1920 x 1920 RGB frame is 11 MB, the most a
+# reader ever holds (one buffer, allocated when it is made).
+MIN_SIDE_PX, MAX_SIDE_PX = 1, 1920
+# Frames this few sequence numbers behind the newest delivered one are late: 128 is 4 s of the
+# simulator's 30 Hz stream, far beyond any reordering on a link that still flies.
+STALE_WINDOW = 128
+# read_latest reads at most this many datagrams a call: two frames' worth at the largest size
+# (2 x 185 chunks), and far more than a 30 Hz stream queues between two 20 Hz loop turns.
+MAX_DATAGRAMS_PER_POLL = 370
+DROP_KINDS = ("malformed", "oversized", "wrong_size", "wrong_offset", "stale")
+
+
+def check_size(size):
+    """``size`` as (width, height) ints, or ValueError naming the accepted range."""
+    try:
+        width, height = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ValueError("camera size must be (width, height), got %r" % (size,))
+    if not (MIN_SIDE_PX <= width <= MAX_SIDE_PX and MIN_SIDE_PX <= height <= MAX_SIDE_PX):
+        raise ValueError("camera size %dx%d: each side must be in [%d, %d] px"
+                         % (width, height, MIN_SIDE_PX, MAX_SIDE_PX))
+    return width, height
+
+
+def parse_size(text):
+    """``WIDTHxHEIGHT`` (e.g. ``84x84``) as (width, height); ValueError if not, or out of range."""
+    w, sep, h = str(text).strip().lower().partition("x")
+    if not sep or not w.isdigit() or not h.isdigit():
+        raise ValueError("camera size %r: expected WIDTHxHEIGHT, e.g. 84x84" % (text,))
+    return check_size((int(w), int(h)))
 
 
 class Frame(NamedTuple):
@@ -107,72 +140,151 @@ class CameraStreamWriter(object):
 class CameraStreamReader(object):
     """Receives the stream: ``read()`` returns the next complete :class:`Frame`.
 
-    Binds ``host:port`` (port 0 picks a free one: see :attr:`port`). Malformed datagrams
-    are counted in :attr:`bad` and skipped.
+    Binds ``host:port`` (port 0 picks a free one: see :attr:`port`); the default host is
+    loopback, so a frame port is open to other machines only when an address is given.
+
+    The port is open to anyone who can reach it, so the reader trusts nothing a header
+    claims. It takes frames of one size only, ``size`` = (width, height) px (default the
+    policy's 84 x 84 render, SPEC §1; each side at most :data:`MAX_SIDE_PX`), RGB8 or GRAY8,
+    into one buffer allocated here, at construction: a datagram can never make it allocate
+    (issue 11: one 140-byte datagram claiming 65535 x 65535 RGB used to cost 12.9 GB). A
+    chunk must sit exactly where that size's layout puts it (chunk count, index, offset and
+    length all as :func:`encode_frame` writes them), so a completed frame has no holes.
+    Everything else is counted and dropped (:meth:`drops`):
+
+    - ``malformed``: shorter than the header, wrong magic, version or pixel format;
+    - ``oversized``: more pixel bytes than one chunk carries (``CHUNK_BYTES``);
+    - ``wrong_size``: a width x height other than ``size``;
+    - ``wrong_offset``: a chunk count, index, offset or length that is not the layout's, or
+      a chunk whose frame header disagrees with the frame it belongs to;
+    - ``stale``: a frame at or less than :data:`STALE_WINDOW` sequence numbers behind the
+      newest delivered one, or behind the one being assembled (late, reordered or
+      repeated), or a chunk already received.
+
+    ``incomplete`` counts frames given up because a newer one began before they completed.
+    Every datagram received is counted in ``received``; each is either dropped (counted once,
+    in one of the counters above) or taken into a frame (``chunks``), so
+    ``received == chunks + sum of the drop counters``.
     """
 
-    def __init__(self, port: int = DEFAULT_PORT, host: str = "0.0.0.0"):
+    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", size=POLICY_SIZE):
+        width, height = check_size(size)
+        self.size = (width, height)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
-        self.bad = 0
+        self.received = 0
+        self.chunks = 0
         self.incomplete = 0
-        self._seq = None
-        self._buf = None
-        self._got = None
-        self._meta = None
+        self._drops = dict.fromkeys(DROP_KINDS, 0)
+        # The one pixel buffer, sized for an RGB frame of the expected size (a gray frame
+        # uses its first third), and the frame being assembled in it.
+        self._buf = bytearray(width * height * 3)
+        self._seq = None  # sequence number being assembled, or None
+        self._meta = None  # its (fmt, count, sim time, boot time)
+        self._got = set()  # chunk indices received for it
+        self._delivered = None  # sequence number of the newest frame returned
 
     @property
     def port(self) -> int:
         return self.sock.getsockname()[1]
 
-    def _feed(self, dgram: bytes):
-        if len(dgram) < HEADER.size:
-            self.bad += 1
-            return None
-        magic, ver, fmt, w, h, idx, count, _, seq, t_sim, t_boot, off = HEADER.unpack_from(dgram)
-        payload = dgram[HEADER.size:]
-        size = w * h * (3 if fmt == RGB8 else 1)
-        if magic != MAGIC or ver != VERSION or fmt not in (RGB8, GRAY8) or count == 0 or idx >= count \
-                or off + len(payload) > size or size == 0:
-            self.bad += 1
-            return None
-        if seq != self._seq:
-            if self._seq is not None and self._got is not None and len(self._got) < self._meta[2]:
-                self.incomplete += 1
-            self._seq, self._buf, self._got = seq, bytearray(size), set()
-            self._meta = (fmt, (w, h), count, t_sim, t_boot)
-        elif self._meta[:3] != (fmt, (w, h), count):
-            self.bad += 1
-            return None
-        self._buf[off:off + len(payload)] = payload
-        self._got.add(idx)
-        if len(self._got) == count:
-            fmt, (w, h), _, t_sim, t_boot = self._meta
-            shape = (h, w, 3) if fmt == RGB8 else (h, w)
-            image = np.frombuffer(bytes(self._buf), dtype=np.uint8).reshape(shape)
-            self._got = None
-            self._seq = None
-            return Frame(seq, t_sim, t_boot, image)
+    @property
+    def bad(self) -> int:
+        """Datagrams dropped, all reasons together."""
+        return sum(self._drops.values())
+
+    def drops(self) -> dict:
+        """The drop counters by reason (see the class docstring), and ``incomplete``."""
+        out = dict(self._drops)
+        out["incomplete"] = self.incomplete
+        return out
+
+    def _drop(self, kind: str):
+        self._drops[kind] += 1
         return None
 
-    def read(self, timeout_s=1.0):
+    def _stale(self, seq: int) -> bool:
+        """At or just behind the newest delivered frame, or behind the one being assembled:
+        late or repeated, worthless. A seq further behind than STALE_WINDOW reads as a
+        restarted sender instead, so a restart, or one forged far-ahead number, cannot
+        blind the reader for long."""
+        if self._delivered is not None and (self._delivered - seq) & 0xFFFFFFFF < STALE_WINDOW:
+            return True
+        return self._seq is not None and 0 < (self._seq - seq) & 0xFFFFFFFF < STALE_WINDOW
+
+    def _feed(self, dgram: bytes):
+        self.received += 1
+        if len(dgram) < HEADER.size:
+            return self._drop("malformed")
+        magic, ver, fmt, w, h, idx, count, _, seq, t_sim, t_boot, off = HEADER.unpack_from(dgram)
+        if magic != MAGIC or ver != VERSION or fmt not in (RGB8, GRAY8):
+            return self._drop("malformed")
+        n = len(dgram) - HEADER.size
+        if n > CHUNK_BYTES:
+            return self._drop("oversized")
+        if (w, h) != self.size:
+            return self._drop("wrong_size")
+        size = w * h * (3 if fmt == RGB8 else 1)
+        expect_count = -(-size // CHUNK_BYTES)
+        if count != expect_count or idx >= count or off != idx * CHUNK_BYTES or n != min(CHUNK_BYTES, size - off):
+            return self._drop("wrong_offset")
+        if self._stale(seq):
+            return self._drop("stale")
+        if seq != self._seq:
+            if self._seq is not None:
+                self.incomplete += 1
+            self._seq, self._meta, self._got = seq, (fmt, count, t_sim, t_boot), set()
+        elif self._meta[:2] != (fmt, count):
+            return self._drop("wrong_offset")
+        if idx in self._got:
+            return self._drop("stale")
+        self.chunks += 1
+        self._buf[off:off + n] = memoryview(dgram)[HEADER.size:]
+        self._got.add(idx)
+        if len(self._got) < count:
+            return None
+        _, _, t_sim, t_boot = self._meta
+        shape = (h, w, 3) if fmt == RGB8 else (h, w)
+        image = np.frombuffer(self._buf, dtype=np.uint8, count=size).reshape(shape).copy()
+        self._seq, self._meta, self._got = None, None, set()
+        self._delivered = seq
+        return Frame(seq, t_sim, t_boot, image)
+
+    def read(self, timeout_s=1.0, max_datagrams=None):
         """The next complete :class:`Frame`, or None after ``timeout_s`` (wall clock; None:
-        wait for ever) without one."""
+        wait for ever) without one, or once ``max_datagrams`` (None: no limit) were read
+        without completing one: a flood of datagrams cannot keep the caller here."""
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        while True:
+        taken = 0
+        while max_datagrams is None or taken < max_datagrams:
             try:
-                dgram = self.sock.recv(65535)
+                dgram = self.sock.recv(65536)
             except (BlockingIOError, InterruptedError):
                 left = None if deadline is None else deadline - time.monotonic()
                 if left is not None and left <= 0:
                     return None
                 select.select([self.sock], [], [], left)
                 continue
+            taken += 1
             frame = self._feed(dgram)
             if frame is not None:
                 return frame
+        return None
+
+    def read_latest(self, max_datagrams=MAX_DATAGRAMS_PER_POLL):
+        """The newest complete frame among the datagrams waiting now (older ones dropped: a
+        late frame is worthless), or None; reads at most ``max_datagrams`` of them, so a
+        flood leaves the caller's loop its turn (the rest wait for the next call)."""
+        newest = None
+        taken0 = self.received
+        while self.received - taken0 < max_datagrams:
+            f = self.read(timeout_s=0.0, max_datagrams=max_datagrams - (self.received - taken0))
+            if f is None:
+                break
+            newest = f
+        return newest
 
     def close(self) -> None:
         self.sock.close()

@@ -3,7 +3,12 @@
 ``--camera SOURCE`` is either
 
 - ``udp:PORT`` or ``udp:HOST:PORT``: the simulator's frame stream (``deepflight sitl``'s
-  camera, default ``udp:5600``), capture times from the stream (vehicle boot time); or
+  camera, default ``udp:5600``), capture times from the stream (vehicle boot time). Without
+  a HOST the port is bound on loopback only (127.0.0.1): a simulator on another machine
+  (hardware in the loop) needs ``udp:0.0.0.0:5600`` or this machine's address on its
+  network. Frames of one size only are taken (``--camera-size``, default the policy's
+  84x84 render); everything else is counted and dropped (see
+  :class:`~deepflight.autopilot_bridge.camera_stream.CameraStreamReader`); or
 - anything OpenCV's ``VideoCapture`` opens: a device index (``0``), a V4L2 path
   (``/dev/video0``), a video file, a network URL (``rtsp://...``) or a GStreamer pipeline
   string (on OpenCV builds with GStreamer). Capture time is the injected clock's when the
@@ -17,9 +22,10 @@ policy), or None. Python 3.6 compatible.
 import threading
 from typing import NamedTuple
 
-from deepflight.autopilot_bridge.camera_stream import CameraStreamReader
+from deepflight.autopilot_bridge.camera_stream import POLICY_SIZE, CameraStreamReader
 
 DEFAULT_SOURCE = "udp:5600"
+LOOPBACK = "127.0.0.1"  # where a udp: source without a HOST listens: this machine only
 
 
 class CameraFrame(NamedTuple):
@@ -32,21 +38,21 @@ class CameraFrame(NamedTuple):
 class SimStreamCamera(object):
     """The simulator's UDP frame stream (see :mod:`deepflight.autopilot_bridge.camera_stream`)."""
 
-    def __init__(self, clock, port=5600, host="0.0.0.0"):
+    def __init__(self, clock, port=5600, host=LOOPBACK, size=POLICY_SIZE):
         self.clock = clock
-        self.reader = CameraStreamReader(port, host)
-        self.description = "sim stream udp %s:%d" % (host, self.reader.port)
+        self.reader = CameraStreamReader(port, host, size)
+        self.description = "sim stream udp %s:%d (%dx%d frames)" % ((host, self.reader.port) + self.reader.size)
 
     def fileno(self):
         return self.reader.sock.fileno()
 
+    def drops(self):
+        """Datagrams dropped by reason (the reader's counters), for the run log."""
+        return self.reader.drops()
+
     def read_latest(self):
-        newest = None
-        while True:
-            f = self.reader.read(timeout_s=0.0)
-            if f is None:
-                break
-            newest = f
+        # Bounded: a flood of datagrams is read a batch per loop turn, never for ever.
+        newest = self.reader.read_latest()
         if newest is None:
             return None
         return CameraFrame(newest.t_s, self.clock.now_s(), newest.seq, newest.image)
@@ -140,12 +146,13 @@ class VideoCaptureCamera(object):
         self.cap.release()
 
 
-def open_camera(source, clock):
-    """The camera for ``--camera SOURCE`` (see the module docstring)."""
+def open_camera(source, clock, size=POLICY_SIZE):
+    """The camera for ``--camera SOURCE`` (see the module docstring); ``size`` (width,
+    height) px is the frame size a ``udp:`` stream must carry (other sources ignore it)."""
     if source.startswith("udp:"):
         rest = source[len("udp:"):]
         host, _, port = rest.rpartition(":")
-        if not port.isdigit():
+        if not port.isdigit() or int(port) > 65535:
             raise ValueError("camera %r: expected udp:PORT or udp:HOST:PORT" % source)
-        return SimStreamCamera(clock, int(port), host or "0.0.0.0")
+        return SimStreamCamera(clock, int(port), host or LOOPBACK, size)
     return VideoCaptureCamera(clock, source)

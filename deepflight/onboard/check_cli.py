@@ -160,7 +160,7 @@ def check_backend(report, backend, model, configured, args):
         report.add(OK, name, detail)
 
 
-def check_camera(report, source, args):
+def check_camera(report, source, args, size=None):
     from deepflight.common.clock import MonotonicClock
     from deepflight.common.preprocess import to_policy_frame
     from deepflight.onboard.camera import open_camera
@@ -168,7 +168,7 @@ def check_camera(report, source, args):
     name = "camera"
     clock = MonotonicClock()
     try:
-        cam = open_camera(source, clock)
+        cam = open_camera(source, clock, size) if size is not None else open_camera(source, clock)
     except (IOError, OSError, ValueError) as e:
         report.add(FAIL, name, _err(e))
         return
@@ -274,7 +274,7 @@ def main(args):
             if configured not in backends and configured in ALL_BACKENDS:
                 check_backend(report, configured, model, configured, args)
     if "camera" not in skip:
-        check_camera(report, camera, args)
+        check_camera(report, camera, args, cfg.camera_size if cfg else None)
     if "link" not in skip:
         check_link(report, mavlink, args)
     failed = report.failed

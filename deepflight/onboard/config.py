@@ -6,6 +6,7 @@ every unknown section or key an error, so a typo never silently flies the defaul
 
     [vehicle]  mavlink = serial:/dev/ttyTHS2:921600    on_link_loss = wait | exit
     [camera]   source = <udp:PORT | device index | /dev/videoN | file | URL | GStreamer pipeline>
+               size = WIDTHxHEIGHT (the only frame size a udp: stream may carry; default 84x84)
     [model]    path = /opt/deepflight/models/dqn_int8.ts    backend = auto | ts | int8 | onnx | trt
     [flight]   arm, takeoff (yes/no), altitude_m, duration_s (empty: no limit), log (empty: none)
     [limits]   max_yaw_rate_rad_s, max_forward_m_s, max_flight_s, geofence_m, stale_frame_s,
@@ -23,6 +24,7 @@ import math
 import os
 from typing import NamedTuple, Optional
 
+from deepflight.autopilot_bridge.camera_stream import parse_size
 from deepflight.onboard.safety import Limits
 
 DEFAULT_PATH = "/etc/deepflight/onboard.conf"
@@ -39,7 +41,7 @@ LIMIT_KEYS = {
 }
 KEYS = {
     "vehicle": ("mavlink", "on_link_loss"),
-    "camera": ("source",),
+    "camera": ("source", "size"),
     "model": ("path", "backend"),
     "flight": ("arm", "takeoff", "altitude_m", "duration_s", "log"),
     "limits": tuple(LIMIT_KEYS),
@@ -57,6 +59,7 @@ class OnboardConfig(NamedTuple):
 
     mavlink: str
     camera: str
+    camera_size: tuple  # (width, height) px a udp: camera stream must carry
     model: str
     backend: str
     on_link_loss: str
@@ -72,7 +75,8 @@ class OnboardConfig(NamedTuple):
 def _defaults():
     from deepflight.onboard import fly_cli
 
-    return {"mavlink": fly_cli.DEFAULT_MAVLINK, "camera": fly_cli.DEFAULT_CAMERA, "model": fly_cli.DEFAULT_MODEL}
+    return {"mavlink": fly_cli.DEFAULT_MAVLINK, "camera": fly_cli.DEFAULT_CAMERA, "model": fly_cli.DEFAULT_MODEL,
+            "camera_size": fly_cli.DEFAULT_CAMERA_SIZE}
 
 
 def load(path, check_model=True):
@@ -153,6 +157,10 @@ def from_parser(parser, path, check_model=True):
             raise ConfigError("%s: expected serial:DEVICE:BAUD" % where("vehicle", "mavlink"))
     on_link_loss = choice("vehicle", "on_link_loss", ("wait", "exit"), "wait")
     camera = get("camera", "source") or d["camera"]
+    try:
+        camera_size = parse_size(get("camera", "size") or d["camera_size"])
+    except ValueError as e:
+        raise ConfigError("%s: %s" % (where("camera", "size"), e))
     model = get("model", "path") or d["model"]
     if not os.path.isabs(model):
         model = os.path.join(os.path.dirname(os.path.abspath(path)), model)
@@ -169,7 +177,7 @@ def from_parser(parser, path, check_model=True):
         raise ConfigError("%s: needs arm = yes (with arm = no the pilot arms and takes off)"
                           % where("flight", "takeoff"))
     return OnboardConfig(
-        mavlink=mavlink, camera=camera, model=model, backend=backend, on_link_loss=on_link_loss,
+        mavlink=mavlink, camera=camera, camera_size=camera_size, model=model, backend=backend, on_link_loss=on_link_loss,
         arm=boolean("flight", "arm"), takeoff=boolean("flight", "takeoff"),
         altitude_m=number("flight", "altitude_m", ALTITUDE_RANGE_M[0], ALTITUDE_RANGE_M[1], "m", 2.0,
                           low_inclusive=True),
@@ -179,7 +187,7 @@ def from_parser(parser, path, check_model=True):
 # fly's argparse destinations, and how each reads from an OnboardConfig
 FLY_ARGS = {
     "model": lambda c: c.model, "backend": lambda c: c.backend, "mavlink": lambda c: c.mavlink,
-    "camera": lambda c: c.camera, "duration": lambda c: c.duration_s, "arm": lambda c: c.arm,
+    "camera": lambda c: c.camera, "camera_size": lambda c: c.camera_size, "duration": lambda c: c.duration_s, "arm": lambda c: c.arm,
     "takeoff": lambda c: c.takeoff, "altitude": lambda c: c.altitude_m, "log": lambda c: c.log,
     "on_link_loss": lambda c: c.on_link_loss,
     "max_yaw_rate": lambda c: c.limits.max_yaw_rate_rad_s, "max_speed": lambda c: c.limits.max_forward_m_s,

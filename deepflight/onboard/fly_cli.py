@@ -6,8 +6,13 @@ import argparse
 import math
 
 DEFAULT_MODEL = "models/dqn.ts"
-DEFAULT_MAVLINK = "udpin:0.0.0.0:14540"  # where `deepflight sitl` (and PX4 SITL) send the offboard link
-DEFAULT_CAMERA = "udp:5600"  # where `deepflight sitl` sends its camera frames
+# Where `deepflight sitl` (and PX4 SITL) send the offboard link and the camera frames. Both
+# listen on loopback only unless an address is given: a runner's ports are open to whoever
+# can reach them, so another machine (a hardware-in-the-loop simulator) must be named, e.g.
+# --mavlink udpin:0.0.0.0:14540 --camera udp:0.0.0.0:5600.
+DEFAULT_MAVLINK = "udpin:127.0.0.1:14540"
+DEFAULT_CAMERA = "udp:5600"
+DEFAULT_CAMERA_SIZE = "84x84"  # the policy's render size (SPEC §1): what `deepflight sitl` sends
 
 
 def _positive(text):
@@ -17,7 +22,17 @@ def _positive(text):
     return v
 
 
+def _camera_size(text):
+    from deepflight.autopilot_bridge.camera_stream import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e))
+
+
 def configure(parser):
+    from deepflight.autopilot_bridge.camera_stream import MAX_SIDE_PX
     from deepflight.onboard.safety import Limits
 
     lim = Limits()
@@ -30,11 +45,17 @@ def configure(parser):
                              "(dqn.ts, dqn_int8.ts, dqn.onnx, dqn_fp16.engine) (default auto)")
     parser.add_argument("--mavlink", default=DEFAULT_MAVLINK, metavar="URL",
                         help="autopilot link: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                             "serial:DEVICE:BAUD (default %s)" % DEFAULT_MAVLINK)
+                             "serial:DEVICE:BAUD (default %s: this machine only; udpin:0.0.0.0:14540 "
+                             "listens on every interface)" % DEFAULT_MAVLINK)
     parser.add_argument("--camera", default=DEFAULT_CAMERA, metavar="SOURCE",
-                        help="udp:[HOST:]PORT for the simulator's frame stream, or anything OpenCV opens: "
+                        help="udp:[HOST:]PORT for the simulator's frame stream (no HOST: 127.0.0.1 only; "
+                             "udp:0.0.0.0:PORT for every interface), or anything OpenCV opens: "
                              "device index, /dev/videoN, video file, URL, GStreamer pipeline (default %s)"
                              % DEFAULT_CAMERA)
+    parser.add_argument("--camera-size", type=_camera_size, default=DEFAULT_CAMERA_SIZE, metavar="WxH",
+                        help="the only frame size a udp: stream may carry, each side at most %d px; "
+                             "other frames are dropped and counted (default %s, the policy's render)"
+                             % (MAX_SIDE_PX, DEFAULT_CAMERA_SIZE))
     parser.add_argument("--duration", type=_positive, metavar="S", help="seconds under the policy, then hold")
     parser.add_argument("--arm", action="store_true", help="arm the vehicle (else wait for the pilot to)")
     parser.add_argument("--takeoff", action="store_true", help="with --arm: take off to --altitude first")
@@ -93,7 +114,7 @@ def main(args):
     from deepflight.onboard.camera import open_camera
 
     try:
-        camera = open_camera(args.camera, clock)
+        camera = open_camera(args.camera, clock, args.camera_size)
     except (IOError, OSError, ValueError) as e:
         say("refusing to start: %s" % e)
         return EXIT_REFUSED
@@ -126,4 +147,7 @@ def main(args):
         s["latency_ms_p50"], s["latency_ms_p99"])
     say("%s; %.1f s flown, %d decisions, setpoints %.1f Hz%s" % (s["reason"] or "done", s["flown_s"],
                                                                  s["decisions"], s["setpoint_rate_hz"], lat))
+    drops = {k: v for k, v in (s.get("camera_drops") or {}).items() if v}
+    if drops:
+        say("camera datagrams dropped: %s" % ", ".join("%s %d" % kv for kv in sorted(drops.items())))
     return code

@@ -97,6 +97,8 @@ class Runner(object):
         self.control_t_s = None
         self._verdict = None
         self._first_decision_t = self._last_decision_t = None
+        self._drops_logged = None  # the camera's drop counters as last written to the log
+        self._next_drops_log_s = -math.inf
 
     # -- outside events ------------------------------------------------------------------
     def stop(self, reason):
@@ -203,6 +205,7 @@ class Runner(object):
             s = link.state
             self.safety.motion(now, s.forward_m_s, s.yaw_rate_rad_s)
             frame = self._take_frame()
+            self._log_camera_drops(now)
             verdict = self.safety.check(now, s.x_m, s.y_m)
             if verdict != self._verdict:
                 self._verdict = verdict
@@ -251,6 +254,28 @@ class Runner(object):
         self.safety.frame(frame.recv_s)
         self.frames += 1
         return frame
+
+    def _camera_drops(self):
+        drops = getattr(self.camera, "drops", None)
+        return drops() if drops is not None else None
+
+    def _log_camera_drops(self, now):
+        """A ``camera_drops`` log record when the camera dropped more datagrams (malformed,
+        hostile or late: see CameraStreamReader), at most once a second, so a flood shows in
+        the log without the log becoming the flood; the first one is also said."""
+        if now < self._next_drops_log_s:
+            return
+        drops = self._camera_drops()
+        if not drops or not any(drops.values()) or drops == self._drops_logged:
+            return
+        self._next_drops_log_s = now + 1.0
+        if self._drops_logged is None:
+            self._say("camera: dropping datagrams that are not frames of the expected size (%s)"
+                      % ", ".join("%s %d" % kv for kv in sorted(drops.items()) if kv[1]))
+        self._drops_logged = drops
+        rec = {"type": "camera_drops", "t_s": now}
+        rec.update(drops)
+        self.log.write(rec)
 
     def _decision_due(self, t_s):
         # A grid of decision times 0.1 s apart in camera time; the first frame at or past a
@@ -310,4 +335,6 @@ class Runner(object):
                                             else 0.0),
                 "latency_ms_p50": float(np.percentile(lat, 50)) if lat is not None else None,
                 "latency_ms_p99": float(np.percentile(lat, 99)) if lat is not None else None,
-                "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None}
+                "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None,
+                # datagrams the frame port dropped, by reason (None: a camera without counters)
+                "camera_drops": self._camera_drops()}

@@ -15,7 +15,7 @@ def test_header_is_40_bytes_and_chunks_fit_udp():
 
 
 def test_round_trip_over_loopback_and_garbage_skipped():
-    reader = CameraStreamReader(port=0, host="127.0.0.1")
+    reader = CameraStreamReader(port=0, host="127.0.0.1", size=(640, 480))
     writer = CameraStreamWriter([("127.0.0.1", reader.port)])
     try:
         img = np.random.default_rng(1).integers(0, 256, (480, 640, 3), dtype=np.uint8)
@@ -26,7 +26,7 @@ def test_round_trip_over_loopback_and_garbage_skipped():
         f1, f2 = reader.read(2.0), reader.read(2.0)
         assert (f1.seq, f1.sim_time_us, f1.boot_time_us) == (0, 123456, 123457)
         assert np.array_equal(f1.image, img) and np.array_equal(f2.image, gray) and f2.seq == 1
-        assert reader.bad == 1
+        assert reader.bad == 1 and reader.drops()["malformed"] == 1
     finally:
         reader.close()
         writer.close()

@@ -64,7 +64,8 @@ def test_good_values_parse(tmp_path):
 
 def test_empty_file_gives_flys_defaults(tmp_path):
     cfg = load(str(_write(tmp_path, "")), check_model=False)
-    assert (cfg.mavlink, cfg.camera, cfg.backend) == ("udpin:0.0.0.0:14540", "udp:5600", "auto")
+    assert (cfg.mavlink, cfg.camera, cfg.backend) == ("udpin:127.0.0.1:14540", "udp:5600", "auto")  # loopback
+    assert cfg.camera_size == (84, 84)
     assert cfg.limits == Limits()
 
 
@@ -85,12 +86,20 @@ def test_empty_file_gives_flys_defaults(tmp_path):
     (("path = models/dqn.ts", "path = models/nothing.ts"), r"\[model\] path = models/nothing.ts: no such model file"),
     (("[vehicle]", "mavlink = x\n[vehicle]"), r"not a valid INI file"),
     (("arm = yes", "arm = no"), r"\[flight\] takeoff = true: needs arm = yes"),
+    (("source = /dev/video0", "source = udp:5600\nsize = 65535x65535"),
+     r"\[camera\] size = 65535x65535: camera size 65535x65535: each side must be in \[1, 1920\] px"),
+    (("source = /dev/video0", "source = udp:5600\nsize = big"), r"\[camera\] size = big: camera size 'big': expected"),
 ])
 def test_bad_values_are_one_clear_line(tmp_path, edit, match):
     p = _write(tmp_path, GOOD.replace(*edit))
     with pytest.raises(ConfigError, match=match) as e:
         load(str(p))
     assert "\n" not in str(e.value) and str(e.value).startswith(str(p))
+
+
+def test_camera_size_from_the_file(tmp_path):
+    cfg = load(str(_write(tmp_path, GOOD.replace("source = /dev/video0", "source = udp:5600\nsize = 640x480"))))
+    assert cfg.camera_size == (640, 480)
 
 
 def test_unreadable_and_missing_files(tmp_path):
