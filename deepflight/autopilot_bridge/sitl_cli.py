@@ -51,40 +51,88 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, help="stop after this many simulated seconds")
 
 
-def main(args) -> int:
+def _load_scene(path: str):
+    """(obstacles, start heading-degrees pose or None) from a scene file; ValueError, one line,
+    naming the file, when it cannot be read or is not a scene."""
     import json
+
+    try:
+        with open(path) as f:
+            scene = json.load(f)
+    except OSError as e:
+        raise ValueError(f"--obstacles {path}: cannot read it ({e.strerror or e})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"--obstacles {path}: not valid JSON ({e})") from None
+    start = None
+    if isinstance(scene, dict):
+        unknown = set(scene) - {"obstacles", "start"}
+        if unknown:
+            raise ValueError(f"--obstacles {path}: unknown key(s) {', '.join(sorted(map(repr, unknown)))} "
+                             '(a scene is {"obstacles": [...], "start": [x, y, heading_deg]})')
+        obstacles = scene.get("obstacles", [])
+        start = scene.get("start")
+    else:
+        obstacles = scene
+    if not isinstance(obstacles, list) or not all(isinstance(o, list) for o in obstacles):
+        raise ValueError(f"--obstacles {path}: obstacles must be a list of [x, y, radius]")
+    if start is not None:
+        ok = isinstance(start, list) and len(start) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in start)
+        if not ok:
+            raise ValueError(f"--obstacles {path}: start must be [x, y, heading_deg] of finite numbers, got {start!r}")
+    return tuple(tuple(o) for o in obstacles), start
+
+
+def _check_args(args) -> None:
+    """The checks argparse's types do not make; ValueError (one line, naming the option)."""
+    if args.seed < 0:
+        raise ValueError(f"--seed {args.seed}: must be >= 0 (numpy's generators take non-negative seeds)")
+    if not math.isfinite(args.speed) or not (args.speed == 0 or 0.01 <= args.speed <= 1000):
+        raise ValueError(f"--speed {args.speed:g}: must be 0 (unpaced) or in [0.01, 1000]")
+    if not math.isfinite(args.camera_rate) or not 0 <= args.camera_rate <= 240:
+        raise ValueError(f"--camera-rate {args.camera_rate:g}: must be in [0, 240] (0: off)")
+    if not 1 <= args.sysid <= 255:
+        raise ValueError(f"--sysid {args.sysid}: must be in [1, 255]")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration {args.duration:g}: must be a positive number of simulated seconds")
+
+
+def main(args) -> int:
     import signal
 
     from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
     from deepflight.sim.config import EnvConfig, forest_config
 
-    try:
-        env = EnvConfig(forest=forest_config(args.forest))
-    except ValueError as e:
-        print(f"deepflight sitl: error: {e}", file=sys.stderr)
+    # Every bad argument is one line and exit 2 (argparse's usage code, as eval, train and
+    # fly give), before a socket is opened: never a traceback.
+    def error(text: str) -> int:
+        print(f"deepflight sitl: error: {text}", file=sys.stderr)
         return 2
-    obstacles, start = None, None
-    if args.obstacles:
-        with open(args.obstacles) as f:
-            scene = json.load(f)
-        if isinstance(scene, dict):
-            obstacles = scene.get("obstacles", [])
-            start = scene.get("start")
-        else:
-            obstacles = scene
-        obstacles = tuple(tuple(o) for o in obstacles)
-    if args.start is not None:
-        start = args.start
-    if start is not None:
-        x, y, heading = (float(v) for v in start)
-        start = (x, y, math.radians(90.0 - heading))
-    cfg = SitlConfig(autopilot=args.autopilot, sysid=args.sysid, listen_host=args.listen[0],
-                     listen_port=args.listen[1],
-                     targets=tuple(args.target or (("127.0.0.1", 14540), ("127.0.0.1", 14550))),
-                     camera_targets=tuple(args.camera_target or (("127.0.0.1", 5600),)),
-                     camera_rate_hz=args.camera_rate, speed=args.speed, seed=args.seed, obstacles=obstacles,
-                     log_path=args.log, env=env, **({"start": start} if start is not None else {}))
-    sitl = Sitl(cfg)
+
+    try:
+        _check_args(args)
+        env = EnvConfig(forest=forest_config(args.forest))
+        obstacles, start = _load_scene(args.obstacles) if args.obstacles else (None, None)
+        if args.start is not None:
+            start = args.start
+        if start is not None:
+            x, y, heading = (float(v) for v in start)
+            start = (x, y, math.radians(90.0 - heading))
+        cfg = SitlConfig(autopilot=args.autopilot, sysid=args.sysid, listen_host=args.listen[0],
+                         listen_port=args.listen[1],
+                         targets=tuple(args.target or (("127.0.0.1", 14540), ("127.0.0.1", 14550))),
+                         camera_targets=tuple(args.camera_target or (("127.0.0.1", 5600),)),
+                         camera_rate_hz=args.camera_rate, speed=args.speed, seed=args.seed, obstacles=obstacles,
+                         log_path=args.log, env=env, **({"start": start} if start is not None else {}))
+    except ValueError as e:
+        return error(str(e))
+    try:
+        sitl = Sitl(cfg)
+    except ValueError as e:  # a scene the forest builder refuses (it names the bad obstacle)
+        return error(f"--obstacles {args.obstacles}: {e}" if args.obstacles else str(e))
+    except OSError as e:  # an address in use or not this machine's, an unwritable --log
+        print(f"deepflight sitl: cannot start: {e}", file=sys.stderr)
+        return 1
 
     def _term(signum, frame):
         sitl.stop()
