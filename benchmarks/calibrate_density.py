@@ -1,4 +1,7 @@
-"""Calibrate the obstacle density on the paper's Fig. 8 (SPEC §1).
+"""Calibrate the density of the ``dense`` forest on the paper's Fig. 8 (SPEC §1).
+
+It applies to the uniform (Poisson) layout only, so it takes no ``--forest``: the ``paper``
+forest's density is fixed by the authors' grid (one cylinder per 6 × 5 m cell).
 
 Target: 80 % of straight-line UAVs crash within 12 m, i.e. the Kaplan–Meier collision-free
 probability at 12 m is 0.20 ± 0.05, over >= 500 episodes. Survival of a straight line in a
@@ -22,7 +25,7 @@ from dataclasses import replace
 
 from deepflight.policy import evaluate as ev
 from deepflight.policy.baselines import RandomPolicy, StraightPolicy
-from deepflight.sim.config import DEFAULT_DENSITY_PER_M2, EnvConfig
+from deepflight.sim.config import DEFAULT_DENSITY_PER_M2, FORESTS, EnvConfig
 
 TARGET_S12 = 0.20
 CALIBRATION_SEED = 5_000_000  # its own seed range, apart from training and evaluation
@@ -30,7 +33,8 @@ OUT = os.path.join(os.path.dirname(__file__), "..", "deepflight", "sim", "densit
 
 
 def measure(density: float, episodes: int, workers: int, policy=StraightPolicy, name="straight"):
-    cfg = replace(EnvConfig(), forest=replace(EnvConfig().forest, density_per_m2=density))
+    # the uniform layout: density is what this calibrates (the paper forest's is fixed by its grid)
+    cfg = EnvConfig(forest=replace(FORESTS["dense"], density_per_m2=density))
     res = ev.evaluate(policy, episodes, CALIBRATION_SEED, cfg, workers=workers, label=f"{name} @ {density:.4f}")
     return ev.summarize(name, res, CALIBRATION_SEED, cfg)
 

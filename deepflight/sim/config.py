@@ -34,11 +34,13 @@ class ForestConfig:
     """The cylinder forest (SPEC §1). ``layout`` picks the generator:
 
     * ``grid`` — the authors' released generator (code: ``make_a_brave_new_forest`` in
-      ``envs/navigate_envs/gazebo_forest_cylinder_nav.py`` of their ``deep_flight``
-      repository, 15 × 10 trees): one cylinder per cell of a grid whose axes are world x/y,
-      cells ``row_spacing_x_m`` × ``row_spacing_y_m``, each cylinder displaced uniformly
-      within ±``jitter_x_m`` / ±``jitter_y_m`` (code: spacing/3 and spacing). Here the grid is
-      tiled without end around the start with a random phase per episode.
+      ``envs/navigate_envs/gazebo_forest_cylinder_nav.py`` of github.com/madratman/deep_flight,
+      15 × 10 trees): one cylinder per cell of a grid whose axes are world x/y, cells
+      ``row_spacing_x_m`` × ``row_spacing_y_m``, each cylinder displaced uniformly within
+      ±``jitter_x_m`` / ±``jitter_y_m`` (code: ±spacing_x/6 and ±spacing_y/2). SPEC §1 fixes
+      the y rows at 5 m (±2.5 m); the revision read here (e275e78) has 6 m (±3 m) there.
+      Where the authors' 15 × 10 block stood ahead of the start, here the grid is tiled
+      without end around the start with a random phase per episode.
     * ``poisson`` — uniform random centres at ``density_per_m2`` (a homogeneous Poisson process).
 
     The named forests are :data:`FORESTS`; :func:`forest_config` looks one up.
