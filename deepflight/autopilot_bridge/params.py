@@ -54,6 +54,9 @@ COPTER_PARAMS = (
     ParamSpec("WPNAV_SPEED_DN", REAL32, 150.0, 10.0, 300.0, "descent rate limit, cm/s"),
     ParamSpec("ATC_RATE_Y_MAX", REAL32, 114.0, 10.0, 114.0, "yaw rate limit, deg/s"),
     ParamSpec("FRAME_CLASS", INT32, 1, 0, 20, "quad"),
+    # ArduCopter's defaults: fence types configured (altitude, circle, polygon), fence off.
+    ParamSpec("FENCE_ENABLE", INT32, 0, 0, 1, "geofence enabled (reported in SYS_STATUS only; nothing breaches it)"),
+    ParamSpec("FENCE_TYPE", INT32, 7, 0, 15, "fence types: 1 altitude, 2 circle, 4 polygon, 8 floor"),
 )
 
 

@@ -467,9 +467,10 @@ class VehicleProtocol:
         vned = frames.enu_to_ned(s.vx, s.vy, s.vz)
         lat, lon, alt = frames.ned_to_geodetic(*ned, self.origin)
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
-            health = _SENSORS | (0 if st.crashed else M.MAV_SYS_STATUS_PREARM_CHECK)
-            return e.sys_status_encode(_SENSORS | M.MAV_SYS_STATUS_PREARM_CHECK, _SENSORS, health, 250, 16200, 0 if
-                                       not st.armed else 1200, 100, 0, 0, 0, 0, 0, 0)
+            f_present, f_enabled, f_health = self._fence_bits()
+            health = _SENSORS | f_health | (0 if st.crashed else M.MAV_SYS_STATUS_PREARM_CHECK)
+            return e.sys_status_encode(_SENSORS | f_present | M.MAV_SYS_STATUS_PREARM_CHECK, _SENSORS | f_enabled,
+                                       health, 250, 16200, 0 if not st.armed else 1200, 100, 0, 0, 0, 0, 0, 0)
         if mid == M.MAVLINK_MSG_ID_ATTITUDE:
             r, pch, y = frames.attitude_flu_to_frd(s.roll, s.pitch, s.yaw)
             rr, pr, yr = frames.rates_flu_to_frd(s.roll_rate, s.pitch_rate, s.yaw_rate)
@@ -508,6 +509,24 @@ class VehicleProtocol:
             return e.vfr_hud_encode(math.hypot(vned[0], vned[1]), math.hypot(vned[0], vned[1]),
                                     int(frames.heading_deg(s.yaw)), 50 if st.armed else 0, alt, -vned[2])
         raise KeyError(mid)
+
+    def _fence_bits(self):
+        """SYS_STATUS's MAV_SYS_STATUS_GEOFENCE bits (present, enabled, health), as each autopilot sets them.
+
+        ArduCopter (GCS_MAVLINK::update_sensor_status_flags with AC_Fence's sys_status_*):
+        present while a fence type is configured (FENCE_TYPE, default 7), enabled while
+        FENCE_ENABLE is on, and healthy unless a fence is breached, whether enabled or not.
+        Nothing here breaches a fence, so the health bit is always set. A ground station
+        that sees the bit clear reads a breach: MAVProxy said "fence breach" at connect when
+        this vehicle left all three bits clear. PX4's SYS_STATUS (from the commander's health
+        report) has no geofence component: none of the bits, ever.
+        """
+        if not self.ardupilot:
+            return 0, 0, 0
+        bit = M.MAV_SYS_STATUS_GEOFENCE
+        present = bit if int(self.ap.p("FENCE_TYPE")) != 0 else 0
+        enabled = bit if present and int(self.ap.p("FENCE_ENABLE")) == 1 else 0
+        return present, enabled, bit
 
     def heartbeat(self):
         st = self.ap.status()
