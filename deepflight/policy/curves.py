@@ -1,7 +1,8 @@
 """Training curves from a run directory (paper Fig. 5–7): reward and episode length
 against environment steps, training episodes beside held-out validation episodes. Several
 run directories are stages of one model (``finetune`` after ``fast``): each is drawn after
-the one before, its steps counted on from where that one ended."""
+the one before, its steps counted on from where that one ended. A run that validated in
+several forests gets one test line per forest."""
 from __future__ import annotations
 
 import os
@@ -22,6 +23,16 @@ def chained_metrics(run_dirs: list) -> tuple:
     return rows, stages
 
 
+def validation_by_forest(rows: list) -> dict:
+    """``{forest: validation rows}`` in order of appearance; rows from runs before the named
+    forests carry no ``forest`` and were flown in the uniform one, ``dense``."""
+    out = {}
+    for r in rows:
+        if r["kind"] == "validation":
+            out.setdefault(r.get("forest", "dense"), []).append(r)
+    return out
+
+
 def plot_curves(run_dirs, path: str) -> None:
     import matplotlib
 
@@ -37,8 +48,9 @@ def plot_curves(run_dirs, path: str) -> None:
                               ("episode return", "episode length (steps)", "obstacle avoidance rate")):
         if train:
             ax.plot([r["step"] for r in train], [r[key] for r in train], lw=1, label="train (last 20 episodes)")
-        if val:
-            ax.plot([r["step"] for r in val], [r[key] for r in val], "o-", ms=3, label="test (held-out forests)")
+        for forest, mine in validation_by_forest(val).items():
+            ax.plot([r["step"] for r in mine], [r[key] for r in mine], "o-", ms=3,
+                    label=f"test, {forest} forest (held out)")
         for start, name in stages[1:]:
             ax.axvline(start, color="grey", ls="--", lw=0.8)
             ax.annotate(name, (start, 1), xycoords=("data", "axes fraction"), xytext=(3, -12),

@@ -285,6 +285,18 @@ def test_curves_chain_the_stages_of_one_model(tmp_path, capsys):
     assert "no episodes yet" in capsys.readouterr().err
 
 
+def test_curves_draw_one_test_line_per_forest():
+    from deepflight.policy.curves import validation_by_forest
+
+    rows = [{"step": 10, "kind": "validation", "avoidance": 0.8},  # before the named forests: dense
+            {"step": 20, "kind": "train", "avoidance": 0.5},
+            {"step": 30, "kind": "validation", "forest": "paper", "avoidance": 0.9},
+            {"step": 30, "kind": "validation", "forest": "dense", "avoidance": 0.7}]
+    by = validation_by_forest(rows)
+    assert list(by) == ["dense", "paper"]
+    assert [r["step"] for r in by["dense"]] == [10, 30] and [r["avoidance"] for r in by["paper"]] == [0.9]
+
+
 def test_worker_pools_give_the_planners_actions_of_in_process_envs():
     from deepflight.policy.envpool import make_pool
     from deepflight.sim.config import FORESTS, EnvConfig
