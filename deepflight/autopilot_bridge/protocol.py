@@ -59,6 +59,11 @@ _IGN_ACC, _IGN_YAW, _IGN_YAW_RATE = 64 | 128 | 256, 1024, 2048
 _BODY_FRAMES = (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD)
 _WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED)
 
+_GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+_INT32_MAX = 2 ** 31 - 1
+
 PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release
 COPTER_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255
 
@@ -138,8 +143,10 @@ class VehicleProtocol:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
                 lambda p, src: self._later(src, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
             M.MAV_CMD_GET_HOME_POSITION: lambda p, src: self._later(src, M.MAVLINK_MSG_ID_HOME_POSITION),
+            M.MAV_CMD_DO_REPOSITION: self._cmd_reposition,
         }
         self._pending_replies: list = []
+        self._frame = M.MAV_FRAME_GLOBAL  # the coordinate frame of the command being handled
 
     # -- time ---------------------------------------------------------------------------
     def boot_ms(self) -> int:
@@ -221,12 +228,18 @@ class VehicleProtocol:
     def _on_command_int(self, msg, addr) -> None:
         if not self._for_me(msg):
             return
-        params = (_f(msg.param1), _f(msg.param2), _f(msg.param3), _f(msg.param4),
-                  float(msg.x), float(msg.y), _f(msg.z))
-        self._command(msg, addr, msg.command, params, 0)
+        x, y = float(msg.x), float(msg.y)
+        if msg.command == M.MAV_CMD_DO_REPOSITION:
+            # x, y: degE7, INT32_MAX "not given" (MAVLink); z: AMSL, or above home in the relative frames
+            x, y = (math.nan if v == _INT32_MAX else v * 1e-7 for v in (x, y))
+        params = (_f(msg.param1), _f(msg.param2), _f(msg.param3), _f(msg.param4), x, y, _f(msg.z))
+        self._command(msg, addr, msg.command, params, 0, frame=msg.frame)
 
-    def _command(self, msg, addr, command: int, params: tuple, confirmation: int) -> None:
+    def _command(self, msg, addr, command: int, params: tuple, confirmation: int, frame=None) -> None:
+        """``frame``: COMMAND_INT's coordinate frame (None: a COMMAND_LONG, whose positions are
+        MAV_FRAME_GLOBAL, AMSL)."""
         self.counters.commands += 1
+        self._frame = M.MAV_FRAME_GLOBAL if frame is None else frame
         src = (addr, msg.get_srcSystem(), msg.get_srcComponent())
         now = self.clock.now_s()
         key = (src, command)
@@ -265,6 +278,33 @@ class VehicleProtocol:
             return self.ap.takeoff(alt if math.isfinite(alt) else math.nan)
         # PX4: param7 is the AMSL altitude; NaN means MIS_TAKEOFF_ALT.
         return self.ap.takeoff(alt - self.origin.alt_m if math.isfinite(alt) else None)
+
+    def _cmd_reposition(self, p, src) -> Result:
+        """MAV_CMD_DO_REPOSITION as PX4 takes it: param1 ground speed (m/s, <= 0 or NaN: the
+        default), param2 bit 0 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, param4 yaw (radians, as PX4
+        and MAVSDK use it; NaN: keep the heading), param5/6 latitude/longitude in degrees (NaN:
+        stay), param7 altitude AMSL (above home in COMMAND_INT's relative-altitude frames;
+        NaN: keep it)."""
+        speed, flags, _, yaw, lat, lon, alt = p
+        if self._frame not in _GLOBAL_FRAMES:
+            self.ap.say(4, f"Reposition denied: frame {self._frame} is not a global frame", kind="cmd_frame")
+            return Result.DENIED
+        if math.isfinite(lat) != math.isfinite(lon) or (math.isfinite(lat) and not (-90 <= lat <= 90 and
+                                                                                   -180 <= lon <= 180)):
+            self.ap.say(4, "Reposition denied: invalid latitude/longitude", kind="cmd_range")
+            return Result.DENIED
+        target = None
+        if math.isfinite(lat):
+            n, e, _ = frames.geodetic_to_ned(lat, lon, self.origin.alt_m, self.origin)
+            x, y, _ = frames.ned_to_enu(n, e, 0.0)
+            target = (x, y)
+        altitude = None
+        if math.isfinite(alt):
+            # home is on the ground plane, at the origin's altitude (HOME_POSITION says so)
+            altitude = alt if self._frame in _RELATIVE_ALT_FRAMES else alt - self.origin.alt_m
+        change_mode = math.isfinite(flags) and int(flags) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE != 0
+        return self.ap.reposition(target, altitude, frames.yaw_ned_to_enu(yaw) if math.isfinite(yaw) else None,
+                                  speed if math.isfinite(speed) and speed > 0 else None, change_mode)
 
     def _cmd_set_mode(self, p, src) -> Result:
         flags = _int_param(p[0], 0, 255)

@@ -119,6 +119,7 @@ class Autopilot:
         self._last_setpoint_t = -math.inf
         self._last_velocity_t = -math.inf
         self._hold = None  # (x, y, z, yaw) held in HOLD-like modes
+        self._hold_speed = _HOLD_SPEED_M_S  # how fast Hold flies to its point (DO_REPOSITION sets it)
         self._alt_latch = None  # altitude held while a setpoint leaves z uncontrolled
         self._takeoff_z = None
         self._armed_t = 0.0
@@ -167,6 +168,7 @@ class Autopilot:
     def _enter_hold(self, mode: Mode = Mode.HOLD) -> None:
         s = self._state
         self.mode = mode
+        self._hold_speed = _HOLD_SPEED_M_S
         if s is not None:
             z = max(s.z, self.rest_z_m) if self.landed in (Landed.IN_AIR, Landed.TAKEOFF) else s.z
             self._hold = (s.x, s.y, z, s.yaw)
@@ -274,6 +276,53 @@ class Autopilot:
             return Result.DENIED
         self._end_takeoff_or_landing()
         self._enter_hold(mode)
+        return Result.ACCEPTED
+
+    def reposition(self, target_xy, altitude_m, yaw_enu, speed_m_s, change_mode: bool) -> Result:
+        """MAV_CMD_DO_REPOSITION, already in the simulator's frames: fly to ``target_xy`` (world
+        x, y; None: stay) at ``altitude_m`` above the ground plane (None: the current one),
+        facing ``yaw_enu`` (None: keep the heading), at ``speed_m_s`` (None: the default), and
+        hold there.
+
+        PX4 (commander + navigator): with the change-mode flag the vehicle switches to
+        AUTO.LOITER and the reposition point becomes the loiter point; without it the mode
+        stays and the point applies only in Hold. Disarmed or on the ground the command is
+        accepted and the point ignored (PX4's navigator only repositions an armed vehicle in
+        the air). ArduCopter: the point is a GUIDED position target; outside GUIDED without
+        the change-mode flag it is DENIED.
+        """
+        if target_xy is not None and math.hypot(target_xy[0] - self.home[0],
+                                                target_xy[1] - self.home[1]) > _MAX_RANGE_M:
+            self.say(4, "Reposition denied: beyond 10 km of home")
+            return Result.DENIED
+        if altitude_m is not None and not self.rest_z_m <= altitude_m <= _MAX_ALT_M:
+            self.say(4, f"Reposition denied: altitude {altitude_m:.1f} m outside [0, {_MAX_ALT_M:g}]")
+            return Result.DENIED
+        guided = Mode.OFFBOARD if self.ardupilot else Mode.HOLD
+        if self.mode is not guided and not change_mode:
+            if self.ardupilot:
+                self.say(4, "Reposition denied: mode must be GUIDED")
+                return Result.DENIED
+            return Result.ACCEPTED  # PX4: the point waits for Hold; this vehicle does not keep it
+        if self.mode is not guided:
+            result = self.set_mode(guided)
+            if result != Result.ACCEPTED:
+                return result
+        s = self._state
+        if not self.armed or self.landed == Landed.ON_GROUND or s is None:
+            self.say(6, "Reposition: not flying, position ignored")
+            return Result.ACCEPTED
+        self._end_takeoff_or_landing()
+        x, y = target_xy if target_xy is not None else (s.x, s.y)
+        z = altitude_m if altitude_m is not None else max(s.z, self.rest_z_m)
+        yaw = yaw_enu if yaw_enu is not None else s.yaw
+        xy_max = self.limits[0]
+        speed = _clip(speed_m_s, 0.1, xy_max) if speed_m_s is not None else xy_max
+        if self.ardupilot:
+            return Result.ACCEPTED if self.on_setpoint(Setpoint(self._now(), "world", None, (x, y), None, z, yaw)) \
+                else Result.DENIED
+        self._hold = (x, y, z, yaw)
+        self._hold_speed = speed
         return Result.ACCEPTED
 
     def _end_takeoff_or_landing(self) -> None:
@@ -410,7 +459,7 @@ class Autopilot:
         if self._hold is None:
             self._enter_hold(self.mode)
         hx, hy, hz, hyaw = self._hold
-        return self._goto(s, hx, hy, hyaw, alt=hz)
+        return self._goto(s, hx, hy, hyaw, alt=hz, speed=self._hold_speed)
 
     def _goto(self, s: VehicleState, x: float, y: float, yaw: float, alt=None, up=0.0, speed=_HOLD_SPEED_M_S,
               ff=(0.0, 0.0)) -> ControlCommand:
