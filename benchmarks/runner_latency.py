@@ -31,7 +31,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter  # noqa: E402
 from deepflight.autopilot_bridge.px4_modes import px4_custom_mode  # noqa: E402
-from deepflight.onboard.sitl_eval import free_udp_port  # noqa: E402
+from deepflight.harness.sitl_eval import free_udp_port  # noqa: E402
 
 M = mavutil.mavlink
 BACKENDS = [("float32 TorchScript", "ts"), ("int8 TorchScript", "int8"), ("ONNX Runtime", "onnx")]

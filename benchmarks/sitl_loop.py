@@ -30,7 +30,7 @@ import sys
 import time
 
 from deepflight.cli import add_forest_option
-from deepflight.onboard.sitl_eval import free_udp_port
+from deepflight.harness.sitl_eval import free_udp_port
 
 # Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); the socket module names it only from Python 3.14.
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)

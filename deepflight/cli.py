@@ -16,10 +16,10 @@ COMMANDS = {
     "export": ("deepflight.policy.export_cli", "export a checkpoint to TorchScript, int8 TorchScript and ONNX"),
     "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),
     "fly": ("deepflight.onboard.fly_cli", "the onboard runner: camera in, yaw-rate setpoints out over MAVLink"),
-    "sitl-eval": ("deepflight.onboard.sitl_eval_cli", "evaluate a model end to end: vehicle and runner processes"),
+    "sitl-eval": ("deepflight.harness.sitl_eval_cli", "evaluate a model end to end: vehicle and runner processes"),
     "onboard-check": ("deepflight.onboard.check_cli", "on the companion computer: torch, CUDA, model backends, "
                       "camera, autopilot link; non-zero on any failure"),
-    "demo": ("deepflight.onboard.demo_cli", "fly one forest with the shipped model: vehicle, runner, summary, plot"),
+    "demo": ("deepflight.harness.demo_cli", "fly one forest with the shipped model: vehicle, runner, summary, plot"),
 }
 
 

@@ -10,7 +10,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from deepflight.onboard.sitl_eval import free_udp_port  # noqa: E402,F401  (the tests use it from here)
+from deepflight.harness.sitl_eval import free_udp_port  # noqa: E402,F401  (the tests use it from here)
 
 
 

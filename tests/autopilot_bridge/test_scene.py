@@ -31,7 +31,7 @@ def test_same_seed_same_forest_in_env_and_sitl(name):
 
 def test_sitl_forest_option_is_in_the_run_log_and_an_unknown_name_is_a_clear_error(tmp_path):
     log = tmp_path / "run.jsonl"
-    from deepflight.onboard.sitl_eval import free_udp_port
+    from deepflight.harness.sitl_eval import free_udp_port
 
     base = [sys.executable, "-m", "deepflight.cli", "sitl", "--listen", f"127.0.0.1:{free_udp_port()}", "--target", "127.0.0.1:9",
             "--camera-rate", "0", "--speed", "0", "--duration", "0.2", "--seed", "5"]

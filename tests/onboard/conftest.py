@@ -10,14 +10,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "autopilot_bridge"))
 
-from runner_helpers import ROOT, Flight  # noqa: E402
-
-
-@pytest.fixture(scope="session")
-def shipped_model():
-    path = ROOT / "models" / "dqn.ts"
-    assert path.is_file(), "no shipped model at models/dqn.ts: main ships one (deepflight export writes it)"
-    return path
+from runner_helpers import Flight  # noqa: E402
 
 
 @pytest.fixture

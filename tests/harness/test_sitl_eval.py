@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from deepflight.onboard.sitl_eval import EpisodeRun, episode_result, fly_episode, scene_for_seed, write_scene
+from deepflight.harness.sitl_eval import EpisodeRun, episode_result, fly_episode, scene_for_seed, write_scene
 from deepflight.sim.config import FORESTS, EnvConfig
 from deepflight.sim.forest import scripted_forest
 from runner_helpers import ROOT
@@ -102,7 +102,7 @@ def test_shipped_model_flies_30_s_of_a_fixed_forest_without_a_collision(shipped_
 
 
 def test_two_proportion_test_of_avoidance_rates():
-    from deepflight.onboard.sitl_eval import two_proportion_test
+    from deepflight.harness.sitl_eval import two_proportion_test
 
     assert two_proportion_test(21, 486, 21, 486) == (0.0, True)
     z, same = two_proportion_test(10, 100, 30, 100)

@@ -41,7 +41,7 @@ def main(args):
     except ModelRefused as e:
         print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
         return 2
-    from deepflight.onboard.sitl_eval import (episode_result, fly_episode, runner_summary, scene_for_seed,
+    from deepflight.harness.sitl_eval import (episode_result, fly_episode, runner_summary, scene_for_seed,
                                               two_proportion_test)
     from deepflight.policy import evaluate as ev
     from deepflight.sim.config import EnvConfig, forest_config

@@ -38,7 +38,7 @@ def main(args):
     if not 1.0 <= args.duration <= 100.0 or not 0.1 <= args.speed <= 20:
         print("deepflight demo: error: --duration must be in [1, 100] s and --speed in [0.1, 20]", file=sys.stderr)
         return 2
-    from deepflight.onboard.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
+    from deepflight.harness.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
     from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
