@@ -42,6 +42,12 @@ PX4_PARAMS = (
     ParamSpec("MAV_TYPE", INT32, 2, 0, 50, "MAV_TYPE_QUADROTOR"),
     ParamSpec("SYS_AUTOSTART", INT32, 10016, 0, 9999999, "airframe (SITL quad)"),
     ParamSpec("NAV_DLL_ACT", INT32, 0, 0, 6, "data link loss action (0: none)"),
+    # RTL: PX4's defaults are 60 m and 30 m; this vehicle's ceiling is 50 m, its forest 6 m tall.
+    ParamSpec("RTL_RETURN_ALT", REAL32, 30.0, 0.0, 50.0, "RTL: climb to this above home before returning, m"),
+    ParamSpec("RTL_DESCEND_ALT", REAL32, 10.0, 0.0, 50.0, "RTL: descend to this above home, then land, m"),
+    ParamSpec("RTL_MIN_DIST", REAL32, 10.0, 0.5, 100.0, "RTL: within this of home the return cone applies, m"),
+    ParamSpec("RTL_CONE_ANG", INT32, 45, 0, 90, "RTL: return cone half angle, deg (0: no cone)"),
+    ParamSpec("RTL_LAND_DELAY", REAL32, 0.0, -1.0, 300.0, "RTL: wait this long before landing, s (<0: never land)"),
 )
 
 COPTER_PARAMS = (
@@ -54,6 +60,9 @@ COPTER_PARAMS = (
     ParamSpec("WPNAV_SPEED_DN", REAL32, 150.0, 10.0, 300.0, "descent rate limit, cm/s"),
     ParamSpec("ATC_RATE_Y_MAX", REAL32, 114.0, 10.0, 114.0, "yaw rate limit, deg/s"),
     ParamSpec("FRAME_CLASS", INT32, 1, 0, 20, "quad"),
+    ParamSpec("RTL_ALT", INT32, 1500, 200, 5000, "RTL: climb to this above home before returning, cm"),
+    ParamSpec("RTL_CONE_SLOPE", REAL32, 3.0, 0.0, 10.0, "RTL: return cone slope (0: no cone)"),
+    ParamSpec("RTL_LOIT_TIME", INT32, 5000, 0, 60000, "RTL: loiter this long above home before landing, ms"),
     # ArduCopter's defaults: fence types configured (altitude, circle, polygon), fence off.
     ParamSpec("FENCE_ENABLE", INT32, 0, 0, 1, "geofence enabled (reported in SYS_STATUS only; nothing breaches it)"),
     ParamSpec("FENCE_TYPE", INT32, 7, 0, 15, "fence types: 1 altitude, 2 circle, 4 polygon, 8 floor"),

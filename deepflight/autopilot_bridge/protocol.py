@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from deepflight.autopilot_bridge import frames
-from deepflight.autopilot_bridge.px4_modes import Mode, copter_decode, copter_encode, px4_decode, px4_encode
+from deepflight.autopilot_bridge.px4_modes import (COPTER_NOT_SIMULATED, Mode, copter_decode, copter_encode,
+                                                   px4_decode, px4_encode, px4_not_simulated)
 from deepflight.autopilot_bridge.vehicle import FORCE_MAGIC, Autopilot, Landed, Result, Setpoint
 from deepflight.sim.vehicle import VehicleState
 
@@ -134,8 +135,8 @@ class VehicleProtocol:
         self._commands = {
             M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
             M.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
-            M.MAV_CMD_NAV_LAND: lambda p, src: self.ap.land(),
-            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, src: self.ap.set_mode(Mode.RTL),
+            M.MAV_CMD_NAV_LAND: lambda p, src: self.ap.land(command=True),
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, src: self.ap.rtl(command=True),
             M.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
             M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
             M.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
@@ -313,9 +314,30 @@ class VehicleProtocol:
             return Result.DENIED
         if self.ardupilot:
             number = _int_param(p[1], 0, 255)
-            return self.ap.set_mode(None if number is None else copter_decode(number))
+            return self._set_copter_mode(number)
         main, sub = _int_param(p[1], 0, 255), _int_param(p[2] if math.isfinite(p[2]) else 0.0, 0, 255)
-        return self.ap.set_mode(None if main is None or sub is None else px4_decode(main, sub))
+        return self._set_px4_mode(main, sub)
+
+    def _set_copter_mode(self, number) -> Result:
+        mode = None if number is None else copter_decode(number)
+        if mode is not None:
+            return self.ap.set_mode(mode)
+        if number in COPTER_NOT_SIMULATED:
+            return self.ap.refuse_mode(COPTER_NOT_SIMULATED[number])
+        return self.ap.no_such_mode(number)
+
+    def _set_px4_mode(self, main, sub) -> Result:
+        if main == 4 and sub == 0:
+            sub = 4  # PX4: AUTO without a sub mode is AUTO.MISSION
+        mode = None if main is None or sub is None else px4_decode(main, sub)
+        if mode is not None:
+            return self.ap.set_mode(mode)
+        name = None if main is None or sub is None else px4_not_simulated(main, sub)
+        if name is not None:
+            return self.ap.refuse_mode(name)
+        if main == 4:  # an AUTO sub mode PX4 does not have: its commander's own words
+            return self.ap.refuse("Unsupported auto mode")
+        return self.ap.no_such_mode(main)
 
     def _on_set_mode(self, msg, addr) -> None:
         # The deprecated SET_MODE message: custom_mode as HEARTBEAT carries it; no ACK.
@@ -323,9 +345,9 @@ class VehicleProtocol:
             self.counters.foreign += 1
             return
         if self.ardupilot:
-            self.ap.set_mode(copter_decode(msg.custom_mode))
+            self._set_copter_mode(msg.custom_mode if msg.custom_mode <= 255 else None)
         else:
-            self.ap.set_mode(px4_decode((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF))
+            self._set_px4_mode((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
 
     def _cmd_set_message_interval(self, p, src) -> Result:
         mid = _int_param(p[0], 0, 2 ** 24)

@@ -49,6 +49,20 @@ _PX4 = {
 }
 
 
+# PX4 modes this vehicle does not fly, by (main, sub), with the names PX4's commander uses
+# when it refuses them ("Switching to Altitude is currently not possible"); sub 0 matches any.
+PX4_NOT_SIMULATED = {
+    (PX4_MAIN_MANUAL, 0): "Manual", (PX4_MAIN_ALTCTL, 0): "Altitude", (PX4_MAIN_ACRO, 0): "Acro",
+    (PX4_MAIN_STABILIZED, 0): "Stabilized", (PX4_MAIN_AUTO, 7): "Follow Target",
+    (PX4_MAIN_AUTO, 9): "Precision Land", (8, 0): "Rattitude",
+}
+
+
+def px4_not_simulated(main: int, sub: int):
+    """The PX4 name of a real PX4 mode this vehicle does not fly, or None."""
+    return PX4_NOT_SIMULATED.get((main, sub)) or (PX4_NOT_SIMULATED.get((main, 0)) if main != PX4_MAIN_AUTO else None)
+
+
 def px4_encode(mode: Mode) -> int:
     main, sub = _PX4.get(mode, _PX4[Mode.HOLD])
     return px4_custom_mode(main, sub)
@@ -75,6 +89,14 @@ _COPTER = {
     Mode.LAND: COPTER_LAND,
     # ArduCopter takes off inside GUIDED; the internal TAKEOFF phase reports GUIDED.
     Mode.TAKEOFF: COPTER_GUIDED,
+}
+
+
+# ArduCopter modes this vehicle does not fly (mode number -> name, as ArduCopter names them).
+COPTER_NOT_SIMULATED = {
+    1: "ACRO", 2: "ALT_HOLD", 7: "CIRCLE", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD",
+    17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD",
+    23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE",
 }
 
 

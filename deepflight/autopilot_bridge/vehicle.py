@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from deepflight.autopilot_bridge.frames import heading_to_world, world_to_heading, wrap_pi
 from deepflight.autopilot_bridge.params import COPTER_PARAMS, PX4_PARAMS, ParamStore
-from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.autopilot_bridge.px4_modes import Mode, mode_name
 from deepflight.sim.vehicle import ControlCommand, VehicleState
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2 that forces (dis)arming
@@ -120,6 +120,9 @@ class Autopilot:
         self._last_velocity_t = -math.inf
         self._hold = None  # (x, y, z, yaw) held in HOLD-like modes
         self._hold_speed = _HOLD_SPEED_M_S  # how fast Hold flies to its point (DO_REPOSITION sets it)
+        self._rtl_phase = None  # "climb", "return", "descend", "wait" (then LANDING), or None
+        self._rtl_alt = None
+        self._rtl_wait_since = None
         self._alt_latch = None  # altitude held while a setpoint leaves z uncontrolled
         self._takeoff_z = None
         self._armed_t = 0.0
@@ -177,18 +180,56 @@ class Autopilot:
         self._state = s
         self.home = (s.x, s.y, s.z, s.yaw)
 
+    # -- refusals -----------------------------------------------------------------------
+    def refuse(self, text: str) -> Result:
+        """A command the vehicle cannot carry out now, answered as each autopilot answers it:
+        PX4's commander TEMPORARILY_REJECTED with a critical message (``printRejectMode``,
+        "Arming denied: ..."), ArduCopter FAILED with a warning (``mode_change_failed``,
+        "Arm: ...")."""
+        self.say(4 if self.ardupilot else 2, text)
+        return Result.FAILED if self.ardupilot else Result.TEMPORARILY_REJECTED
+
+    def refuse_mode(self, name: str) -> Result:
+        """DO_SET_MODE to a mode the real autopilot has but this vehicle does not fly (PX4's
+        Altitude, Manual, Stabilized, Acro, ...; ArduCopter's ALT_HOLD, POSHOLD, ...)."""
+        if self.ardupilot:
+            return self.refuse(f"Mode change to {name} failed: not simulated")
+        return self.refuse(f"Switching to {name} is currently not possible")
+
+    def no_such_mode(self, number) -> Result:
+        """DO_SET_MODE to a mode number the autopilot does not have. ArduCopter: FAILED and
+        "No such mode N". PX4 1.15 answers an unknown main mode ACCEPTED and does nothing; an
+        ACCEPTED that changes nothing misleads a client, so this vehicle answers DENIED."""
+        if self.ardupilot:
+            return self.refuse(f"No such mode {number}")
+        self.say(2, "Mode change denied: no such mode")
+        return Result.DENIED
+
+    def _mode_label(self, mode: Mode) -> str:
+        """The mode's name in the personality's refusal messages."""
+        if self.ardupilot:
+            return mode_name(mode, True)
+        return {Mode.HOLD: "Hold", Mode.TAKEOFF: "Takeoff", Mode.LAND: "Land", Mode.OFFBOARD: "Offboard",
+                Mode.POSCTL: "Position", Mode.RTL: "Return", Mode.MISSION: "Mission",
+                Mode.STABILIZE: "Stabilized"}[mode]
+
     # -- commands -----------------------------------------------------------------------
     def arm(self, force: bool = False) -> Result:
+        """COMPONENT_ARM_DISARM(1). Refused after a collision, even forced: PX4 runs its
+        arming checks for every external arm request, forced or not, and a crashed airframe
+        has to be inspected (here: the vehicle restarted). Refused in modes the autopilot
+        does not arm in: PX4 Land and Return (mode_req_prevent_arming), ArduCopter LAND, RTL
+        and AUTO."""
         if self.armed:
             return Result.ACCEPTED
+        prefix = "Arm: " if self.ardupilot else "Arming denied: "
+        if self.crashed:
+            return self.refuse(prefix + "crashed, restart the vehicle")
         if self.landed != Landed.ON_GROUND and not force:
-            self.say(4, "Arming denied: not landed")
-            return Result.DENIED
-        if not force and self.mode in (Mode.MISSION, Mode.RTL, Mode.LAND if self.ardupilot else Mode.MISSION):
-            self.say(4, f"Arming denied: not in a mode that can arm")
-            return Result.DENIED
+            return self.refuse(prefix + "not landed")
+        if not force and self.mode in (Mode.MISSION, Mode.RTL, Mode.LAND):
+            return self.refuse(prefix + ("Mode not armable" if self.ardupilot else "mode not suitable for arming"))
         self.armed = True
-        self.crashed = False
         self._armed_t = self._now()
         self._took_off = False
         if self._state is not None:
@@ -197,71 +238,138 @@ class Autopilot:
         return Result.ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "Disarmed by external command") -> Result:
+        """COMPONENT_ARM_DISARM(0). In the air only forced (param2 = 21196), as PX4 and
+        ArduPilot: the motors stop and the vehicle falls."""
         if not self.armed:
             return Result.ACCEPTED
         if self.landed != Landed.ON_GROUND and not force:
-            self.say(4, "Disarming denied: not landed")
-            return Result.DENIED
+            return self.refuse("Disarm denied: flying" if self.ardupilot else "Disarming denied: not landed")
         self.armed = False
         self._takeoff_z = None
-        if not self.ardupilot and self.mode in (Mode.LAND, Mode.TAKEOFF):
-            self.mode = Mode.HOLD
+        self._rtl_phase = None
+        if not self.ardupilot and self.mode in (Mode.LAND, Mode.TAKEOFF, Mode.RTL):
+            self.mode = Mode.HOLD  # PX4 leaves the auto modes that ended in a landing
+        if self.landed in (Landed.TAKEOFF, Landed.LANDING):
+            self.landed = Landed.IN_AIR
         self.say(6, reason)
         return Result.ACCEPTED
 
     def takeoff(self, altitude_m: float | None = None) -> Result:
-        """Climb to ``altitude_m`` above the ground plane (None: the personality's default)."""
+        """Climb to ``altitude_m`` above the ground plane (None: the personality's default).
+
+        PX4: refused disarmed (PX4 1.15 would switch to Takeoff and wait for arming); in the
+        air accepted, as PX4's navigator takes it: climb to the takeoff altitude, or, when
+        already above it, "Already higher than takeoff altitude" and hold where it is.
+        ArduCopter: only armed, on the ground and in GUIDED (``do_user_takeoff_start``)."""
         if not self.armed:
-            self.say(4, "Takeoff denied: disarmed")
-            return Result.DENIED
-        if self.landed != Landed.ON_GROUND:
-            self.say(4, "Takeoff denied: already flying")
-            return Result.DENIED
+            return self.refuse("Takeoff denied: disarmed")
+        if self.ardupilot and self.landed != Landed.ON_GROUND:
+            return self.refuse("Takeoff denied: already flying")
         if self.ardupilot and self.mode is not Mode.OFFBOARD:
-            self.say(4, "Takeoff denied: mode must be GUIDED")
-            return Result.DENIED
+            return self.refuse("Takeoff denied: mode must be GUIDED")
         if altitude_m is None:
             altitude_m = self.p("MIS_TAKEOFF_ALT") if not self.ardupilot else None
         if altitude_m is None or not math.isfinite(altitude_m) or not 0.5 <= altitude_m <= _MAX_ALT_M:
-            self.say(4, f"Takeoff denied: altitude {altitude_m!r} m outside [0.5, {_MAX_ALT_M:g}]")
-            return Result.DENIED
+            return self.refuse(f"Takeoff denied: altitude {altitude_m!r} m outside [0.5, {_MAX_ALT_M:g}]")
+        s = self._state
+        if self.landed != Landed.ON_GROUND and s is not None and s.z >= altitude_m:
+            self.say(6, "Already higher than takeoff altitude")
+            altitude_m = float(s.z)
         self._takeoff_z = float(altitude_m)
+        self._rtl_phase = None
         if not self.ardupilot:
             self.mode = Mode.TAKEOFF
-        s = self._state
         self._hold = (s.x, s.y, self._takeoff_z, s.yaw) if s is not None else None
+        self._hold_speed = _HOLD_SPEED_M_S
+        if self.landed == Landed.ON_GROUND:
+            self._took_off = True
         self.landed = Landed.TAKEOFF
-        self._took_off = True
         self.say(6, f"Takeoff to {altitude_m:.1f} m")
         return Result.ACCEPTED
 
-    def land(self) -> Result:
-        if self.landed == Landed.ON_GROUND:
-            self.mode = Mode.LAND if self.ardupilot else self.mode
-            return Result.ACCEPTED
+    def land(self, command: bool = False) -> Result:
+        """Land where the vehicle is. Always accepted, as PX4 ("always allow to switch into it
+        [...] as emergency mode") and ArduCopter do, on the ground too (the mode changes; a
+        vehicle in Land does not arm). ``command``: NAV_LAND, which PX4 announces."""
         self.mode = Mode.LAND
         self._takeoff_z = None
+        self._rtl_phase = None
+        if command and not self.ardupilot:
+            self.say(6, "Landing at current position")
+        if self.landed == Landed.ON_GROUND:
+            return Result.ACCEPTED
         s = self._state
         self._hold = (s.x, s.y, s.z, s.yaw) if s is not None else self._hold
         self.landed = Landed.LANDING
         self._touchdown_since = None
         return Result.ACCEPTED
 
-    def set_mode(self, mode: Mode | None) -> Result:
-        if mode is None:
-            self.say(4, "Mode change denied: no such mode")
-            return Result.DENIED
-        if mode is self.mode:
+    def rtl(self, command: bool = False) -> Result:
+        """Return to launch: climb to the return altitude (PX4 RTL_RETURN_ALT, ArduCopter
+        RTL_ALT; the current one if higher), fly home, then PX4 descends to RTL_DESCEND_ALT,
+        waits RTL_LAND_DELAY and lands, ArduCopter loiters RTL_LOIT_TIME and lands; the mode
+        stays RTL throughout and the vehicle disarms on the ground (PX4 after
+        COM_DISARM_LAND, ArduCopter at once). On the ground PX4 refuses it (the navigator has
+        nowhere to return from); ArduCopter enters RTL and stays put. ``command``:
+        NAV_RETURN_TO_LAUNCH, which PX4 announces."""
+        if self.landed == Landed.ON_GROUND:
+            if not self.ardupilot:
+                return self.refuse("Switching to Return is currently not possible")
+            self.mode = Mode.RTL
+            self._rtl_phase = None
+            return Result.ACCEPTED
+        if self.mode is Mode.RTL and self._rtl_phase is not None:
+            return Result.ACCEPTED
+        self._end_takeoff_or_landing()
+        s = self._state
+        self.mode = Mode.RTL
+        self._rtl_alt = _clip(self._return_altitude(s), self.rest_z_m, _MAX_ALT_M)
+        self._rtl_phase = "climb"
+        self._rtl_wait_since = None
+        if s is not None:
+            self._hold = (s.x, s.y, self._rtl_alt, s.yaw)
+        if command and not self.ardupilot:
+            self.say(6, "Returning to launch")
+        return Result.ACCEPTED
+
+    def _return_altitude(self, s) -> float:
+        """RTL's return altitude above the ground plane (home), cone included: near home
+        neither autopilot climbs all the way. PX4 (RtlDirect): within RTL_MIN_DIST of home at
+        most distance / tan(RTL_CONE_ANG); ArduCopter (ModeRTL): at most distance x
+        RTL_CONE_SLOPE, but at least 2.5 m above the current altitude. Never below the
+        current altitude."""
+        if s is None:
+            return self.p("RTL_ALT") / 100 if self.ardupilot else self.p("RTL_RETURN_ALT")
+        dist = math.hypot(s.x - self.home[0], s.y - self.home[1])
+        if self.ardupilot:
+            ret = max(self.p("RTL_ALT") / 100, s.z)
+            slope = self.p("RTL_CONE_SLOPE")
+            if slope >= 0.5:  # ArduCopter's RTL_MIN_CONE_SLOPE
+                ret = min(ret, max(dist * slope, s.z + 2.5))
+            return ret
+        ret = self.p("RTL_RETURN_ALT")
+        cone = self.p("RTL_CONE_ANG")
+        if cone > 0 and dist <= self.p("RTL_MIN_DIST"):
+            ret = min(ret, dist / math.tan(math.radians(_clip(cone, 1.0, 89.0))))
+        return max(ret, s.z)
+
+    def set_mode(self, mode: Mode) -> Result:
+        """DO_SET_MODE to a mode this vehicle flies; see :meth:`refuse_mode` and
+        :meth:`no_such_mode` for the others."""
+        if mode is self.mode and mode is not Mode.RTL:
             return Result.ACCEPTED
         if mode is Mode.MISSION:
-            self.say(4, "Mode change denied: no mission")
-            return Result.DENIED
+            if self.ardupilot:
+                return self.refuse("Mode change to AUTO failed: no mission")
+            return self.refuse("Switching to Mission is currently not possible: no mission")
         if mode is Mode.OFFBOARD:
             if not self.ardupilot and not self.offboard_live():
-                self.say(4, "Switching to Offboard is currently not available")
+                # PX4 answers TEMPORARILY_REJECTED here; SPEC §4 fixes DENIED for this vehicle.
+                self.say(2, "Switching to Offboard is currently not possible")
                 return Result.DENIED
             self.mode = Mode.OFFBOARD
             self._alt_latch = None
+            self._rtl_phase = None
             self._end_takeoff_or_landing()
             s = self._state
             if s is not None:
@@ -271,9 +379,9 @@ class Autopilot:
             return self.takeoff(None)
         if mode is Mode.LAND:
             return self.land()
-        if mode is Mode.RTL and self.landed == Landed.ON_GROUND:
-            self.say(4, "RTL denied: landed")
-            return Result.DENIED
+        if mode is Mode.RTL:
+            return self.rtl()
+        self._rtl_phase = None
         self._end_takeoff_or_landing()
         self._enter_hold(mode)
         return Result.ACCEPTED
@@ -386,6 +494,7 @@ class Autopilot:
     def on_collision(self) -> None:
         """The airframe hit something: motors stop, as a crashed aircraft's do."""
         self.crashed = True
+        self._rtl_phase = None
         if self.armed:
             self.armed = False
             self._takeoff_z = None
@@ -409,8 +518,8 @@ class Autopilot:
                 p_disarm = self.p("DISARM_DELAY") or -1.0
             since = now - (self._landed_t if self._took_off else self._armed_t)
             delay = self.p("COM_DISARM_LAND") if (self._took_off and not self.ardupilot) else p_disarm
-            if self.ardupilot and self._took_off and self.mode is Mode.LAND:
-                delay = 0.0
+            if self.ardupilot and self._took_off and self.mode in (Mode.LAND, Mode.RTL):
+                delay = 0.0  # ArduCopter's LAND and RTL disarm on touchdown
             if delay >= 0 and since > delay:
                 self.disarm(reason="Disarmed by auto disarm on land" if self._took_off else
                             "Disarmed by auto preflight disarming")
@@ -440,17 +549,10 @@ class Autopilot:
                     return None
             else:
                 self._touchdown_since = None
-            speed = (self.p("LAND_SPEED") / 100) if self.ardupilot else self.p("MPC_LAND_SPEED")
             hx, hy, _, hyaw = self._hold
-            return self._goto(s, hx, hy, hyaw, up=-speed)
-        if self.mode is Mode.RTL:
-            hx, hy = self.home[0], self.home[1]
-            if math.hypot(hx - s.x, hy - s.y) < 0.3:
-                self._hold = (hx, hy, s.z, s.yaw)
-                self.land()
-                self.mode = Mode.LAND
-            return self._goto(s, hx, hy, s.yaw, alt=max(self._hold[2] if self._hold else s.z, 2.0),
-                              speed=self.limits[0])
+            return self._goto(s, hx, hy, hyaw, up=-self._land_speed())
+        if self.mode is Mode.RTL and self._rtl_phase is not None:
+            return self._rtl(s, now)
         if self.mode is Mode.OFFBOARD:
             return self._offboard(s, now, airborne_z)
         # HOLD, POSCTL, STABILIZE (no sticks): hold position.
@@ -460,6 +562,43 @@ class Autopilot:
             self._enter_hold(self.mode)
         hx, hy, hz, hyaw = self._hold
         return self._goto(s, hx, hy, hyaw, alt=hz, speed=self._hold_speed)
+
+    def _rtl(self, s: VehicleState, now: float):
+        """One tick of RTL's climb, return and (PX4) descent or (ArduCopter) loiter; the landing
+        itself is the LANDING branch of :meth:`update`, still in RTL."""
+        hx, hy = self.home[0], self.home[1]
+        xy_max = self.limits[0]
+        if self._rtl_phase == "climb":
+            x, y, z, yaw = self._hold
+            if s.z < self._rtl_alt - 0.1:
+                return self._goto(s, x, y, yaw, alt=self._rtl_alt)
+            self._rtl_phase = "return"
+        if self._rtl_phase == "return":
+            if math.hypot(hx - s.x, hy - s.y) > 0.3:
+                return self._goto(s, hx, hy, s.yaw, alt=self._rtl_alt, speed=xy_max)
+            self._rtl_phase = "descend"
+            self._hold = (hx, hy, self._rtl_alt, s.yaw)
+        _, _, _, yaw = self._hold
+        if self._rtl_phase == "descend":
+            # PX4 descends to RTL_DESCEND_ALT above home; ArduCopter loiters at its return altitude.
+            target = self._rtl_alt if self.ardupilot else min(self._rtl_alt, max(self.p("RTL_DESCEND_ALT"),
+                                                                               self.rest_z_m))
+            if abs(s.z - target) > 0.1:
+                return self._goto(s, hx, hy, yaw, alt=target)
+            self._rtl_phase = "wait"
+            self._rtl_wait_since = now
+            self._hold = (hx, hy, target, yaw)
+        wait = self.p("RTL_LOIT_TIME") / 1000 if self.ardupilot else self.p("RTL_LAND_DELAY")
+        if wait < 0 or now - self._rtl_wait_since < wait:  # PX4: RTL_LAND_DELAY < 0 loiters for good
+            return self._goto(s, hx, hy, yaw, alt=self._hold[2])
+        self._rtl_phase = None
+        self.landed = Landed.LANDING
+        self._touchdown_since = None
+        self._hold = (hx, hy, s.z, yaw)
+        return self._goto(s, hx, hy, yaw, up=-self._land_speed())
+
+    def _land_speed(self) -> float:
+        return (self.p("LAND_SPEED") / 100) if self.ardupilot else self.p("MPC_LAND_SPEED")
 
     def _goto(self, s: VehicleState, x: float, y: float, yaw: float, alt=None, up=0.0, speed=_HOLD_SPEED_M_S,
               ff=(0.0, 0.0)) -> ControlCommand:

@@ -5,7 +5,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-ACCEPTED, DENIED = 0, 2
+ACCEPTED, FAILED = 0, 4  # ArduCopter answers a command it cannot carry out FAILED
 STABILIZE, GUIDED, LOITER, LAND = 0, 4, 5, 9
 
 
@@ -14,11 +14,11 @@ def test_guided_flow(vehicle_factory):
     v, c = vehicle_factory("--autopilot", "ardupilot")
     hb = c.recv("HEARTBEAT")
     assert (hb.autopilot, hb.type, hb.custom_mode) == (M.MAV_AUTOPILOT_ARDUPILOTMEGA, M.MAV_TYPE_QUADROTOR, STABILIZE)
-    assert c.command(176, 1, 42).result == DENIED  # no such mode here
+    assert c.command(176, 1, 42).result == FAILED  # no such mode here ("No such mode 42")
     assert c.command(176, 1, GUIDED).result == ACCEPTED
     assert c.recv("HEARTBEAT", cond=lambda m: m.custom_mode == GUIDED) is not None
     assert c.command(400, 1).result == ACCEPTED
-    assert c.command(22, 0, 0, 0, 0, 0, 0, math.nan).result == DENIED  # ArduCopter needs the altitude
+    assert c.command(22, 0, 0, 0, 0, 0, 0, math.nan).result == FAILED  # ArduCopter needs the altitude
     assert c.command(22, 0, 0, 0, 0, 0, 0, 2.5).result == ACCEPTED  # param7: metres above home
     g = c.wait_until(lambda m: m.relative_alt > 2400, 20, "GLOBAL_POSITION_INT")
     assert g is not None
