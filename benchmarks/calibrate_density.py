@@ -25,10 +25,11 @@ from dataclasses import replace
 
 from deepflight.policy import evaluate as ev
 from deepflight.policy.baselines import RandomPolicy, StraightPolicy
+from deepflight.common.seeds import BASELINE_SEED_BASE
 from deepflight.sim.config import DEFAULT_DENSITY_PER_M2, FORESTS, EnvConfig
 
 TARGET_S12 = 0.20
-CALIBRATION_SEED = 5_000_000  # its own seed range, apart from training and evaluation
+CALIBRATION_SEED = BASELINE_SEED_BASE  # its own seed range, apart from training and evaluation
 OUT = os.path.join(os.path.dirname(__file__), "..", "deepflight", "sim", "density_calibration.json")
 
 

@@ -8,12 +8,14 @@ import os
 import sys
 
 from deepflight.cli import add_forest_option
+from deepflight.common.seeds import EVAL_SEED_BASE
 
 
 def configure(parser):
     parser.add_argument("--model", default="models/dqn.ts", help="exported model (default: the shipped models/dqn.ts)")
     parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto")
-    parser.add_argument("--seed", type=int, default=1000000, help="forest seed, as `deepflight eval` (default 1000000)")
+    parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
+                        help="forest seed, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of flight under the policy (default 60)")
     parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's real-time factor (default 1)")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")

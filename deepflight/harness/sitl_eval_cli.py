@@ -8,7 +8,7 @@ import sys
 
 from deepflight.cli import add_forest_option
 
-EVAL_SEED_BASE = 1000000  # as `deepflight eval`: evaluation forests from here up
+from deepflight.common.seeds import EVAL_SEED_BASE
 
 
 def configure(parser):

@@ -7,9 +7,7 @@ import os
 import sys
 
 from deepflight.cli import add_forest_option
-
-# Evaluation forests use seeds from here up; training draws its forests below it.
-EVAL_SEED_BASE = 1_000_000
+from deepflight.common.seeds import EVAL_SEED_BASE  # training draws its forests below it
 
 
 def configure(p: argparse.ArgumentParser) -> None:

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from deepflight.common.seeds import CALIBRATION_SEED_BASE, HELDOUT_SEED_BASE
 from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
 from deepflight.policy.network import FRAME_SIZE, IN_CHANNELS, N_ACTIONS, QNetwork
 
@@ -45,8 +46,6 @@ ONNX_OPSET = 13  # the newest opset TensorRT 8.2 (JetPack 4.6) accepts
 INT8_MIN_AGREEMENT = 0.99
 ONNX_MAX_ABS_DIFF = 1e-4
 TS_MAX_ABS_DIFF = 1e-5  # scripted copy against the eager network: the same arithmetic
-CALIBRATION_SEED_BASE = 3_000_000
-HELDOUT_SEED_BASE = 3_100_000
 ONNX_BATCHES = (1, 8)
 
 FILES = ("dqn.ts", "dqn_int8.ts", "dqn.onnx", "export.json")

@@ -36,7 +36,7 @@ Environments: ``envs`` forests are flown side by side, one replay *lane* each (s
 :mod:`deepflight.policy.replay`), in this process or in worker processes
 (:mod:`deepflight.policy.envpool`, same results); their observations go through the
 network as one batch. Episode ``m`` of lane ``l`` flies training forest ``seed + l + envs * m`` (all
-below :data:`deepflight.policy.eval_cli.EVAL_SEED_BASE`), so the run is reproducible and an
+below :data:`deepflight.common.seeds.EVAL_SEED_BASE`), so the run is reproducible and an
 interrupted one resumes exactly: a checkpoint records each lane's episode seed and actions
 so far, and ``--resume`` re-flies them (the simulator is deterministic) before going on.
 """
@@ -52,14 +52,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from deepflight.common.seeds import TRAIN_SEED_LIMIT, VALIDATION_SEED_BASE
 from deepflight.policy.checkpoint import load_checkpoint, save_checkpoint
 from deepflight.policy.network import QNetwork
 from deepflight.policy.replay import ReplayMemory
 from deepflight.sim.config import EnvConfig, forest_config
 from deepflight.sim.metrics import avoidance_rate
 
-TRAIN_SEED_LIMIT = 1_000_000  # training forests stay below the evaluation seeds
-VALIDATION_SEED_BASE = 2_000_000  # periodic held-out evaluation during training
 
 
 @dataclass(frozen=True)
