@@ -15,12 +15,9 @@ the round-trip properties.
 import math
 from typing import NamedTuple
 
+from deepflight.common.angles import wrap_pi  # noqa: F401  (vehicle and protocol use it from here)
+
 EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
-
-
-def wrap_pi(a: float) -> float:
-    """``a`` wrapped into [-π, π)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # -- positions and velocities ----------------------------------------------------------

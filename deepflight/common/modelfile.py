@@ -10,8 +10,9 @@ import zipfile
 
 import numpy as np
 
+from deepflight.common.actions import N_ACTIONS  # noqa: F401  (the Q-values a model must give)
+
 INPUT_SHAPE = (4, 84, 84)
-N_ACTIONS = 9
 FORMATS = ("checkpoint", "ts", "int8", "onnx")
 
 

@@ -28,10 +28,10 @@ import time
 import numpy as np
 
 from deepflight.common import modelfile
+from deepflight.common.actions import N_ACTIONS  # noqa: F401  (check_cli reads it from here)
 from deepflight.common.modelfile import ModelFileError, first_line, quantized_engine
 
 INPUT_SHAPE = (1,) + modelfile.INPUT_SHAPE
-N_ACTIONS = modelfile.N_ACTIONS
 BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
 _FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx", "trt": "dqn_fp16.engine"}
 ENGINE_SUFFIXES = (".engine", ".plan")

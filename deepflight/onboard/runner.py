@@ -29,18 +29,12 @@ import numpy as np
 
 from deepflight.autopilot_bridge.client import LinkError
 from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.common.actions import yaw_rate_of
 from deepflight.common.preprocess import to_policy_frame
 from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
 from deepflight.onboard.stacker import FrameStacker
 
-N_ACTIONS = 9
-YAW_RATE_STEP_RAD_S = 0.2  # action i -> 0.2 (i - 4) rad/s, REP-103 (SPEC §1)
-
 EXIT_OK, EXIT_REFUSED, EXIT_LINK_LOST, EXIT_LINK_ERROR = 0, 2, 3, 4
-
-
-def yaw_rate_of(action):
-    return YAW_RATE_STEP_RAD_S * (action - (N_ACTIONS - 1) // 2)
 
 
 class RunnerConfig(NamedTuple):

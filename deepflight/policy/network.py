@@ -9,9 +9,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from deepflight.common.actions import N_ACTIONS
+
 IN_CHANNELS = 4
 FRAME_SIZE = 84
-N_ACTIONS = 9
 
 
 class QNetwork(nn.Module):

@@ -27,7 +27,7 @@ import numpy as np
 from deepflight.sim._pybullet import connect_direct, p
 from deepflight.sim.config import CameraConfig
 from deepflight.sim.forest import Forest
-from deepflight.sim.laser import wrap_angle
+from deepflight.common.angles import wrap_pi
 
 _LIGHT_DIR = [0.4, 0.3, 1.0]
 # Renderer silhouettes deviate from the true circle by the tessellation; with one ray
@@ -125,7 +125,7 @@ class ForestCamera:
         dx, dy = f.x[cand] - lens_xy[0], f.y[cand] - lens_xy[1]
         dist = np.hypot(dx, dy)
         r = f.radius[cand]
-        bearing = wrap_angle(np.arctan2(dy, dx) - yaw)
+        bearing = wrap_pi(np.arctan2(dy, dx) - yaw)
         half_width = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0))
         # The far plane clips view depth (distance along the optical axis), not distance.
         depth = dist * np.cos(bearing) - r

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
+from deepflight.common.actions import N_ACTIONS, YAW_RATE_STEP_RAD_S, yaw_rate_of
+
 
 def _check(cond: bool, name: str, value, why: str) -> None:
     if not cond:
@@ -208,8 +210,8 @@ class EnvConfig:
     policy_hz: float = 10.0  # (paper) one action per 0.1 s
     forward_speed_m_s: float = 1.0  # (paper)
     altitude_m: float = 2.0  # (code)
-    yaw_rate_step_rad_s: float = 0.2  # (paper) action i -> 0.2 * (i - 4) rad/s
-    n_actions: int = 9  # (paper)
+    yaw_rate_step_rad_s: float = YAW_RATE_STEP_RAD_S  # (paper) action i -> 0.2 * (i - 4) rad/s
+    n_actions: int = N_ACTIONS  # (paper)
     stack: int = 4  # (paper) frames per observation
     max_steps: int = 1000  # 100 s, then truncated
 
@@ -231,4 +233,4 @@ class EnvConfig:
 
     def yaw_rate_of(self, action: int) -> float:
         """Yaw rate (rad/s, FLU: > 0 turns counter-clockwise seen from above) of an action."""
-        return self.yaw_rate_step_rad_s * (action - self.n_actions // 2)
+        return yaw_rate_of(action, self.yaw_rate_step_rad_s, self.n_actions)

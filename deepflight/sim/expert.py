@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from deepflight.sim.config import EnvConfig
-from deepflight.sim.laser import wrap_angle
+from deepflight.common.angles import wrap_pi
 
 
 class PrivilegedPlanner:
@@ -69,7 +69,7 @@ class PrivilegedPlanner:
         for t in range(self.horizon if idx.size else 0):
             dx, dy = cx - px[:, t:t + 1], cy - py[:, t:t + 1]
             d = np.hypot(dx, dy) - cr
-            rel = wrap_angle(np.arctan2(dy, dx) - heading[:, t:t + 1])
+            rel = wrap_pi(np.arctan2(dy, dx) - heading[:, t:t + 1])
             clear[:, t] = np.where(np.abs(rel) <= self.half_fov, d, np.inf).min(axis=1)
         hit = clear < self.margin_m
         survive = np.where(hit.any(axis=1), hit.argmax(axis=1), self.horizon)
@@ -101,6 +101,6 @@ class PrivilegedPlanner:
             dx, dy = forest.x[idx] - x, forest.y[idx] - y
             dist = np.maximum(np.hypot(dx, dy), 1e-6)
             half_width = np.arcsin(np.minimum(1.0, forest.radius[idx] / dist))
-            rel = wrap_angle(np.arctan2(dy, dx) - yaw)
+            rel = wrap_pi(np.arctan2(dy, dx) - yaw)
             out.append(idx[np.abs(rel) <= self.half_hfov + half_width])
         return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)

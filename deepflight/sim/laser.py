@@ -21,17 +21,13 @@ import math
 
 import numpy as np
 
+from deepflight.common.angles import wrap_pi
 from deepflight.sim.config import LaserConfig
 
 
 def beam_angles(cfg: LaserConfig) -> np.ndarray:
     half = math.radians(cfg.fov_deg) / 2
     return np.linspace(-half, half, cfg.beams)
-
-
-def wrap_angle(a):
-    """Angle(s) in radians wrapped into [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def scan(cfg: LaserConfig, x: float, y: float, yaw: float, cx, cy, cr) -> np.ndarray:
@@ -57,11 +53,11 @@ def per_cylinder_min_range(cfg: LaserConfig, x: float, y: float, yaw: float, cx,
     cx, cy, cr = np.asarray(cx, float), np.asarray(cy, float), np.asarray(cr, float)
     dx, dy = cx - x, cy - y
     dist = np.hypot(dx, dy)
-    bearing = wrap_angle(np.arctan2(dy, dx) - yaw)
+    bearing = wrap_pi(np.arctan2(dy, dx) - yaw)
     half = math.radians(cfg.fov_deg) / 2
     step = 2 * half / (cfg.beams - 1)
     k = np.clip(np.rint((bearing + half) / step), 0, cfg.beams - 1)
-    off = wrap_angle(-half + k * step - bearing)  # nearest beam's angle from the centre bearing
+    off = wrap_pi(-half + k * step - bearing)  # nearest beam's angle from the centre bearing
     along = dist * np.cos(off)
     across2 = (dist * np.sin(off)) ** 2
     disc = cr * cr - across2

@@ -48,6 +48,8 @@ SOURCES=(
     deepflight/__init__.py
     deepflight/cli.py
     deepflight/common/__init__.py
+    deepflight/common/actions.py
+    deepflight/common/angles.py
     deepflight/common/clock.py
     deepflight/common/modelfile.py
     deepflight/common/preprocess.py

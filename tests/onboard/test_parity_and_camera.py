@@ -157,8 +157,13 @@ def test_backends_agree_and_siblings_resolve(models):
         resolve(str(models / "dqn.ts"), "tensorrt")
 
 
-def test_actions_map_to_the_papers_yaw_rates():
+def test_actions_map_to_the_papers_yaw_rates_in_the_runner_as_in_the_env():
+    from deepflight.sim.config import EnvConfig
+
+    env = EnvConfig()
+    assert env.n_actions == 9
     assert [round(yaw_rate_of(a), 6) for a in range(9)] == [-0.8, -0.6, -0.4, -0.2, 0.0, 0.2, 0.4, 0.6, 0.8]
+    assert [yaw_rate_of(a) for a in range(env.n_actions)] == [env.yaw_rate_of(a) for a in range(env.n_actions)]
 
 
 def test_runner_import_chain_has_no_simulator_trainer_or_mavsdk():

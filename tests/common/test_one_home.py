@@ -1,0 +1,46 @@
+"""Each shared fact has one home that the others import (STYLE: one home for each fact):
+the action set, the forest seed ranges and the angle wrap are defined once in the package."""
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[2] / "deepflight"
+HOMES = {
+    "N_ACTIONS": "common/actions.py", "YAW_RATE_STEP_RAD_S": "common/actions.py", "yaw_rate_of": "common/actions.py",
+    "TRAIN_SEED_LIMIT": "common/seeds.py", "EVAL_SEED_BASE": "common/seeds.py", "VALIDATION_SEED_BASE": "common/seeds.py",
+    "CALIBRATION_SEED_BASE": "common/seeds.py", "HELDOUT_SEED_BASE": "common/seeds.py",
+    "wrap_pi": "common/angles.py", "wrap_angle": None,
+}
+
+
+def _module_level_definitions():
+    for path in PACKAGE.rglob("*.py"):
+        tree = ast.parse(path.read_text(), str(path))
+        for node in tree.body:
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+                yield path, node.name
+            elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                for t in targets:
+                    for n in ast.walk(t):
+                        if isinstance(n, ast.Name):
+                            yield path, n.id
+
+
+def test_each_shared_fact_is_defined_once_in_its_home():
+    found = {}
+    for path, name in _module_level_definitions():
+        if name in HOMES:
+            found.setdefault(name, []).append(path.relative_to(PACKAGE).as_posix())
+    for name, home in HOMES.items():
+        assert found.get(name, []) == ([home] if home else []), (name, found.get(name))
+
+
+def test_the_homes_give_the_papers_values():
+    from deepflight.common import actions, seeds
+    from deepflight.common.angles import wrap_pi
+
+    assert actions.N_ACTIONS == 9 and [actions.yaw_rate_of(a) for a in (0, 4, 8)] == pytest.approx([-0.8, 0, 0.8])
+    assert seeds.TRAIN_SEED_LIMIT <= seeds.EVAL_SEED_BASE < seeds.VALIDATION_SEED_BASE < seeds.CALIBRATION_SEED_BASE
+    assert wrap_pi(3.5) == pytest.approx(3.5 - 2 * 3.141592653589793) and wrap_pi(-3.141592653589793) < 0
