@@ -26,6 +26,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from deepflight.autopilot_bridge import frames, px4_modes  # noqa: E402
 from deepflight.autopilot_bridge.px4_modes import Mode  # noqa: E402
+from deepflight.autopilot_bridge.signing import is_signed  # noqa: E402
 
 M = mavutil.mavlink
 PX4, ARDUPILOT = "px4", "ardupilot"
@@ -55,6 +56,11 @@ class LinkError(RuntimeError):
     """No autopilot on the link, or a command it refused."""
 
 
+class SigningMismatch(LinkError):
+    """The autopilot signs its messages (SPEC §5) and this end has no key: whatever it sent would
+    be dropped, so it must not try to fly."""
+
+
 def open_connection(url, source_system, source_component):
     """A pymavlink connection for ``url``; ``serial:DEVICE:BAUD`` is accepted besides pymavlink's forms."""
     kw = dict(source_system=source_system, source_component=source_component, autoreconnect=True)
@@ -75,10 +81,19 @@ def open_connection(url, source_system, source_component):
 
 class VehicleClient(object):
     def __init__(self, url, clock, source_system=1, source_component=M.MAV_COMP_ID_ONBOARD_COMPUTER,
-                 connection=None):
+                 connection=None, signing=None):
+        """``signing``: a :class:`~deepflight.autopilot_bridge.signing.LinkSigning`: sign all we
+        send, drop all that is not signed with the key (SPEC §5); None: no signing."""
         self.url = url
         self.clock = clock
         self.conn = connection or open_connection(url, source_system, source_component)
+        self.signing = signing
+        self.autopilot_signs = False  # a heartbeat of the autopilot's carried a signature
+        if signing is not None:
+            signing.attach(self.conn.mav)
+            # pymavlink switches a link to MAVLink 1 when its first datagram is MAVLink 1, and
+            # MAVLink 1 cannot be signed: one stray datagram must not turn signing off.
+            self.conn.first_byte = False
         self.target_system = None
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self.autopilot = None
@@ -128,6 +143,10 @@ class VehicleClient(object):
     def _handle(self, msg):
         kind = msg.get_type()
         now = self.clock.now_s()
+        if kind == "BAD_DATA":
+            if self.signing is not None:
+                self.signing.classify(msg)  # counted: unsigned, another key, or a replay
+            return
         src = msg.get_srcSystem()
         if kind == "HEARTBEAT":
             if msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1 or msg.autopilot == M.MAV_AUTOPILOT_INVALID \
@@ -139,6 +158,7 @@ class VehicleClient(object):
                 return
             self.autopilot = ARDUPILOT if msg.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA else PX4
             self.heartbeat_t_s = now
+            self.autopilot_signs = self.autopilot_signs or is_signed(msg)
             self._custom_mode = msg.custom_mode
             self._armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
             return
@@ -165,8 +185,14 @@ class VehicleClient(object):
             self.statustexts.append((now, msg.severity, text.rstrip("\x00")))
             del self.statustexts[:-100]
 
+    def signing_drops(self):
+        """Messages dropped for their signature, by reason (None: this end does not sign)."""
+        return dict(self.signing.drops) if self.signing is not None else None
+
     def tick(self):
         now = self.clock.now_s()
+        if self.signing is not None:
+            self.signing.refresh()
         if now >= self._next_own_hb:
             self._next_own_hb = now + OWN_HEARTBEAT_S
             self.conn.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -206,9 +232,18 @@ class VehicleClient(object):
         while self.heartbeat_t_s is None:
             left = deadline - self.clock.now_s()
             if left <= 0:
-                raise LinkError("no autopilot heartbeat on %s within %.0f s" % (self.url, timeout_s))
+                why = ""
+                if self.signing is not None and self.signing.total_drops():
+                    why = ("; %s dropped for their signature (%s): the autopilot does not sign, or signs with "
+                           "another key" % (self.signing.total_drops(), ", ".join(
+                               "%s %d" % kv for kv in sorted(self.signing.drops.items()) if kv[1])))
+                raise LinkError("no autopilot heartbeat on %s within %.0f s%s" % (self.url, timeout_s, why))
             self.wait_readable(min(left, 0.1))
             self.poll()
+        if self.autopilot_signs and self.signing is None:
+            raise SigningMismatch("the autopilot on %s signs its messages (MAVLink 2 signing) and this runner has "
+                                  "no key, so the autopilot would drop everything it sends: give --signing-key FILE "
+                                  "(signing_key in onboard.conf)" % self.url)
         return self.autopilot
 
     # -- commanding --------------------------------------------------------------------

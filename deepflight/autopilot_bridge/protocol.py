@@ -92,6 +92,7 @@ class Counters:
     foreign: int = 0  # addressed to another system
     unhandled: int = 0  # valid messages the vehicle has no use for
     errors: int = 0  # handler exceptions (must stay 0; counted so tests can see them)
+    signing_drops: int = 0  # with a signing key: unsigned, wrongly signed or replayed (signing.drops says which)
     setpoints: int = 0
     commands: int = 0
     by_type: dict = field(default_factory=dict)
@@ -101,7 +102,9 @@ class VehicleProtocol:
     """The vehicle's MAVLink endpoint logic: one instance per simulated vehicle."""
 
     def __init__(self, autopilot: Autopilot, clock, send, broadcast, sysid: int = 1,
-                 origin: frames.GeoOrigin = frames.GeoOrigin(), on_event=None):
+                 origin: frames.GeoOrigin = frames.GeoOrigin(), on_event=None, signing=None):
+        """``signing``: a :class:`~deepflight.autopilot_bridge.signing.LinkSigning` (SPEC §5):
+        everything sent is signed and everything decoded must be; None: no signing."""
         self.ap = autopilot
         self.ardupilot = autopilot.ardupilot
         self.clock = clock
@@ -111,6 +114,9 @@ class VehicleProtocol:
         self._send, self._broadcast = send, broadcast
         self._on_event = on_event or (lambda kind, **kw: None)
         self.enc = M.MAVLink(None, srcSystem=sysid, srcComponent=self.compid)
+        self.signing = signing
+        if signing is not None:
+            signing.attach(self.enc)
         self._parsers: dict = {}
         self.counters = Counters()
         self.intervals_s = {mid: 1.0 / hz for mid, hz in DEFAULT_RATES_HZ.items()}
@@ -181,6 +187,8 @@ class VehicleProtocol:
                 self._parsers.clear()
             parser = self._parsers[addr] = M.MAVLink(None, 0, 0)
             parser.robust_parsing = True
+            if self.signing is not None:
+                self.signing.attach(parser)  # one shared signing state: a replay from elsewhere is one too
         # One datagram, one parse: drop whatever a previous datagram left half-read.
         parser.buf, parser.buf_index = bytearray(), 0
         parser.expected_length, parser.have_prefix_error = M.HEADER_LEN_V1 + 2, False
@@ -192,6 +200,9 @@ class VehicleProtocol:
         now = self.clock.now_s()
         for msg in msgs:
             name = msg.get_type()
+            if name == "BAD_DATA" and self.signing is not None and self.signing.classify(msg) is not None:
+                c.signing_drops += 1  # dropped unanswered: unsigned, another key, or a replay
+                continue
             if name in ("BAD_DATA", "UNKNOWN") or name.startswith("UNKNOWN"):
                 c.bad += 1
                 continue
@@ -489,6 +500,8 @@ class VehicleProtocol:
         """After a physics tick: send the streams that are due, and a setpoint's reflection."""
         self._state = s
         now = s.t_s
+        if self.signing is not None:
+            self.signing.refresh()
         if self._setpoint_dirty:
             self._setpoint_dirty = False
             self.broadcast(self.message(M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED))

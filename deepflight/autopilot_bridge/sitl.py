@@ -25,6 +25,7 @@ import json
 import math
 import select
 import sys
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,6 +35,7 @@ from deepflight.autopilot_bridge.frames import GeoOrigin
 from deepflight.autopilot_bridge.link import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
 from deepflight.autopilot_bridge.px4_modes import mode_name
+from deepflight.autopilot_bridge.signing import LinkSigning
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.sim.config import EnvConfig
@@ -65,6 +67,8 @@ class SitlConfig:
     collision_check_hz: float = 60.0
     origin: GeoOrigin = field(default_factory=GeoOrigin)
     env: EnvConfig = field(default_factory=EnvConfig)
+    signing_key: bytes | None = field(default=None, repr=False)  # SPEC §5; never printed
+    signing_link_id: int = 0
 
     def __post_init__(self):
         if self.autopilot not in ("px4", "ardupilot"):
@@ -105,7 +109,8 @@ def _setpoint_json(sp):
 class Sitl:
     """A simulated vehicle on the network. ``run()`` until ``stop()`` or a duration."""
 
-    def __init__(self, cfg: SitlConfig = SitlConfig(), wall_clock=None):
+    def __init__(self, cfg: SitlConfig = SitlConfig(), wall_clock=None, unix_clock=time.time):
+        """``unix_clock()``: Unix seconds, for the signing timestamps (SPEC §5) only."""
         self.cfg = cfg
         env = cfg.env
         self.wall = wall_clock or MonotonicClock()
@@ -130,8 +135,13 @@ class Sitl:
                                    notify=self._notify, clock=self.clock)
         self.peers: dict = {}
         self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)
+        self.signing = LinkSigning(cfg.signing_key, unix_clock, cfg.signing_link_id) if cfg.signing_key else None
+        self.log.write({"type": "signing", "enabled": self.signing is not None, "link_id": cfg.signing_link_id})
+        self._drops_logged = 0
+        self._next_drops_log_wall = -math.inf
         self.protocol = VehicleProtocol(self.autopilot, self.clock, self.link.send, self.link.broadcast,
-                                        sysid=cfg.sysid, origin=cfg.origin, on_event=self._event)
+                                        sysid=cfg.sysid, origin=cfg.origin, on_event=self._event,
+                                        signing=self.signing)
         self.protocol.peers = self.peers
         self.camera = CameraStreamWriter(cfg.camera_targets) if cfg.camera_rate_hz > 0 else None
         self._dt = self.world.dt_s
@@ -183,6 +193,21 @@ class Sitl:
         if t + 1e-9 >= self._next_log:
             self._next_log += 1.0 / self.cfg.log_rate_hz
             self._log_state(s)
+        if self.signing is not None:
+            self._log_signing_drops()
+
+    def _log_signing_drops(self) -> None:
+        """A ``signing_drops`` record when more messages were dropped for their signature, at
+        most once a second of wall time, so a flood shows without the log becoming one."""
+        total = self.signing.total_drops()
+        if total == self._drops_logged or self.wall.now_s() < self._next_drops_log_wall:
+            return
+        if self._drops_logged == 0:
+            print("deepflight sitl: signing: dropping messages that are unsigned, signed with another key or "
+                  "replayed (counts in the run log)", file=sys.stderr, flush=True)
+        self._drops_logged = total
+        self._next_drops_log_wall = self.wall.now_s() + 1.0
+        self.log.write({"type": "signing_drops", "t_s": self.clock.now_s(), **self.signing.drops})
 
     def _check_collision(self, s) -> None:
         _, ranges = self.world.laser_min_ranges(s)
@@ -263,9 +288,13 @@ class Sitl:
                 win_w, win_s = wall.now_s(), self.clock.now_s()
         elapsed = wall.now_s() - start_w
         sim = self.clock.now_s() - start_s
+        if self.signing is not None and self.signing.total_drops() != self._drops_logged:
+            self._next_drops_log_wall = -math.inf
+            self._log_signing_drops()  # the final count, whatever the rate limit
         return {"sim_s": sim, "wall_s": elapsed, "speed_held": sim / elapsed if elapsed > 0 else math.inf,
                 "lag_events": self.lag_events, "collisions": self.collisions,
-                "counters": vars(self.protocol.counters)}
+                "counters": vars(self.protocol.counters),
+                "signing_drops": dict(self.signing.drops) if self.signing is not None else None}
 
     def close(self) -> None:
         self.log.close()

@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "(default 30; 0: off)")
     parser.add_argument("--log", metavar="FILE", help="run log, JSON lines (time, pose, mode, setpoints, collisions)")
     parser.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="MAVLink 2 signing (SPEC §5): FILE holds the 32-byte secret as 64 hex characters, "
+                             "mode 0600; sign everything sent, drop what is unsigned, wrongly signed or replayed")
 
 
 def _load_scene(path: str):
@@ -115,6 +118,11 @@ def main(args) -> int:
         obstacles, start = _load_scene(args.obstacles) if args.obstacles else (None, None)
         if args.start is not None:
             start = args.start
+        signing_key = None
+        if args.signing_key is not None:
+            from deepflight.autopilot_bridge.signing import load_key
+
+            signing_key = load_key(args.signing_key)  # SigningKeyError is a ValueError: one line, exit 2
         if start is not None:
             x, y, heading = (float(v) for v in start)
             start = (x, y, math.radians(90.0 - heading))
@@ -123,7 +131,8 @@ def main(args) -> int:
                          targets=tuple(args.target or (("127.0.0.1", 14540), ("127.0.0.1", 14550))),
                          camera_targets=tuple(args.camera_target or (("127.0.0.1", 5600),)),
                          camera_rate_hz=args.camera_rate, speed=args.speed, seed=args.seed, obstacles=obstacles,
-                         log_path=args.log, env=env, **({"start": start} if start is not None else {}))
+                         log_path=args.log, env=env, signing_key=signing_key,
+                         **({"start": start} if start is not None else {}))
     except ValueError as e:
         return error(str(e))
     try:
@@ -141,7 +150,7 @@ def main(args) -> int:
     print(f"deepflight sitl: {cfg.autopilot} sysid {cfg.sysid} on udp {cfg.listen_host}:{sitl.port}, "
           f"telemetry to {', '.join(f'{h}:{p}' for h, p in cfg.targets)}, "
           f"camera to {', '.join(f'{h}:{p}' for h, p in cfg.camera_targets)} at {cfg.camera_rate_hz:g} Hz, "
-          f"speed {cfg.speed:g}x", flush=True)
+          f"speed {cfg.speed:g}x{', MAVLink 2 signing on' if cfg.signing_key else ''}", flush=True)
     try:
         summary = sitl.run(args.duration)
     except KeyboardInterrupt:
@@ -153,4 +162,7 @@ def main(args) -> int:
         print(f"deepflight sitl: {summary['sim_s']:.1f} s simulated in {summary['wall_s']:.1f} s "
               f"({summary['speed_held']:.2f}x), {summary['collisions']} collision(s), "
               f"{summary['lag_events']} lag event(s)", file=sys.stderr)
+        if summary["signing_drops"] is not None:
+            print("deepflight sitl: signing drops: " + ", ".join(f"{k} {v}" for k, v in summary["signing_drops"].items()),
+                  file=sys.stderr)
     return 0

@@ -200,7 +200,8 @@ def check_camera(report, source, args, size=None):
     report.add(OK, name, "%s: %d frames %s%s" % (cam.description, len(frames), shape, rate))
 
 
-def check_link(report, url, args):
+def check_link(report, url, args, signing_key=None):
+    """``signing_key``: the configured key file (MAVLink 2 signing, SPEC §5), checked first."""
     from deepflight.common.clock import MonotonicClock
 
     name = "link"
@@ -210,8 +211,20 @@ def check_link(report, url, args):
     except ImportError as e:
         report.add(FAIL, name, "cannot import the vehicle link (%s): is pymavlink installed?" % _err(e))
         return
+    signing = None
+    if signing_key:
+        import time
+
+        from deepflight.autopilot_bridge.signing import LinkSigning, SigningKeyError, load_key
+
+        try:
+            signing = LinkSigning(load_key(signing_key), time.time, link_id=1)
+        except SigningKeyError as e:
+            report.add(FAIL, "signing key", str(e))
+            return
+        report.add(OK, "signing key", "%s: 32 bytes, owner only" % signing_key)
     try:
-        link = VehicleClient(url, clock)
+        link = VehicleClient(url, clock, signing=signing)
     except ImportError as e:  # pymavlink imports pyserial only for a serial port
         report.add(FAIL, name, "cannot open %s: %s (serial ports need pyserial)" % (url, _err(e)))
         return
@@ -229,9 +242,9 @@ def check_link(report, url, args):
             report.add(FAIL, name, "%s: %s" % (url, _err(e)))
             return
         s = link.state
-        report.add(OK, name, "%s: %s autopilot (system %s), mode %s, %s, heartbeat after %.1f s"
+        report.add(OK, name, "%s: %s autopilot (system %s), mode %s, %s, heartbeat after %.1f s%s"
                    % (url, kind, link.target_system, link.mode_name, "armed" if s.armed else "disarmed",
-                      clock.now_s() - t0))
+                      clock.now_s() - t0, ", signed" if signing is not None else ""))
     finally:
         link.close()
 
@@ -276,7 +289,7 @@ def main(args):
     if "camera" not in skip:
         check_camera(report, camera, args, cfg.camera_size if cfg else None)
     if "link" not in skip:
-        check_link(report, mavlink, args)
+        check_link(report, mavlink, args, cfg.signing_key if cfg else None)
     failed = report.failed
     if failed:
         out.write("result: FAIL (%s)\n" % ", ".join(failed))

@@ -5,6 +5,7 @@ five sections, every key optional (a missing key takes the ``deepflight fly`` de
 every unknown section or key an error, so a typo never silently flies the default::
 
     [vehicle]  mavlink = serial:/dev/ttyTHS2:921600    on_link_loss = wait | exit
+               signing_key = /etc/deepflight/signing.key (MAVLink 2 signing, SPEC §5; empty: none)
     [camera]   source = <udp:PORT | device index | /dev/videoN | file | URL | GStreamer pipeline>
                size = WIDTHxHEIGHT (the only frame size a udp: stream may carry; default 84x84)
     [model]    path = /opt/deepflight/models/dqn_int8.ts    backend = auto | ts | int8 | onnx | trt
@@ -40,7 +41,7 @@ LIMIT_KEYS = {
     "link_timeout_s": ("link_timeout_s", 0.0, 10.0, "s"),
 }
 KEYS = {
-    "vehicle": ("mavlink", "on_link_loss"),
+    "vehicle": ("mavlink", "on_link_loss", "signing_key"),
     "camera": ("source", "size"),
     "model": ("path", "backend"),
     "flight": ("arm", "takeoff", "altitude_m", "duration_s", "log"),
@@ -70,6 +71,7 @@ class OnboardConfig(NamedTuple):
     log: Optional[str]
     limits: Limits
     path: str  # the file it came from
+    signing_key: Optional[str] = None  # the key file's path (its content is read by fly, never here)
 
 
 def _defaults():
@@ -156,6 +158,9 @@ def from_parser(parser, path, check_model=True):
         if not device or not baud.isdigit():
             raise ConfigError("%s: expected serial:DEVICE:BAUD" % where("vehicle", "mavlink"))
     on_link_loss = choice("vehicle", "on_link_loss", ("wait", "exit"), "wait")
+    signing_key = get("vehicle", "signing_key") or None
+    if signing_key is not None and not os.path.isabs(signing_key):
+        signing_key = os.path.join(os.path.dirname(os.path.abspath(path)), signing_key)
     camera = get("camera", "source") or d["camera"]
     try:
         camera_size = parse_size(get("camera", "size") or d["camera_size"])
@@ -181,7 +186,7 @@ def from_parser(parser, path, check_model=True):
         arm=boolean("flight", "arm"), takeoff=boolean("flight", "takeoff"),
         altitude_m=number("flight", "altitude_m", ALTITUDE_RANGE_M[0], ALTITUDE_RANGE_M[1], "m", 2.0,
                           low_inclusive=True),
-        duration_s=duration, log=log, limits=Limits(**values), path=path)
+        duration_s=duration, log=log, limits=Limits(**values), path=path, signing_key=signing_key)
 
 
 # fly's argparse destinations, and how each reads from an OnboardConfig
@@ -189,7 +194,7 @@ FLY_ARGS = {
     "model": lambda c: c.model, "backend": lambda c: c.backend, "mavlink": lambda c: c.mavlink,
     "camera": lambda c: c.camera, "camera_size": lambda c: c.camera_size, "duration": lambda c: c.duration_s, "arm": lambda c: c.arm,
     "takeoff": lambda c: c.takeoff, "altitude": lambda c: c.altitude_m, "log": lambda c: c.log,
-    "on_link_loss": lambda c: c.on_link_loss,
+    "on_link_loss": lambda c: c.on_link_loss, "signing_key": lambda c: c.signing_key,
     "max_yaw_rate": lambda c: c.limits.max_yaw_rate_rad_s, "max_speed": lambda c: c.limits.max_forward_m_s,
     "max_flight_time": lambda c: c.limits.max_flight_s, "geofence": lambda c: c.limits.geofence_m,
     "stale_frame": lambda c: c.limits.stale_frame_s, "link_timeout": lambda c: c.limits.link_timeout_s,

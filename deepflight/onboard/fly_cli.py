@@ -56,6 +56,10 @@ def configure(parser):
                         help="the only frame size a udp: stream may carry, each side at most %d px; "
                              "other frames are dropped and counted (default %s, the policy's render)"
                              % (MAX_SIDE_PX, DEFAULT_CAMERA_SIZE))
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="MAVLink 2 signing (SPEC §5): FILE holds the 32-byte secret as 64 hex characters and "
+                             "is readable by its owner only; sign everything sent, drop what is unsigned, signed "
+                             "with another key or replayed")
     parser.add_argument("--duration", type=_positive, metavar="S", help="seconds under the policy, then hold")
     parser.add_argument("--arm", action="store_true", help="arm the vehicle (else wait for the pilot to)")
     parser.add_argument("--takeoff", action="store_true", help="with --arm: take off to --altitude first")
@@ -101,6 +105,17 @@ def main(args):
     if args.takeoff and not args.arm:
         say("refusing to start: --takeoff needs --arm (without --arm the pilot arms and takes off)")
         return EXIT_REFUSED
+    signing = None
+    if getattr(args, "signing_key", None):
+        import time
+
+        from deepflight.autopilot_bridge.signing import LinkSigning, SigningKeyError, load_key
+
+        try:
+            signing = LinkSigning(load_key(args.signing_key), time.time, link_id=1)
+        except SigningKeyError as e:
+            say("refusing to start: %s" % e)
+            return EXIT_REFUSED
     try:
         limits = Limits(args.max_yaw_rate, args.max_speed, args.max_flight_time, args.geofence,
                         args.stale_frame, args.link_timeout)
@@ -119,7 +134,7 @@ def main(args):
         say("refusing to start: %s" % e)
         return EXIT_REFUSED
     try:
-        link = VehicleClient(args.mavlink, clock)
+        link = VehicleClient(args.mavlink, clock, signing=signing)
     except (OSError, ValueError) as e:
         say("cannot open %s: %s" % (args.mavlink, e))
         camera.close()
@@ -135,7 +150,7 @@ def main(args):
 
     signal.signal(signal.SIGINT, _signal)
     signal.signal(signal.SIGTERM, _signal)
-    say("camera %s, link %s" % (camera.description, args.mavlink))
+    say("camera %s, link %s%s" % (camera.description, args.mavlink, ", MAVLink 2 signing on" if signing else ""))
     try:
         code = runner.run()
     finally:
@@ -150,4 +165,6 @@ def main(args):
     drops = {k: v for k, v in (s.get("camera_drops") or {}).items() if v}
     if drops:
         say("camera datagrams dropped: %s" % ", ".join("%s %d" % kv for kv in sorted(drops.items())))
+    if s.get("signing_drops") is not None:
+        say("signing drops: %s" % ", ".join("%s %d" % kv for kv in sorted(s["signing_drops"].items())))
     return code

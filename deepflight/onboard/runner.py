@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from deepflight.autopilot_bridge.client import LinkError
+from deepflight.autopilot_bridge.client import LinkError, SigningMismatch
 from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.common.actions import yaw_rate_of
 from deepflight.common.preprocess import to_policy_frame
@@ -93,6 +93,8 @@ class Runner(object):
         self._first_decision_t = self._last_decision_t = None
         self._drops_logged = None  # the camera's drop counters as last written to the log
         self._next_drops_log_s = -math.inf
+        self._signing_logged = None  # the link's signing drop counters as last written to the log
+        self._next_signing_log_s = -math.inf
 
     # -- outside events ------------------------------------------------------------------
     def stop(self, reason):
@@ -124,6 +126,9 @@ class Runner(object):
             reason = self._stop_reason
             if self.link.heartbeat_t_s is not None:
                 self._hold()
+        except SigningMismatch as e:  # a configuration error: restarting cannot fix it
+            code, reason = EXIT_REFUSED, str(e)
+            self.say("link: %s" % e)
         except LinkError as e:
             code, reason = EXIT_LINK_ERROR, str(e)
             self.say("link: %s" % e)
@@ -200,6 +205,7 @@ class Runner(object):
             self.safety.motion(now, s.forward_m_s, s.yaw_rate_rad_s)
             frame = self._take_frame()
             self._log_camera_drops(now)
+            self._log_signing_drops(now)
             verdict = self.safety.check(now, s.x_m, s.y_m)
             if verdict != self._verdict:
                 self._verdict = verdict
@@ -271,6 +277,21 @@ class Runner(object):
         rec.update(drops)
         self.log.write(rec)
 
+    def _log_signing_drops(self, now):
+        """A ``signing_drops`` record when the link dropped more messages for their signature
+        (unsigned, another key, replayed: SPEC §5), at most once a second; the first is said."""
+        drops = getattr(self.link, "signing_drops", lambda: None)()
+        if now < self._next_signing_log_s or not drops or not any(drops.values()) or drops == self._signing_logged:
+            return
+        self._next_signing_log_s = now + 1.0
+        if self._signing_logged is None:
+            self._say("link: dropping messages that are unsigned, signed with another key or replayed (%s)"
+                      % ", ".join("%s %d" % kv for kv in sorted(drops.items()) if kv[1]))
+        self._signing_logged = drops
+        rec = {"type": "signing_drops", "t_s": now}
+        rec.update(drops)
+        self.log.write(rec)
+
     def _decision_due(self, t_s):
         # A grid of decision times 0.1 s apart in camera time; the first frame at or past a
         # grid point (within a little jitter) decides, so a 15 Hz camera still gives 10 Hz.
@@ -331,4 +352,6 @@ class Runner(object):
                 "latency_ms_p99": float(np.percentile(lat, 99)) if lat is not None else None,
                 "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None,
                 # datagrams the frame port dropped, by reason (None: a camera without counters)
-                "camera_drops": self._camera_drops()}
+                "camera_drops": self._camera_drops(),
+                # messages the link dropped for their signature, by reason (None: not signing)
+                "signing_drops": getattr(self.link, "signing_drops", lambda: None)()}

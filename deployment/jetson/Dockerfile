@@ -29,7 +29,8 @@ COPY deepflight/common/__init__.py deepflight/common/actions.py deepflight/commo
      /opt/deepflight/src/deepflight/common/
 COPY deepflight/autopilot_bridge/__init__.py deepflight/autopilot_bridge/camera_stream.py \
      deepflight/autopilot_bridge/client.py deepflight/autopilot_bridge/frames.py \
-     deepflight/autopilot_bridge/px4_modes.py /opt/deepflight/src/deepflight/autopilot_bridge/
+     deepflight/autopilot_bridge/px4_modes.py deepflight/autopilot_bridge/signing.py \
+     /opt/deepflight/src/deepflight/autopilot_bridge/
 COPY deepflight/onboard/__init__.py deepflight/onboard/camera.py deepflight/onboard/check_cli.py \
      deepflight/onboard/config.py deepflight/onboard/fly_cli.py deepflight/onboard/inference.py \
      deepflight/onboard/runner.py deepflight/onboard/safety.py deepflight/onboard/stacker.py \

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Install the deepflight onboard runner on a Jetson TX2 (JetPack 4.6) as a systemd service.
 #
-#   deploy.sh TARGET [--dry-run] [--start] [--wheels DIR]   copy over ssh, install on TARGET
-#   deploy.sh --local [--dry-run] [--start] [--wheels DIR]  install on this machine (as root)
-#   deploy.sh --root DIR [--dry-run]                        install into DIR instead of /
+#   deploy.sh TARGET [--dry-run] [--start] [--wheels DIR] [--signing-key FILE]   over ssh, on TARGET
+#   deploy.sh --local [--dry-run] [--start] [--wheels DIR] [--signing-key FILE]  here (as root)
+#   deploy.sh --root DIR [--dry-run] [--signing-key FILE]                        into DIR, not /
 #
 # What it installs (paths under / or under --root DIR):
 #   /opt/deepflight/src/       the runner's import chain (deepflight/__init__.py, cli.py,
@@ -13,6 +13,9 @@
 #                              OpenCV and TensorRT come from the system), pymavlink and pyserial
 #   /opt/deepflight/bin/       deepflight (launcher), build_trt_engine.sh, onnx_float_input.py
 #   /etc/deepflight/onboard.conf                  kept if present (the new one goes to .dist)
+#   /etc/deepflight/signing.key                   with --signing-key FILE: the MAVLink 2 signing
+#                              secret (64 hex characters), mode 0600, owned by the service user;
+#                              its content is checked but never printed
 #   /etc/systemd/system/deepflight-onboard.service
 #   /var/log/deepflight/       the runner's JSON-lines flight log
 # and the system user `deepflight` (groups dialout, video).
@@ -40,6 +43,7 @@ ROOT=""
 DRY_RUN=0
 START=0
 WHEELS=""
+SIGNING_KEY=""
 MODELS="$REPO/models"
 PYTHON="${PYTHON:-python3}"
 
@@ -58,6 +62,7 @@ SOURCES=(
     deepflight/autopilot_bridge/client.py
     deepflight/autopilot_bridge/frames.py
     deepflight/autopilot_bridge/px4_modes.py
+    deepflight/autopilot_bridge/signing.py
     deepflight/onboard/__init__.py
     deepflight/onboard/camera.py
     deepflight/onboard/check_cli.py
@@ -100,6 +105,11 @@ while [[ $# -gt 0 ]]; do
         --wheels)
             [[ $# -ge 2 ]] || die "--wheels needs a directory"
             WHEELS="$2"
+            shift
+            ;;
+        --signing-key)
+            [[ $# -ge 2 ]] || die "--signing-key needs a file"
+            SIGNING_KEY="$2"
             shift
             ;;
         -h | --help) usage 0 ;;
@@ -160,6 +170,24 @@ write_file() {
     fi
 }
 
+# The signing key file: 64 hex characters (whitespace around them allowed). Its content is
+# read only by grep, never echoed, so a failed check cannot print the secret.
+check_signing_key() {
+    [[ -z $SIGNING_KEY ]] && return 0
+    [[ -f $SIGNING_KEY && -r $SIGNING_KEY ]] || die "--signing-key $SIGNING_KEY: not a readable file"
+    tr -d '[:space:]' <"$SIGNING_KEY" | grep -Eqx '[0-9a-fA-F]{64}' ||
+        die "--signing-key $SIGNING_KEY: must hold the 32-byte secret as 64 hexadecimal characters"
+}
+
+# Install the key with mode 0600 (created under umask 077: never readable by others, even briefly).
+install_key() {
+    local dest="$1" old_umask
+    old_umask="$(umask)"
+    umask 077
+    step install -m 0600 "$SIGNING_KEY" "$dest"
+    umask "$old_umask"
+}
+
 check_sources() {
     local f missing=()
     for f in "${SOURCES[@]}"; do
@@ -180,6 +208,7 @@ check_sources() {
 install_tree() {
     local DEST="${ROOT%/}" f site py_version
     check_sources
+    check_signing_key
     echo "== deepflight onboard runner -> ${DEST:-/}"
 
     if ! id "$SERVICE_USER" >/dev/null 2>&1 || [[ -n $ROOT || $DRY_RUN == 1 ]]; then
@@ -241,6 +270,13 @@ EOF
         step install -m 0640 "$HERE/onboard.conf" "$DEST$ETC/onboard.conf"
     fi
     system_step chgrp "$SERVICE_USER" "$DEST$ETC/onboard.conf"
+    if [[ -n $SIGNING_KEY ]]; then
+        install_key "$DEST$ETC/signing.key"
+        system_step chown "$SERVICE_USER:$SERVICE_USER" "$DEST$ETC/signing.key"
+        if ! grep -Eq '^[[:space:]]*signing_key[[:space:]]*=[[:space:]]*[^[:space:]]' "$DEST$ETC/onboard.conf" 2>/dev/null; then
+            echo "note: set signing_key = $ETC/signing.key in [vehicle] of $ETC/onboard.conf to sign the link"
+        fi
+    fi
     step install -m 0644 "$HERE/$UNIT" "$DEST$UNIT_DIR/$UNIT"
 
     system_step systemctl daemon-reload
@@ -256,6 +292,7 @@ EOF
 deploy_remote() {
     local stage f args=(--local)
     check_sources
+    check_signing_key
     [[ $START == 1 ]] && args+=(--start)
     if [[ $DRY_RUN == 1 ]]; then
         stage="/tmp/deepflight-stage.XXXXXX"
@@ -273,6 +310,10 @@ deploy_remote() {
     for f in deploy.sh onboard.conf "$UNIT" setup.py README.md "${TOOLS[@]}"; do
         step install -D -m 0644 "$HERE/$f" "$stage/deployment/jetson/$f"
     done
+    if [[ -n $SIGNING_KEY ]]; then
+        install_key "$stage/signing.key"
+        args+=(--signing-key "$REMOTE_STAGE/signing.key")
+    fi
     if [[ -n $WHEELS ]]; then
         step mkdir -p "$stage/wheels"
         step cp -r "$WHEELS/." "$stage/wheels/"
@@ -287,6 +328,9 @@ deploy_remote() {
     fi
     system_step ssh -t "$TARGET" sudo bash "$REMOTE_STAGE/deployment/jetson/deploy.sh" "${args[@]}" \
         --models "$REMOTE_STAGE/models"
+    if [[ -n $SIGNING_KEY ]]; then
+        system_step ssh "$TARGET" rm -f "$REMOTE_STAGE/signing.key"  # the staged copy of the secret
+    fi
 }
 
 if [[ -n $TARGET ]]; then
