@@ -48,6 +48,8 @@ KEYS = {
     "limits": tuple(LIMIT_KEYS),
 }
 ALTITUDE_RANGE_M = (0.5, 20.0)
+MAX_FILE_BYTES = 1 << 20  # the shipped file is 5 kB; anything near this is not a configuration
+URL_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
 MAX_DURATION_S = 3600.0
 
 
@@ -74,6 +76,17 @@ class OnboardConfig(NamedTuple):
     signing_key: Optional[str] = None  # the key file's path (its content is read by fly, never here)
 
 
+def _host_port(rest, lowest_port, host_optional=False):
+    """Whether ``rest`` (a one-item list, the text after the scheme) is HOST:PORT with
+    lowest_port <= PORT <= 65535 (or just PORT when ``host_optional``)."""
+    if not rest:
+        return False
+    host, sep, port = rest[0].rpartition(":")
+    if not port or any(c not in "0123456789" for c in port) or not lowest_port <= int(port) <= 65535:
+        return False
+    return bool(host) or (host_optional and not sep)
+
+
 def _defaults():
     from deepflight.onboard import fly_cli
 
@@ -85,10 +98,16 @@ def load(path, check_model=True):
     """The :class:`OnboardConfig` in ``path``; :class:`ConfigError` (one line) if it cannot fly."""
     parser = configparser.ConfigParser(interpolation=None, inline_comment_prefixes=None)
     try:
-        with open(path) as f:
-            text = f.read()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
     except (IOError, OSError) as e:
         raise ConfigError("%s: cannot read the configuration file (%s)" % (path, e.strerror or e))
+    if len(raw) > MAX_FILE_BYTES:
+        raise ConfigError("%s: larger than %d bytes: not an onboard.conf" % (path, MAX_FILE_BYTES))
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError("%s: not a UTF-8 text file (byte %d)" % (path, e.start))
     try:
         parser.read_string(text, source=path)
     except configparser.Error as e:
@@ -97,6 +116,10 @@ def load(path, check_model=True):
 
 
 def from_parser(parser, path, check_model=True):
+    # first: configparser copies [DEFAULT]'s keys into every section, where they would read as
+    # unknown keys of that section
+    if parser.defaults():
+        raise ConfigError("%s: keys outside a section (%s)" % (path, ", ".join(parser.defaults())))
     for section in parser.sections():
         if section not in KEYS:
             raise ConfigError("%s: unknown section [%s] (known: %s)" % (path, section, ", ".join(KEYS)))
@@ -104,8 +127,11 @@ def from_parser(parser, path, check_model=True):
             if key not in KEYS[section]:
                 raise ConfigError("%s: [%s] unknown key %r (known: %s)"
                                   % (path, section, key, ", ".join(KEYS[section])))
-    if parser.defaults():
-        raise ConfigError("%s: keys outside a section (%s)" % (path, ", ".join(parser.defaults())))
+    for section in parser.sections():
+        for key, value in parser.items(section):
+            if any(ord(c) < 32 or ord(c) == 127 for c in value):
+                raise ConfigError("%s: [%s] %s: the value holds a line break or a control character (an indented "
+                                  "line continues the value above it)" % (path, section, key))
 
     def get(section, key):
         if parser.has_section(section) and parser.has_option(section, key):
@@ -120,6 +146,8 @@ def from_parser(parser, path, check_model=True):
         if text is None or text == "":
             return default
         try:
+            if any(ord(c) > 127 for c in text):  # float() takes "１" (fullwidth): a typo, not a setting
+                raise ValueError(text)
             v = float(text)
         except ValueError:
             raise ConfigError("%s: not a number" % where(section, key))
@@ -150,7 +178,8 @@ def from_parser(parser, path, check_model=True):
 
     d = _defaults()
     mavlink = get("vehicle", "mavlink") or d["mavlink"]
-    if mavlink.split(":", 1)[0] not in ("serial", "udpin", "udpout", "udp", "tcp", "tcpin"):
+    if mavlink.split(":", 1)[0] not in ("serial",) + URL_SCHEMES or (
+            mavlink.split(":", 1)[0] in URL_SCHEMES and not _host_port(mavlink.split(":", 1)[1:], 1)):
         raise ConfigError("%s: expected serial:DEVICE:BAUD, udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT"
                           % where("vehicle", "mavlink"))
     if mavlink.startswith("serial:"):
@@ -162,6 +191,8 @@ def from_parser(parser, path, check_model=True):
     if signing_key is not None and not os.path.isabs(signing_key):
         signing_key = os.path.join(os.path.dirname(os.path.abspath(path)), signing_key)
     camera = get("camera", "source") or d["camera"]
+    if camera.startswith("udp:") and not _host_port([camera[len("udp:"):]], 0, host_optional=True):
+        raise ConfigError("%s: expected udp:PORT or udp:HOST:PORT (port 0..65535)" % where("camera", "source"))
     try:
         camera_size = parse_size(get("camera", "size") or d["camera_size"])
     except ValueError as e:
@@ -178,6 +209,10 @@ def from_parser(parser, path, check_model=True):
         values[field] = number("limits", key, low, high, unit, getattr(lim, field))
     duration = number("flight", "duration_s", 0.0, MAX_DURATION_S, "s", None)
     log = get("flight", "log") or None
+    if log is not None and check_model:  # like the model: a file of this machine
+        folder = os.path.dirname(os.path.abspath(log))
+        if not os.path.isdir(folder):
+            raise ConfigError("%s: no folder %s for the log" % (where("flight", "log"), folder))
     if boolean("flight", "takeoff") and not boolean("flight", "arm"):
         raise ConfigError("%s: needs arm = yes (with arm = no the pilot arms and takes off)"
                           % where("flight", "takeoff"))

@@ -129,20 +129,26 @@ def main(args):
     from deepflight.onboard.camera import open_camera
 
     try:
+        log = JsonLog(args.log)
+    except (IOError, OSError) as e:
+        say("refusing to start: cannot write the log %s (%s)" % (args.log, e.strerror or e))
+        return EXIT_REFUSED
+    try:
         camera = open_camera(args.camera, clock, args.camera_size)
     except (IOError, OSError, ValueError) as e:
         say("refusing to start: %s" % e)
+        log.close()
         return EXIT_REFUSED
     try:
         link = VehicleClient(args.mavlink, clock, signing=signing)
     except (OSError, ValueError) as e:
         say("cannot open %s: %s" % (args.mavlink, e))
         camera.close()
+        log.close()
         return EXIT_LINK_ERROR
     cfg = RunnerConfig(duration_s=args.duration if args.duration else math.inf, arm=args.arm,
                        takeoff=args.takeoff, takeoff_alt_m=args.altitude, on_link_loss=args.on_link_loss,
                        limits=limits)
-    log = JsonLog(args.log)
     runner = Runner(policy, camera, link, clock, cfg, log, say)
 
     def _signal(signum, frame):
