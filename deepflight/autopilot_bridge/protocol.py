@@ -356,7 +356,7 @@ class VehicleProtocol:
             self.counters.foreign += 1
             return
         if self.ardupilot:
-            self._set_copter_mode(msg.custom_mode if msg.custom_mode <= 255 else None)
+            self._set_copter_mode(msg.custom_mode)
         else:
             self._set_px4_mode((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
 

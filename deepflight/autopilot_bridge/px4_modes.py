@@ -53,8 +53,8 @@ _PX4 = {
 # when it refuses them ("Switching to Altitude is currently not possible"); sub 0 matches any.
 PX4_NOT_SIMULATED = {
     (PX4_MAIN_MANUAL, 0): "Manual", (PX4_MAIN_ALTCTL, 0): "Altitude", (PX4_MAIN_ACRO, 0): "Acro",
-    (PX4_MAIN_STABILIZED, 0): "Stabilized", (PX4_MAIN_AUTO, 7): "Follow Target",
-    (PX4_MAIN_AUTO, 9): "Precision Land", (8, 0): "Rattitude",
+    (PX4_MAIN_STABILIZED, 0): "Stabilized", (PX4_MAIN_AUTO, 8): "Follow Target",
+    (PX4_MAIN_AUTO, 9): "Precision Land",
 }
 
 

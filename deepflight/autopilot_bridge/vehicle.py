@@ -10,7 +10,8 @@ Landed states: ON_GROUND (disarmed, or armed and idle), TAKEOFF (climbing to the
 altitude), IN_AIR, LANDING. Altitudes are of the body centre above the ground plane, so a
 vehicle resting on the ground reads half its box height.
 
-Two personalities share the machine. PX4: boots in Hold, takes off in AUTO.TAKEOFF to
+Every mode change, with its COMMAND_ACK result and STATUSTEXT, is tabled in docs/MODES.md
+(one test a row). Two personalities share the machine. PX4: boots in Hold, takes off in AUTO.TAKEOFF to
 MIS_TAKEOFF_ALT and then holds; OFFBOARD needs a live setpoint stream (one within
 COM_OF_LOSS_T) and falls back to Hold when the stream stops. ArduCopter: boots in
 STABILIZE, takes off inside GUIDED to NAV_TAKEOFF's param7, and in GUIDED stops (holds
@@ -201,7 +202,7 @@ class Autopilot:
         "No such mode N". PX4 1.15 answers an unknown main mode ACCEPTED and does nothing; an
         ACCEPTED that changes nothing misleads a client, so this vehicle answers DENIED."""
         if self.ardupilot:
-            return self.refuse(f"No such mode {number}")
+            return self.refuse("No such mode" if number is None else f"No such mode {number}")
         self.say(2, "Mode change denied: no such mode")
         return Result.DENIED
 

@@ -38,7 +38,8 @@ def test_px4_ground_rows(px4):
     for main, name in ((2, "Altitude"), (1, "Manual"), (7, "Stabilized"), (5, "Acro")):  # P5
         assert g.px4_mode(main) == TEMPORARILY_REJECTED, name
         assert g.said(f"Switching to {name} is currently not possible"), name
-    assert g.px4_mode(4, 12) == TEMPORARILY_REJECTED and g.said("Unsupported auto mode")  # P6
+    assert g.px4_mode(4, 7) == TEMPORARILY_REJECTED and g.said("Unsupported auto mode")  # P6 (7: reserved)
+    assert g.px4_mode(4, 8) == TEMPORARILY_REJECTED and g.said("Switching to Follow Target is currently")  # P5
     assert g.px4_mode(9) == DENIED and g.said("no such mode")  # P7
     assert g.pump(1) and g.mode == HOLD  # none of them changed the mode
     # P8: Land on the ground is accepted (PX4 always allows Land) and Land does not arm
