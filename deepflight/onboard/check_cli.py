@@ -24,7 +24,7 @@ import os
 import sys
 import time
 
-from deepflight.onboard.config import DEFAULT_PATH
+from deepflight.onboard.config import DEFAULT_CAMERA, DEFAULT_MAVLINK, DEFAULT_MODEL, DEFAULT_PATH
 
 ALL_BACKENDS = ("ts", "int8", "onnx", "trt")
 OK, SKIP, FAIL = "ok", "skip", "FAIL"
@@ -250,8 +250,6 @@ def check_link(report, url, args, signing_key=None):
 
 
 def main(args):
-    from deepflight.onboard import fly_cli
-
     out = sys.stdout
     out.write("deepflight onboard-check\n")
     report = Report(out)
@@ -266,10 +264,10 @@ def main(args):
     if not ok:
         out.write("result: FAIL (config): fix the configuration first\n")
         return 1
-    model = args.model or (cfg.model if cfg else fly_cli.DEFAULT_MODEL)
+    model = args.model or (cfg.model if cfg else DEFAULT_MODEL)
     configured = args.backend or (cfg.backend if cfg else "auto")
-    camera = args.camera or (cfg.camera if cfg else fly_cli.DEFAULT_CAMERA)
-    mavlink = args.mavlink or (cfg.mavlink if cfg else fly_cli.DEFAULT_MAVLINK)
+    camera = args.camera or (cfg.camera if cfg else DEFAULT_CAMERA)
+    mavlink = args.mavlink or (cfg.mavlink if cfg else DEFAULT_MAVLINK)
     check_torch(report, args)
     if "model" not in skip:
         if not os.path.isfile(model):

@@ -29,6 +29,16 @@ from deepflight.autopilot_bridge.camera_stream import parse_size
 from deepflight.onboard.safety import Limits
 
 DEFAULT_PATH = "/etc/deepflight/onboard.conf"
+# The defaults of `deepflight fly` and of every key left out of the file.
+DEFAULT_MODEL = "models/dqn.ts"
+# Where `deepflight sitl` (and PX4 SITL) send the offboard link and the camera frames. Both
+# listen on loopback only unless an address is given: a runner's ports are open to whoever
+# can reach them, so another machine (a hardware-in-the-loop simulator) must be named, e.g.
+# --mavlink udpin:0.0.0.0:14540 --camera udp:0.0.0.0:5600.
+DEFAULT_MAVLINK = "udpin:127.0.0.1:14540"
+DEFAULT_CAMERA = "udp:5600"
+DEFAULT_CAMERA_SIZE = "84x84"  # the policy's render size (SPEC §1): what `deepflight sitl` sends
+
 BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
 
 # key -> (Limits field, lowest allowed (exclusive), highest allowed (inclusive), unit)
@@ -88,10 +98,8 @@ def _host_port(rest, lowest_port, host_optional=False):
 
 
 def _defaults():
-    from deepflight.onboard import fly_cli
-
-    return {"mavlink": fly_cli.DEFAULT_MAVLINK, "camera": fly_cli.DEFAULT_CAMERA, "model": fly_cli.DEFAULT_MODEL,
-            "camera_size": fly_cli.DEFAULT_CAMERA_SIZE}
+    return {"mavlink": DEFAULT_MAVLINK, "camera": DEFAULT_CAMERA, "model": DEFAULT_MODEL,
+            "camera_size": DEFAULT_CAMERA_SIZE}
 
 
 def load(path, check_model=True):

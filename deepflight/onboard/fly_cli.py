@@ -5,14 +5,7 @@ Python 3.6 compatible, as the whole runner: this is what the Jetson runs.
 import argparse
 import math
 
-DEFAULT_MODEL = "models/dqn.ts"
-# Where `deepflight sitl` (and PX4 SITL) send the offboard link and the camera frames. Both
-# listen on loopback only unless an address is given: a runner's ports are open to whoever
-# can reach them, so another machine (a hardware-in-the-loop simulator) must be named, e.g.
-# --mavlink udpin:0.0.0.0:14540 --camera udp:0.0.0.0:5600.
-DEFAULT_MAVLINK = "udpin:127.0.0.1:14540"
-DEFAULT_CAMERA = "udp:5600"
-DEFAULT_CAMERA_SIZE = "84x84"  # the policy's render size (SPEC §1): what `deepflight sitl` sends
+from deepflight.onboard.config import DEFAULT_CAMERA, DEFAULT_CAMERA_SIZE, DEFAULT_MAVLINK, DEFAULT_MODEL
 
 
 def _positive(text):
