@@ -13,6 +13,7 @@ import sys
 COMMANDS = {
     "eval": ("deepflight.policy.eval_cli", "evaluate a policy in the forest (paper Table I, Fig. 8)"),
     "train": ("deepflight.policy.train_cli", "train the DQN (presets paper and fast), resumable"),
+    "average": ("deepflight.policy.average_cli", "average the weights of several snapshots of a training run"),
     "export": ("deepflight.policy.export_cli", "export a checkpoint to TorchScript, int8 TorchScript and ONNX"),
     "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),
     "fly": ("deepflight.onboard.fly_cli", "the onboard runner: camera in, yaw-rate setpoints out over MAVLink"),

@@ -14,7 +14,8 @@ import torch
 from deepflight.common.modelfile import ModelFileError
 from deepflight.policy.network import QNetwork
 
-__all__ = ["ModelFileError", "load_checkpoint", "load_qnetwork", "save_checkpoint"]
+__all__ = ["ModelFileError", "average_checkpoints", "load_checkpoint", "load_qnetwork", "save_checkpoint",
+           "weights_only"]
 
 CHECKPOINT_FORMAT = "deepflight-dqn-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -56,3 +57,30 @@ def load_qnetwork(path: str) -> QNetwork:
     except (KeyError, RuntimeError) as e:
         raise ModelFileError(f"{path}: checkpoint does not fit the DQN architecture ({e})") from None
     return net.eval()
+
+
+def weights_only(state: dict) -> dict:
+    """What re-export and fine-tuning need of a training checkpoint: the online network, its
+    shape, and where it came from (settings, step, counters); no optimiser, target or RNG."""
+    return {k: state[k] for k in ("model", "n_actions", "in_channels", "config", "step", "updates", "episodes",
+                                   "averaged_from") if k in state}
+
+
+def average_checkpoints(paths: list) -> dict:
+    """One weights-only checkpoint whose network is the mean of the networks of ``paths``
+    (snapshots of one training run: averaging the weights along a run's late trajectory, as
+    stochastic weight averaging does, smooths the step-to-step swings of DQN's greedy policy).
+    Raises ModelFileError if a file is not a checkpoint or the networks differ in shape."""
+    if not paths:
+        raise ModelFileError("no checkpoints to average")
+    states = [load_checkpoint(p) for p in paths]
+    first = states[0]["model"]
+    for p, st in zip(paths, states):
+        if set(st["model"]) != set(first) or any(st["model"][k].shape != first[k].shape for k in first):
+            raise ModelFileError(f"{p}: its network differs in shape from {paths[0]}'s; only snapshots of one "
+                                 "network can be averaged")
+    model = {k: sum(st["model"][k].double() for st in states).div(len(states)).to(first[k].dtype) for k in first}
+    out = weights_only(states[-1])
+    out.update(model=model, averaged_from=[{"path": os.path.abspath(p), "step": st.get("step")}
+                                           for p, st in zip(paths, states)])
+    return out

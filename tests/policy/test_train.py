@@ -315,3 +315,35 @@ def test_worker_pools_give_the_planners_actions_of_in_process_envs():
     finally:
         local.close()
         workers.close()
+
+
+def test_average_writes_the_mean_network_and_refuses_mismatched_or_bad_files(tmp_path, capsys):
+    import torch
+
+    from deepflight.policy.checkpoint import load_checkpoint, load_qnetwork, save_checkpoint
+    from deepflight.policy.network import QNetwork
+
+    paths = []
+    for i in range(3):
+        torch.manual_seed(i)
+        p = tmp_path / f"step_{i}.pt"
+        save_checkpoint(str(p), {"model": QNetwork().state_dict(), "n_actions": 9, "in_channels": 4, "step": i,
+                                 "optimizer": {"big": 1}})
+        paths.append(str(p))
+    out = tmp_path / "avg.pt"
+    assert main(["average", *paths, "--out", str(out)]) == 0
+    nets = [load_qnetwork(p).state_dict() for p in paths]
+    avg = load_qnetwork(str(out)).state_dict()
+    for k in avg:
+        torch.testing.assert_close(avg[k], (nets[0][k] + nets[1][k] + nets[2][k]) / 3, rtol=1e-6, atol=1e-7)
+    st = load_checkpoint(str(out))
+    assert [a["step"] for a in st["averaged_from"]] == [0, 1, 2] and "optimizer" not in st
+    other = tmp_path / "other.pt"
+    save_checkpoint(str(other), {"model": QNetwork(n_actions=5).state_dict(), "n_actions": 5, "in_channels": 4})
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    for bad, why in (([paths[0], str(other)], "differs in shape"), ([str(tmp_path / "junk.pt")], "not a readable"),
+                     ([paths[0], str(out)], "one of the checkpoints")):
+        target = str(out) if why == "one of the checkpoints" else str(tmp_path / "never.pt")
+        assert main(["average", *bad, "--out", target]) == 2
+        assert why in capsys.readouterr().err
+    assert not (tmp_path / "never.pt").exists()
