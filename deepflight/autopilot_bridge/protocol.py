@@ -21,8 +21,6 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from deepflight.autopilot_bridge import frames
-from deepflight.autopilot_bridge.px4_modes import (COPTER_NOT_SIMULATED, Mode, copter_decode, copter_encode,
-                                                   px4_decode, px4_encode, px4_not_simulated)
 from deepflight.autopilot_bridge.vehicle import FORCE_MAGIC, Autopilot, Landed, Result, Setpoint
 from deepflight.sim.vehicle import VehicleState
 
@@ -65,9 +63,6 @@ _GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL
 _RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _INT32_MAX = 2 ** 31 - 1
 
-PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # 1.15.0 release
-COPTER_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255
-
 
 def _f(v) -> float:
     """A wire number as float (NaN stays NaN)."""
@@ -106,7 +101,7 @@ class VehicleProtocol:
         """``signing``: a :class:`~deepflight.autopilot_bridge.signing.LinkSigning` (SPEC §5):
         everything sent is signed and everything decoded must be; None: no signing."""
         self.ap = autopilot
-        self.ardupilot = autopilot.ardupilot
+        self.personality = autopilot.personality
         self.clock = clock
         self.sysid = sysid
         self.compid = M.MAV_COMP_ID_AUTOPILOT1
@@ -285,11 +280,7 @@ class VehicleProtocol:
         return self.ap.arm(force) if arm else self.ap.disarm(force)
 
     def _cmd_takeoff(self, p, src) -> Result:
-        alt = p[6]
-        if self.ardupilot:
-            return self.ap.takeoff(alt if math.isfinite(alt) else math.nan)
-        # PX4: param7 is the AMSL altitude; NaN means MIS_TAKEOFF_ALT.
-        return self.ap.takeoff(alt - self.origin.alt_m if math.isfinite(alt) else None)
+        return self.ap.takeoff(self.personality.takeoff_altitude_m(p[6], self.origin.alt_m))
 
     def _cmd_reposition(self, p, src) -> Result:
         """MAV_CMD_DO_REPOSITION as PX4 takes it: param1 ground speed (m/s, <= 0 or NaN: the
@@ -323,42 +314,14 @@ class VehicleProtocol:
         if flags is None or not flags & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.ap.say(4, "Mode change denied: custom mode flag not set", kind="cmd_mode")
             return Result.DENIED
-        if self.ardupilot:
-            number = _int_param(p[1], 0, 255)
-            return self._set_copter_mode(number)
-        main, sub = _int_param(p[1], 0, 255), _int_param(p[2] if math.isfinite(p[2]) else 0.0, 0, 255)
-        return self._set_px4_mode(main, sub)
-
-    def _set_copter_mode(self, number) -> Result:
-        mode = None if number is None else copter_decode(number)
-        if mode is not None:
-            return self.ap.set_mode(mode)
-        if number in COPTER_NOT_SIMULATED:
-            return self.ap.refuse_mode(COPTER_NOT_SIMULATED[number])
-        return self.ap.no_such_mode(number)
-
-    def _set_px4_mode(self, main, sub) -> Result:
-        if main == 4 and sub == 0:
-            sub = 4  # PX4: AUTO without a sub mode is AUTO.MISSION
-        mode = None if main is None or sub is None else px4_decode(main, sub)
-        if mode is not None:
-            return self.ap.set_mode(mode)
-        name = None if main is None or sub is None else px4_not_simulated(main, sub)
-        if name is not None:
-            return self.ap.refuse_mode(name)
-        if main == 4:  # an AUTO sub mode PX4 does not have: its commander's own words
-            return self.ap.refuse("Unsupported auto mode")
-        return self.ap.no_such_mode(main)
+        return self.personality.set_mode_command(self.ap, p[1], p[2])
 
     def _on_set_mode(self, msg, addr) -> None:
         # The deprecated SET_MODE message: custom_mode as HEARTBEAT carries it; no ACK.
         if msg.target_system != self.sysid:
             self.counters.foreign += 1
             return
-        if self.ardupilot:
-            self._set_copter_mode(msg.custom_mode)
-        else:
-            self._set_px4_mode((msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+        self.personality.set_mode_message(self.ap, msg.custom_mode)
 
     def _cmd_set_message_interval(self, p, src) -> Result:
         mid = _int_param(p[0], 0, 2 ** 24)
@@ -534,15 +497,14 @@ class VehicleProtocol:
             caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                     | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                     | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | (M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST if self.ardupilot
-                       else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE))
-            return e.autopilot_version_encode(caps, COPTER_VERSION if self.ardupilot else PX4_VERSION, 0, 0, 0,
+                    | self.personality.PARAM_ENCODE_CAPABILITY)
+            return e.autopilot_version_encode(caps, self.personality.FLIGHT_SW_VERSION, 0, 0, 0,
                                               [0] * 8, [0] * 8, [0] * 8, 0, 0, 0xDEEF11647 + self.sysid)
         ned = frames.enu_to_ned(s.x, s.y, s.z)
         vned = frames.enu_to_ned(s.vx, s.vy, s.vz)
         lat, lon, alt = frames.ned_to_geodetic(*ned, self.origin)
         if mid == M.MAVLINK_MSG_ID_SYS_STATUS:
-            f_present, f_enabled, f_health = self._fence_bits()
+            f_present, f_enabled, f_health = self.personality.fence_bits(self.ap.p)
             health = _SENSORS | f_health | (0 if st.crashed else M.MAV_SYS_STATUS_PREARM_CHECK)
             return e.sys_status_encode(_SENSORS | f_present | M.MAV_SYS_STATUS_PREARM_CHECK, _SENSORS | f_enabled,
                                        health, 250, 16200, 0 if not st.armed else 1200, 100, 0, 0, 0, 0, 0, 0)
@@ -585,33 +547,11 @@ class VehicleProtocol:
                                     int(frames.heading_deg(s.yaw)), 50 if st.armed else 0, alt, -vned[2])
         raise KeyError(mid)
 
-    def _fence_bits(self):
-        """SYS_STATUS's MAV_SYS_STATUS_GEOFENCE bits (present, enabled, health), as each autopilot sets them.
-
-        ArduCopter (GCS_MAVLINK::update_sensor_status_flags with AC_Fence's sys_status_*):
-        present while a fence type is configured (FENCE_TYPE, default 7), enabled while
-        FENCE_ENABLE is on, and healthy unless a fence is breached, whether enabled or not.
-        Nothing here breaches a fence, so the health bit is always set. A ground station
-        that sees the bit clear reads a breach: MAVProxy said "fence breach" at connect when
-        this vehicle left all three bits clear. PX4's SYS_STATUS (from the commander's health
-        report) has no geofence component: none of the bits, ever.
-        """
-        if not self.ardupilot:
-            return 0, 0, 0
-        bit = M.MAV_SYS_STATUS_GEOFENCE
-        present = bit if int(self.ap.p("FENCE_TYPE")) != 0 else 0
-        enabled = bit if present and int(self.ap.p("FENCE_ENABLE")) == 1 else 0
-        return present, enabled, bit
-
     def heartbeat(self):
         st = self.ap.status()
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if st.armed else 0)
-        if self.ardupilot:
-            base |= M.MAV_MODE_FLAG_STABILIZE_ENABLED | (M.MAV_MODE_FLAG_GUIDED_ENABLED if st.mode in
-                                                         (Mode.OFFBOARD, Mode.TAKEOFF, Mode.RTL, Mode.LAND) else 0)
-            custom, autopilot = copter_encode(st.mode), M.MAV_AUTOPILOT_ARDUPILOTMEGA
-        else:
-            custom, autopilot = px4_encode(st.mode), M.MAV_AUTOPILOT_PX4
+        base |= self.personality.heartbeat_base_mode(st.mode)
+        custom, autopilot = self.personality.encode_mode(st.mode), self.personality.MAV_AUTOPILOT
         status = M.MAV_STATE_CRITICAL if st.crashed else (M.MAV_STATE_ACTIVE if st.armed else M.MAV_STATE_STANDBY)
         return self.enc.heartbeat_encode(M.MAV_TYPE_QUADROTOR, autopilot, base, custom, status, 3)
 

@@ -34,16 +34,15 @@ from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter
 from deepflight.autopilot_bridge.frames import GeoOrigin
 from deepflight.autopilot_bridge.link import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
-from deepflight.autopilot_bridge.px4_modes import mode_name
+from deepflight.autopilot_bridge.personality import personality_for
 from deepflight.autopilot_bridge.signing import LinkSigning
-from deepflight.autopilot_bridge.vehicle import Autopilot
+from deepflight.autopilot_bridge.vehicle import MAV_SEVERITY_CRITICAL, Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.sim.config import EnvConfig
 from deepflight.sim.forest import scripted_forest, start_yaw_and_forest
 from deepflight.sim.vehicle import ControlCommand
 from deepflight.sim.world import ForestWorld
 
-SEVERITY_CRITICAL = 2
 _LAG_TOLERANCE_S = 0.25  # wall seconds behind schedule before it counts as not keeping up
 
 
@@ -51,7 +50,7 @@ _LAG_TOLERANCE_S = 0.25  # wall seconds behind schedule before it counts as not 
 class SitlConfig:
     """Everything ``deepflight sitl`` can be told."""
 
-    autopilot: str = "px4"  # or "ardupilot"
+    autopilot: str = "px4"  # a personality's NAME: "px4" or "ardupilot"
     sysid: int = 1
     listen_host: str = "0.0.0.0"
     listen_port: int = 14580  # PX4 SITL's offboard-link local port
@@ -71,8 +70,7 @@ class SitlConfig:
     signing_link_id: int = 0
 
     def __post_init__(self):
-        if self.autopilot not in ("px4", "ardupilot"):
-            raise ValueError(f"autopilot={self.autopilot!r}: use 'px4' or 'ardupilot'")
+        personality_for(self.autopilot)  # ValueError unless it names one
         if not 1 <= self.sysid <= 255:
             raise ValueError(f"sysid={self.sysid} out of range 1..255")
         if not (self.speed == 0 or 0.01 <= self.speed <= 1000) or not math.isfinite(self.speed):
@@ -131,7 +129,7 @@ class Sitl:
         self.log.write({"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
                         "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
                         "start": list(cfg.start)})
-        self.autopilot = Autopilot(ardupilot=cfg.autopilot == "ardupilot", rest_z_m=self.rest_z_m,
+        self.autopilot = Autopilot(personality_for(cfg.autopilot), rest_z_m=self.rest_z_m,
                                    notify=self._notify, clock=self.clock)
         self.peers: dict = {}
         self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)
@@ -218,7 +216,7 @@ class Sitl:
         if hit and not self._in_contact:
             self.collisions += 1
             self.autopilot.on_collision()
-            self.protocol.statustext(SEVERITY_CRITICAL, f"collision: obstacle at {self.d_obs_m:.2f} m, disarmed")
+            self.protocol.statustext(MAV_SEVERITY_CRITICAL, f"collision: obstacle at {self.d_obs_m:.2f} m, disarmed")
             self.log.write({"type": "collision", "t_s": s.t_s, "pose": self._pose(s), "d_obs_m": self.d_obs_m,
                             "mode": self._mode_name(), "setpoint": _setpoint_json(self.autopilot.setpoint)})
         self._in_contact = hit
@@ -227,7 +225,7 @@ class Sitl:
         return {"x": s.x, "y": s.y, "z": s.z, "yaw": s.yaw}
 
     def _mode_name(self) -> str:
-        return mode_name(self.autopilot.mode, self.autopilot.ardupilot)
+        return self.autopilot.personality.mode_name(self.autopilot.mode)
 
     def _log_state(self, s) -> None:
         ap = self.autopilot

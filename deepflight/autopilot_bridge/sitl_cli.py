@@ -28,7 +28,9 @@ def _start(text: str):
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+    from deepflight.autopilot_bridge.personality import PERSONALITIES
+
+    parser.add_argument("--autopilot", choices=tuple(PERSONALITIES), default="px4",
                         help="personality: PX4 (default) or ArduCopter")
     parser.add_argument("--seed", type=int, default=0, help="random forest seed (default 0): the forest of "
                         "`ForestEnv.reset(seed=S)` in the same --forest")

@@ -11,11 +11,9 @@ altitude), IN_AIR, LANDING. Altitudes are of the body centre above the ground pl
 vehicle resting on the ground reads half its box height.
 
 Every mode change, with its COMMAND_ACK result and STATUSTEXT, is tabled in docs/MODES.md
-(one test a row). Two personalities share the machine. PX4: boots in Hold, takes off in AUTO.TAKEOFF to
-MIS_TAKEOFF_ALT and then holds; OFFBOARD needs a live setpoint stream (one within
-COM_OF_LOSS_T) and falls back to Hold when the stream stops. ArduCopter: boots in
-STABILIZE, takes off inside GUIDED to NAV_TAKEOFF's param7, and in GUIDED stops (holds
-position) when no velocity command came for GUID_TIMEOUT.
+(one test a row). Two personalities share the machine; wherever they differ it asks its
+:class:`~deepflight.autopilot_bridge.personality.Personality` (``personality/px4.py``,
+``personality/arducopter.py``), which owns its modes, refusals, timeouts and transition table.
 """
 from __future__ import annotations
 
@@ -23,12 +21,22 @@ import enum
 import math
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from deepflight.autopilot_bridge.frames import heading_to_world, world_to_heading, wrap_pi
-from deepflight.autopilot_bridge.params import COPTER_PARAMS, PX4_PARAMS, ParamStore
-from deepflight.autopilot_bridge.px4_modes import Mode, mode_name
+from deepflight.autopilot_bridge.params import ParamStore
+from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.sim.vehicle import ControlCommand, VehicleState
 
+if TYPE_CHECKING:
+    from deepflight.autopilot_bridge.personality import Personality
+
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2 that forces (dis)arming
+MAV_SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
+MAV_SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
+MAV_SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
 
 
 class Result(enum.IntEnum):
@@ -93,7 +101,17 @@ _KP_ALT = 2.0  # 1/s
 _LIFTOFF_M = 0.15  # above resting height: airborne
 _TOUCHDOWN_M = 0.05
 _MAX_ALT_M = 50.0
+_MIN_TAKEOFF_ALT_M = 0.5
 _MAX_RANGE_M = 10000.0
+TAKEOFF_DONE_TOLERANCE_M = 0.05  # the climb is over this close below the takeoff altitude
+RESTING_MAX_VZ_M_S = 0.2  # disarmed: on the ground when this still
+TOUCHDOWN_MAX_VZ_M_S = 0.15  # landing: touched down when this still ...
+TOUCHDOWN_TIME_S = 0.3  # ... for this long
+RTL_ALT_TOLERANCE_M = 0.1  # RTL's climb and descent are done this close
+RTL_HOME_RADIUS_M = 0.3  # RTL is over home this close
+CLIMBING_M_S = 0.05  # a setpoint climbing faster than this lifts off
+ZERO_CLIMB_M_S = 1e-3  # a slower climb setpoint holds the altitude
+MIN_REPOSITION_SPEED_M_S = 0.1
 
 
 def _clip(v: float, lo: float, hi: float) -> float:
@@ -103,16 +121,17 @@ def _clip(v: float, lo: float, hi: float) -> float:
 class Autopilot:
     """The autopilot of one simulated vehicle."""
 
-    def __init__(self, ardupilot: bool = False, rest_z_m: float = 0.125, notify=None, clock=None):
-        """``notify(severity, text)`` receives operator messages (MAV_SEVERITY numbers);
+    def __init__(self, personality: Personality, rest_z_m: float = 0.125, notify=None, clock=None):
+        """``personality``: PX4 or ArduCopter (``personality.personality_for``);
+        ``notify(severity, text)`` receives operator messages (MAV_SEVERITY numbers);
         ``clock`` has ``now_s()`` (simulated time)."""
-        self.ardupilot = ardupilot
-        self.params = ParamStore(COPTER_PARAMS if ardupilot else PX4_PARAMS, bytewise_ints=not ardupilot)
+        self.personality = personality
+        self.params = ParamStore(personality.PARAMS, bytewise_ints=personality.BYTEWISE_INTS)
         self.rest_z_m = rest_z_m
         self._notify = notify or (lambda severity, text: None)
         self._clock = clock
         self.armed = False
-        self.mode = Mode.STABILIZE if ardupilot else Mode.HOLD
+        self.mode = personality.BOOT_MODE
         self.landed = Landed.ON_GROUND
         self.crashed = False
         self.home = (0.0, 0.0, rest_z_m, 0.0)
@@ -151,19 +170,15 @@ class Autopilot:
 
     @property
     def limits(self):
-        """(horizontal m/s, climb m/s, descent m/s, yaw rate rad/s)."""
-        if self.ardupilot:
-            return (self.p("WPNAV_SPEED") / 100, self.p("WPNAV_SPEED_UP") / 100, self.p("WPNAV_SPEED_DN") / 100,
-                    math.radians(self.p("ATC_RATE_Y_MAX")))
-        return (self.p("MPC_XY_VEL_MAX"), self.p("MPC_Z_VEL_MAX_UP"), self.p("MPC_Z_VEL_MAX_DN"),
-                math.radians(self.p("MC_YAWRATE_MAX")))
+        """The personality's :class:`~deepflight.autopilot_bridge.personality.Limits` (m/s, rad/s)."""
+        return self.personality.limits(self.p)
 
     def offboard_live(self, now: float | None = None) -> bool:
         now = self._now() if now is None else now
         return now - self._last_setpoint_t <= self._loss_timeout()
 
     def _loss_timeout(self) -> float:
-        return self.p("GUID_TIMEOUT") if self.ardupilot else self.p("COM_OF_LOSS_T")
+        return self.personality.setpoint_loss_timeout_s(self.p)
 
     def status(self) -> Status:
         return Status(self.armed, self.mode, self.landed, self.home, self.setpoint, self.offboard_live(),
@@ -183,36 +198,15 @@ class Autopilot:
 
     # -- refusals -----------------------------------------------------------------------
     def refuse(self, text: str) -> Result:
-        """A command the vehicle cannot carry out now, answered as each autopilot answers it:
-        PX4's commander TEMPORARILY_REJECTED with a critical message (``printRejectMode``,
-        "Arming denied: ..."), ArduCopter FAILED with a warning (``mode_change_failed``,
-        "Arm: ...")."""
-        self.say(4 if self.ardupilot else 2, text)
-        return Result.FAILED if self.ardupilot else Result.TEMPORARILY_REJECTED
+        """A command the vehicle cannot carry out now, answered as its autopilot answers it
+        (the personality's REFUSAL_RESULT and REFUSAL_SEVERITY)."""
+        self.say(self.personality.REFUSAL_SEVERITY, text)
+        return self.personality.REFUSAL_RESULT
 
     def refuse_mode(self, name: str) -> Result:
         """DO_SET_MODE to a mode the real autopilot has but this vehicle does not fly (PX4's
         Altitude, Manual, Stabilized, Acro, ...; ArduCopter's ALT_HOLD, POSHOLD, ...)."""
-        if self.ardupilot:
-            return self.refuse(f"Mode change to {name} failed: not simulated")
-        return self.refuse(f"Switching to {name} is currently not possible")
-
-    def no_such_mode(self, number) -> Result:
-        """DO_SET_MODE to a mode number the autopilot does not have. ArduCopter: FAILED and
-        "No such mode N". PX4 1.15 answers an unknown main mode ACCEPTED and does nothing; an
-        ACCEPTED that changes nothing misleads a client, so this vehicle answers DENIED."""
-        if self.ardupilot:
-            return self.refuse("No such mode" if number is None else f"No such mode {number}")
-        self.say(2, "Mode change denied: no such mode")
-        return Result.DENIED
-
-    def _mode_label(self, mode: Mode) -> str:
-        """The mode's name in the personality's refusal messages."""
-        if self.ardupilot:
-            return mode_name(mode, True)
-        return {Mode.HOLD: "Hold", Mode.TAKEOFF: "Takeoff", Mode.LAND: "Land", Mode.OFFBOARD: "Offboard",
-                Mode.POSCTL: "Position", Mode.RTL: "Return", Mode.MISSION: "Mission",
-                Mode.STABILIZE: "Stabilized"}[mode]
+        return self.refuse(self.personality.refuse_mode_text(name))
 
     # -- commands -----------------------------------------------------------------------
     def arm(self, force: bool = False) -> Result:
@@ -223,19 +217,19 @@ class Autopilot:
         and AUTO."""
         if self.armed:
             return Result.ACCEPTED
-        prefix = "Arm: " if self.ardupilot else "Arming denied: "
+        prefix = self.personality.ARM_PREFIX
         if self.crashed:
             return self.refuse(prefix + "crashed, restart the vehicle")
         if self.landed != Landed.ON_GROUND and not force:
             return self.refuse(prefix + "not landed")
         if not force and self.mode in (Mode.MISSION, Mode.RTL, Mode.LAND):
-            return self.refuse(prefix + ("Mode not armable" if self.ardupilot else "mode not suitable for arming"))
+            return self.refuse(prefix + self.personality.ARM_MODE_NOT_ARMABLE)
         self.armed = True
         self._armed_t = self._now()
         self._took_off = False
         if self._state is not None:
             self.home = (self._state.x, self._state.y, self._state.z, self._state.yaw)
-        self.say(6, "Armed by external command")
+        self.say(MAV_SEVERITY_INFO, "Armed by external command")
         return Result.ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "Disarmed by external command") -> Result:
@@ -244,15 +238,15 @@ class Autopilot:
         if not self.armed:
             return Result.ACCEPTED
         if self.landed != Landed.ON_GROUND and not force:
-            return self.refuse("Disarm denied: flying" if self.ardupilot else "Disarming denied: not landed")
+            return self.refuse(self.personality.DISARM_DENIED_FLYING)
         self.armed = False
         self._takeoff_z = None
         self._rtl_phase = None
-        if not self.ardupilot and self.mode in (Mode.LAND, Mode.TAKEOFF, Mode.RTL):
+        if self.mode in self.personality.MODES_LEFT_ON_DISARM:
             self.mode = Mode.HOLD  # PX4 leaves the auto modes that ended in a landing
         if self.landed in (Landed.TAKEOFF, Landed.LANDING):
             self.landed = Landed.IN_AIR
-        self.say(6, reason)
+        self.say(MAV_SEVERITY_INFO, reason)
         return Result.ACCEPTED
 
     def takeoff(self, altitude_m: float | None = None) -> Result:
@@ -264,28 +258,28 @@ class Autopilot:
         ArduCopter: only armed, on the ground and in GUIDED (``do_user_takeoff_start``)."""
         if not self.armed:
             return self.refuse("Takeoff denied: disarmed")
-        if self.ardupilot and self.landed != Landed.ON_GROUND:
-            return self.refuse("Takeoff denied: already flying")
-        if self.ardupilot and self.mode is not Mode.OFFBOARD:
-            return self.refuse("Takeoff denied: mode must be GUIDED")
+        why = self.personality.takeoff_refusal(self)
+        if why is not None:
+            return self.refuse(why)
         if altitude_m is None:
-            altitude_m = self.p("MIS_TAKEOFF_ALT") if not self.ardupilot else None
-        if altitude_m is None or not math.isfinite(altitude_m) or not 0.5 <= altitude_m <= _MAX_ALT_M:
-            return self.refuse(f"Takeoff denied: altitude {altitude_m!r} m outside [0.5, {_MAX_ALT_M:g}]")
+            altitude_m = self.personality.default_takeoff_altitude_m(self.p)
+        if altitude_m is None or not math.isfinite(altitude_m) or not _MIN_TAKEOFF_ALT_M <= altitude_m <= _MAX_ALT_M:
+            return self.refuse(f"Takeoff denied: altitude {altitude_m!r} m outside "
+                               f"[{_MIN_TAKEOFF_ALT_M:g}, {_MAX_ALT_M:g}]")
         s = self._state
         if self.landed != Landed.ON_GROUND and s is not None and s.z >= altitude_m:
-            self.say(6, "Already higher than takeoff altitude")
+            self.say(MAV_SEVERITY_INFO, "Already higher than takeoff altitude")
             altitude_m = float(s.z)
         self._takeoff_z = float(altitude_m)
         self._rtl_phase = None
-        if not self.ardupilot:
-            self.mode = Mode.TAKEOFF
+        if self.personality.TAKEOFF_MODE is not None:
+            self.mode = self.personality.TAKEOFF_MODE
         self._hold = (s.x, s.y, self._takeoff_z, s.yaw) if s is not None else None
         self._hold_speed = _HOLD_SPEED_M_S
         if self.landed == Landed.ON_GROUND:
             self._took_off = True
         self.landed = Landed.TAKEOFF
-        self.say(6, f"Takeoff to {altitude_m:.1f} m")
+        self.say(MAV_SEVERITY_INFO, f"Takeoff to {altitude_m:.1f} m")
         return Result.ACCEPTED
 
     def land(self, command: bool = False) -> Result:
@@ -295,8 +289,8 @@ class Autopilot:
         self.mode = Mode.LAND
         self._takeoff_z = None
         self._rtl_phase = None
-        if command and not self.ardupilot:
-            self.say(6, "Landing at current position")
+        if command and self.personality.LAND_COMMAND_TEXT:
+            self.say(MAV_SEVERITY_INFO, self.personality.LAND_COMMAND_TEXT)
         if self.landed == Landed.ON_GROUND:
             return Result.ACCEPTED
         s = self._state
@@ -314,8 +308,8 @@ class Autopilot:
         nowhere to return from); ArduCopter enters RTL and stays put. ``command``:
         NAV_RETURN_TO_LAUNCH, which PX4 announces."""
         if self.landed == Landed.ON_GROUND:
-            if not self.ardupilot:
-                return self.refuse("Switching to Return is currently not possible")
+            if self.personality.RTL_ON_GROUND_REFUSAL:
+                return self.refuse(self.personality.RTL_ON_GROUND_REFUSAL)
             self.mode = Mode.RTL
             self._rtl_phase = None
             return Result.ACCEPTED
@@ -329,44 +323,28 @@ class Autopilot:
         self._rtl_wait_since = None
         if s is not None:
             self._hold = (s.x, s.y, self._rtl_alt, s.yaw)
-        if command and not self.ardupilot:
-            self.say(6, "Returning to launch")
+        if command and self.personality.RTL_COMMAND_TEXT:
+            self.say(MAV_SEVERITY_INFO, self.personality.RTL_COMMAND_TEXT)
         return Result.ACCEPTED
 
     def _return_altitude(self, s) -> float:
         """RTL's return altitude above the ground plane (home), cone included: near home
-        neither autopilot climbs all the way. PX4 (RtlDirect): within RTL_MIN_DIST of home at
-        most distance / tan(RTL_CONE_ANG); ArduCopter (ModeRTL): at most distance x
-        RTL_CONE_SLOPE, but at least 2.5 m above the current altitude. Never below the
-        current altitude."""
+        neither autopilot climbs all the way (the personality's ``return_altitude_m``)."""
         if s is None:
-            return self.p("RTL_ALT") / 100 if self.ardupilot else self.p("RTL_RETURN_ALT")
-        dist = math.hypot(s.x - self.home[0], s.y - self.home[1])
-        if self.ardupilot:
-            ret = max(self.p("RTL_ALT") / 100, s.z)
-            slope = self.p("RTL_CONE_SLOPE")
-            if slope >= 0.5:  # ArduCopter's RTL_MIN_CONE_SLOPE
-                ret = min(ret, max(dist * slope, s.z + 2.5))
-            return ret
-        ret = self.p("RTL_RETURN_ALT")
-        cone = self.p("RTL_CONE_ANG")
-        if cone > 0 and dist <= self.p("RTL_MIN_DIST"):
-            ret = min(ret, dist / math.tan(math.radians(_clip(cone, 1.0, 89.0))))
-        return max(ret, s.z)
+            return self.personality.return_altitude_m(self.p, None, None)
+        return self.personality.return_altitude_m(self.p, math.hypot(s.x - self.home[0], s.y - self.home[1]), s.z)
 
     def set_mode(self, mode: Mode) -> Result:
         """DO_SET_MODE to a mode this vehicle flies; see :meth:`refuse_mode` and
-        :meth:`no_such_mode` for the others."""
+        the personality's ``no_such_mode`` for the others."""
         if mode is self.mode and mode is not Mode.RTL:
             return Result.ACCEPTED
         if mode is Mode.MISSION:
-            if self.ardupilot:
-                return self.refuse("Mode change to AUTO failed: no mission")
-            return self.refuse("Switching to Mission is currently not possible: no mission")
+            return self.refuse(self.personality.MISSION_REFUSAL)
         if mode is Mode.OFFBOARD:
-            if not self.ardupilot and not self.offboard_live():
+            if self.personality.OFFBOARD_NEEDS_STREAM and not self.offboard_live():
                 # PX4 answers TEMPORARILY_REJECTED here; SPEC §4 fixes DENIED for this vehicle.
-                self.say(2, "Switching to Offboard is currently not possible")
+                self.say(MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not possible")
                 return Result.DENIED
             self.mode = Mode.OFFBOARD
             self._alt_latch = None
@@ -402,37 +380,42 @@ class Autopilot:
         """
         if target_xy is not None and math.hypot(target_xy[0] - self.home[0],
                                                 target_xy[1] - self.home[1]) > _MAX_RANGE_M:
-            self.say(4, "Reposition denied: beyond 10 km of home")
+            self.say(MAV_SEVERITY_WARNING, "Reposition denied: beyond 10 km of home")
             return Result.DENIED
         if altitude_m is not None and not self.rest_z_m <= altitude_m <= _MAX_ALT_M:
-            self.say(4, f"Reposition denied: altitude {altitude_m:.1f} m outside [0, {_MAX_ALT_M:g}]")
+            self.say(MAV_SEVERITY_WARNING,
+                     f"Reposition denied: altitude {altitude_m:.1f} m outside [0, {_MAX_ALT_M:g}]")
             return Result.DENIED
-        guided = Mode.OFFBOARD if self.ardupilot else Mode.HOLD
-        if self.mode is not guided and not change_mode:
-            if self.ardupilot:
-                self.say(4, "Reposition denied: mode must be GUIDED")
-                return Result.DENIED
-            return Result.ACCEPTED  # PX4: the point waits for Hold; this vehicle does not keep it
+        guided = self.personality.GUIDED_MODE
+        refused = self.personality.reposition_refusal(self, change_mode)
+        if refused is not None:
+            return refused
         if self.mode is not guided:
             result = self.set_mode(guided)
             if result != Result.ACCEPTED:
                 return result
         s = self._state
         if not self.armed or self.landed == Landed.ON_GROUND or s is None:
-            self.say(6, "Reposition: not flying, position ignored")
+            self.say(MAV_SEVERITY_INFO, "Reposition: not flying, position ignored")
             return Result.ACCEPTED
         self._end_takeoff_or_landing()
         x, y = target_xy if target_xy is not None else (s.x, s.y)
         z = altitude_m if altitude_m is not None else max(s.z, self.rest_z_m)
         yaw = yaw_enu if yaw_enu is not None else s.yaw
-        xy_max = self.limits[0]
-        speed = _clip(speed_m_s, 0.1, xy_max) if speed_m_s is not None else xy_max
-        if self.ardupilot:
-            return Result.ACCEPTED if self.on_setpoint(Setpoint(self._now(), "world", None, (x, y), None, z, yaw)) \
-                else Result.DENIED
-        self._hold = (x, y, z, yaw)
-        self._hold_speed = speed
-        return Result.ACCEPTED
+        xy_max = self.limits.xy_m_s
+        speed = _clip(speed_m_s, MIN_REPOSITION_SPEED_M_S, xy_max) if speed_m_s is not None else xy_max
+        return self.personality.fly_reposition(self, (x, y, z, yaw), speed)
+
+    def hold_at(self, point: tuple, speed_m_s: float) -> None:
+        """Fly to ``point`` (x, y, z, yaw ENU) at up to ``speed_m_s`` and hold there (Hold-like modes)."""
+        self._hold = point
+        self._hold_speed = speed_m_s
+
+    def position_target(self, point: tuple) -> Result:
+        """A world position target (x, y, z, yaw ENU) as a setpoint (GUIDED)."""
+        x, y, z, yaw = point
+        return Result.ACCEPTED if self.on_setpoint(Setpoint(self._now(), "world", None, (x, y), None, z, yaw)) \
+            else Result.DENIED
 
     def _end_takeoff_or_landing(self) -> None:
         """A mode commanded while climbing or landing ends the climb or the landing, as PX4's
@@ -450,17 +433,18 @@ class Autopilot:
         vals = [v for v in (sp.climb_m_s, sp.altitude_m, sp.yaw_enu, sp.yaw_rate_rad_s) if v is not None]
         vals += list(sp.velocity or ()) + list(sp.position or ())
         if not all(isinstance(v, float) and math.isfinite(v) for v in vals):
-            self.say(4, "Setpoint rejected: non-finite field", kind="sp_nan")
+            self.say(MAV_SEVERITY_WARNING, "Setpoint rejected: non-finite field", kind="sp_nan")
             return False
         if sp.velocity is None and sp.position is None and sp.climb_m_s is None and sp.altitude_m is None \
                 and sp.yaw_rate_rad_s is None and sp.yaw_enu is None:
-            self.say(4, "Setpoint rejected: nothing this vehicle can track", kind="sp_empty")
+            self.say(MAV_SEVERITY_WARNING, "Setpoint rejected: nothing this vehicle can track", kind="sp_empty")
             return False
         if sp.position is not None and math.hypot(sp.position[0] - self.home[0],
                                                   sp.position[1] - self.home[1]) > _MAX_RANGE_M:
-            self.say(4, "Setpoint rejected: position beyond 10 km of home", kind="sp_range")
+            self.say(MAV_SEVERITY_WARNING, "Setpoint rejected: position beyond 10 km of home", kind="sp_range")
             return False
-        xy_max, up_max, dn_max, yaw_max = self.limits
+        lim = self.limits
+        xy_max, up_max, dn_max, yaw_max = lim.xy_m_s, lim.up_m_s, lim.down_m_s, lim.yaw_rate_rad_s
         clamped = []
         vel = sp.velocity
         if vel is not None:
@@ -481,7 +465,8 @@ class Autopilot:
             clamped.append(f"yaw rate {math.degrees(rate):.0f} deg/s")
             rate = _clip(rate, -yaw_max, yaw_max)
         if clamped:
-            self.say(4, "Setpoint clamped to limits: " + ", ".join(clamped), kind="sp_clamp", every_s=5.0)
+            self.say(MAV_SEVERITY_WARNING, "Setpoint clamped to limits: " + ", ".join(clamped), kind="sp_clamp",
+                     every_s=5.0)
             sp = Setpoint(sp.t_s, sp.frame, vel, sp.position, climb, alt, sp.yaw_enu, rate)
         prev = self.setpoint
         self.setpoint = sp
@@ -506,47 +491,42 @@ class Autopilot:
         self._state = s
         now = s.t_s
         airborne_z = self.rest_z_m + _LIFTOFF_M
-        if self.mode is Mode.OFFBOARD and not self.ardupilot and not self.offboard_live(now):
-            self.say(4, "Failsafe: no offboard setpoints, holding")
+        if self.mode is Mode.OFFBOARD and self.personality.OFFBOARD_LOSS_HOLDS and not self.offboard_live(now):
+            self.say(MAV_SEVERITY_WARNING, "Failsafe: no offboard setpoints, holding")
             self._enter_hold(Mode.HOLD)
         if not self.armed:
-            self.landed = Landed.ON_GROUND if (s.z < self.rest_z_m + _TOUCHDOWN_M and abs(s.vz) < 0.2) \
+            self.landed = Landed.ON_GROUND if (s.z < self.rest_z_m + _TOUCHDOWN_M and abs(s.vz) < RESTING_MAX_VZ_M_S) \
                 else Landed.IN_AIR
             return None
         if self.landed == Landed.ON_GROUND:
-            p_disarm = -1.0 if self.ardupilot else self.p("COM_DISARM_PRFLT")
-            if self.ardupilot:
-                p_disarm = self.p("DISARM_DELAY") or -1.0
             since = now - (self._landed_t if self._took_off else self._armed_t)
-            delay = self.p("COM_DISARM_LAND") if (self._took_off and not self.ardupilot) else p_disarm
-            if self.ardupilot and self._took_off and self.mode in (Mode.LAND, Mode.RTL):
-                delay = 0.0  # ArduCopter's LAND and RTL disarm on touchdown
+            delay = self.personality.auto_disarm_delay_s(self.p, self._took_off, self.mode)
             if delay >= 0 and since > delay:
                 self.disarm(reason="Disarmed by auto disarm on land" if self._took_off else
                             "Disarmed by auto preflight disarming")
                 return None
         if self.landed == Landed.TAKEOFF:
             hx, hy, hz, hyaw = self._hold
-            if s.z >= hz - 0.05:
+            if s.z >= hz - TAKEOFF_DONE_TOLERANCE_M:
                 self.landed = Landed.IN_AIR
                 self._takeoff_z = None
                 # Hold only if still in Takeoff: a mode commanded during the climb stands
                 # (set_mode ends the takeoff, so this guards what it does not cover).
-                if not self.ardupilot and self.mode is Mode.TAKEOFF:
+                if self.personality.HOLDS_AFTER_TAKEOFF and self.mode is Mode.TAKEOFF:
                     self.mode = Mode.HOLD
-                    self.say(6, "Takeoff complete, holding")
+                    self.say(MAV_SEVERITY_INFO, "Takeoff complete, holding")
                 self._hold = (hx, hy, hz, hyaw)
             else:
-                tko = self.p("MPC_TKO_SPEED") if not self.ardupilot else self.limits[1]
+                tko = self.personality.takeoff_climb_m_s(self.p)
                 return self._goto(s, hx, hy, hyaw, up=_clip(_KP_ALT * (hz - s.z), -tko, tko))
         if self.landed == Landed.LANDING or (self.mode is Mode.LAND and self.landed == Landed.IN_AIR):
             self.landed = Landed.LANDING
-            if s.z < self.rest_z_m + _TOUCHDOWN_M and abs(s.vz) < 0.15:
+            if s.z < self.rest_z_m + _TOUCHDOWN_M and abs(s.vz) < TOUCHDOWN_MAX_VZ_M_S:
                 self._touchdown_since = now if self._touchdown_since is None else self._touchdown_since
-                if now - self._touchdown_since > 0.3:
+                if now - self._touchdown_since > TOUCHDOWN_TIME_S:
                     self.landed = Landed.ON_GROUND
                     self._landed_t = now
-                    self.say(6, "Landing detected")
+                    self.say(MAV_SEVERITY_INFO, "Landing detected")
                     return None
             else:
                 self._touchdown_since = None
@@ -568,28 +548,27 @@ class Autopilot:
         """One tick of RTL's climb, return and (PX4) descent or (ArduCopter) loiter; the landing
         itself is the LANDING branch of :meth:`update`, still in RTL."""
         hx, hy = self.home[0], self.home[1]
-        xy_max = self.limits[0]
+        xy_max = self.limits.xy_m_s
         if self._rtl_phase == "climb":
             x, y, z, yaw = self._hold
-            if s.z < self._rtl_alt - 0.1:
+            if s.z < self._rtl_alt - RTL_ALT_TOLERANCE_M:
                 return self._goto(s, x, y, yaw, alt=self._rtl_alt)
             self._rtl_phase = "return"
         if self._rtl_phase == "return":
-            if math.hypot(hx - s.x, hy - s.y) > 0.3:
+            if math.hypot(hx - s.x, hy - s.y) > RTL_HOME_RADIUS_M:
                 return self._goto(s, hx, hy, s.yaw, alt=self._rtl_alt, speed=xy_max)
             self._rtl_phase = "descend"
             self._hold = (hx, hy, self._rtl_alt, s.yaw)
         _, _, _, yaw = self._hold
         if self._rtl_phase == "descend":
             # PX4 descends to RTL_DESCEND_ALT above home; ArduCopter loiters at its return altitude.
-            target = self._rtl_alt if self.ardupilot else min(self._rtl_alt, max(self.p("RTL_DESCEND_ALT"),
-                                                                               self.rest_z_m))
-            if abs(s.z - target) > 0.1:
+            target = self.personality.rtl_hover_altitude_m(self.p, self._rtl_alt, self.rest_z_m)
+            if abs(s.z - target) > RTL_ALT_TOLERANCE_M:
                 return self._goto(s, hx, hy, yaw, alt=target)
             self._rtl_phase = "wait"
             self._rtl_wait_since = now
             self._hold = (hx, hy, target, yaw)
-        wait = self.p("RTL_LOIT_TIME") / 1000 if self.ardupilot else self.p("RTL_LAND_DELAY")
+        wait = self.personality.rtl_wait_s(self.p)
         if wait < 0 or now - self._rtl_wait_since < wait:  # PX4: RTL_LAND_DELAY < 0 loiters for good
             return self._goto(s, hx, hy, yaw, alt=self._hold[2])
         self._rtl_phase = None
@@ -599,7 +578,7 @@ class Autopilot:
         return self._goto(s, hx, hy, yaw, up=-self._land_speed())
 
     def _land_speed(self) -> float:
-        return (self.p("LAND_SPEED") / 100) if self.ardupilot else self.p("MPC_LAND_SPEED")
+        return self.personality.land_speed_m_s(self.p)
 
     def _goto(self, s: VehicleState, x: float, y: float, yaw: float, alt=None, up=0.0, speed=_HOLD_SPEED_M_S,
               ff=(0.0, 0.0)) -> ControlCommand:
@@ -613,18 +592,19 @@ class Autopilot:
 
     def _offboard(self, s: VehicleState, now: float, airborne_z: float):
         sp = self.setpoint
-        if self.ardupilot and (sp is None or now - self._last_velocity_t > self.p("GUID_TIMEOUT")) \
+        if self.personality.GUIDED_STOPS_WITHOUT_VELOCITY and \
+                (sp is None or now - self._last_velocity_t > self.p("GUID_TIMEOUT")) \
                 and (sp is None or sp.position is None):
             # GUID_TIMEOUT: stop and hold where the vehicle is.
             if sp is not None:
-                self.say(4, "Guided: no velocity command, stopping")
+                self.say(MAV_SEVERITY_WARNING, "Guided: no velocity command, stopping")
                 self.setpoint = None
                 self._hold = (s.x, s.y, max(s.z, self.rest_z_m), s.yaw)
             if self.landed == Landed.ON_GROUND:
                 return None
             hx, hy, hz, hyaw = self._hold if self._hold else (s.x, s.y, s.z, s.yaw)
             return self._goto(s, hx, hy, hyaw, alt=hz)
-        climbing = sp is not None and ((sp.climb_m_s or 0.0) > 0.05 or
+        climbing = sp is not None and ((sp.climb_m_s or 0.0) > CLIMBING_M_S or
                                        (sp.altitude_m is not None and sp.altitude_m > airborne_z))
         if self.landed == Landed.ON_GROUND:
             if not climbing:
@@ -632,7 +612,7 @@ class Autopilot:
             self.landed = Landed.IN_AIR
             self._took_off = True
         elif s.z < self.rest_z_m + _TOUCHDOWN_M and not climbing and sp is not None and \
-                (sp.climb_m_s or 0.0) < 0 and abs(s.vz) < 0.15:
+                (sp.climb_m_s or 0.0) < 0 and abs(s.vz) < TOUCHDOWN_MAX_VZ_M_S:
             self.landed = Landed.ON_GROUND
             self._landed_t = now
             return None
@@ -642,7 +622,7 @@ class Autopilot:
             if sp.velocity is not None:
                 ff = sp.velocity if sp.frame == "world" else heading_to_world(sp.velocity[0], sp.velocity[1], s.yaw)
             vx, vy = _KP_POS * (sp.position[0] - s.x) + ff[0], _KP_POS * (sp.position[1] - s.y) + ff[1]
-            n, lim = math.hypot(vx, vy), self.limits[0]
+            n, lim = math.hypot(vx, vy), self.limits.xy_m_s
             if n > lim:
                 vx, vy = vx * lim / n, vy * lim / n
             f, l = world_to_heading(vx, vy, s.yaw)
@@ -655,7 +635,7 @@ class Autopilot:
         alt, up = None, 0.0
         if sp.altitude_m is not None:
             alt = sp.altitude_m
-        elif sp.climb_m_s is not None and abs(sp.climb_m_s) > 1e-3:
+        elif sp.climb_m_s is not None and abs(sp.climb_m_s) > ZERO_CLIMB_M_S:
             up = sp.climb_m_s
             self._alt_latch = None
         else:
@@ -666,7 +646,8 @@ class Autopilot:
         if sp.yaw_rate_rad_s is not None:
             rate = sp.yaw_rate_rad_s
         elif sp.yaw_enu is not None:
-            rate = _clip(_KP_YAW * wrap_pi(sp.yaw_enu - s.yaw), -self.limits[3], self.limits[3])
+            yaw_max = self.limits.yaw_rate_rad_s
+            rate = _clip(_KP_YAW * wrap_pi(sp.yaw_enu - s.yaw), -yaw_max, yaw_max)
         else:
             rate = 0.0
         return ControlCommand(f, l, rate, altitude_m=alt, up_m_s=up)
