@@ -1,0 +1,301 @@
+"""MAVSDK's native binding (``mavsdk`` 4.x) in the example flows test_mavsdk_flow.py and
+test_reposition.py leave out (issue 11): offboard velocity NED and position NED, parameters,
+telemetry, and the Hold and Return flight modes. Takeoff and land, offboard velocity body and
+``goto_location`` are flown there. The same flows with the gRPC client are in
+test_mavsdk_grpc_flows.py.
+
+Each test gets a fresh vehicle in an empty scene, faster than real time. The tests assert modes,
+flags and directions of motion with generous timeouts, never exact paths or timings.
+"""
+import contextlib
+import json
+import math
+import time
+from pathlib import Path
+
+import pytest
+from mavsdk import ComponentType, Configuration, Mavsdk  # a test dependency: never skipped
+from mavsdk.plugins.action import Action, ActionError
+from mavsdk.plugins.info import Info
+from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, VelocityNedYaw
+from mavsdk.plugins.param import Param, ParamError
+from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState, Telemetry
+
+from sitl_helpers import Vehicle
+
+pytestmark = pytest.mark.slow
+
+SPEED = 4.0  # simulated seconds per wall second; MAVSDK streams offboard setpoints at 20 wall Hz
+
+
+@pytest.fixture
+def empty_scene(tmp_path):
+    path = tmp_path / "empty.json"
+    path.write_text(json.dumps({"obstacles": []}))
+    return str(path)
+
+
+def _wait(pred, timeout, what):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _angle_off(a_deg, b_deg):
+    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
+
+
+class _Drone:
+    def __init__(self, system):
+        self.tel, self.action = Telemetry(system), Action(system)
+        self.offboard, self.param, self.info = Offboard(system), Param(system), Info(system)
+
+    def ned(self):
+        p = self.tel.position_velocity_ned().position
+        return p.north_m, p.east_m, p.down_m
+
+    def velocity(self):
+        v = self.tel.velocity_ned()
+        return v.north_m_s, v.east_m_s, v.down_m_s
+
+    def mode(self, mode, timeout=10):
+        _wait(lambda: self.tel.flight_mode() == mode, timeout, f"flight mode {mode.name}")
+
+    def take_off(self):
+        self.action.arm()
+        _wait(self.tel.armed, 10, "armed")
+        self.action.takeoff()
+        _wait(self.tel.in_air, 10, "in air")
+        alt = self.param.get_param_float("MIS_TAKEOFF_ALT")
+        _wait(lambda: self.tel.flight_mode() == FlightMode.HOLD and self.tel.position().relative_altitude_m
+              > alt - 0.25, 30, "the takeoff to MIS_TAKEOFF_ALT")
+        return alt
+
+    def land(self):
+        self.action.land()
+        self.mode(FlightMode.LAND)
+        _wait(lambda: self.tel.landed_state() == LandedState.ON_GROUND, 60, "landed")
+        _wait(lambda: not self.tel.armed(), 20, "auto-disarm after landing")
+
+
+def _settled(d):
+    """(north, east) if the vehicle has stood still for half a simulated second, else None."""
+    n0, e0, _ = d.ned()
+    time.sleep(0.5 / SPEED)
+    n1, e1, _ = d.ned()
+    still = math.hypot(n1 - n0, e1 - e0) < 0.05 and math.hypot(*d.velocity()[:2]) < 0.1
+    return (n1, e1) if still else None
+
+
+def _print_vehicle_story(log, err):
+    """On a failure, what the vehicle said and whether it kept its speed (pytest shows stdout)."""
+    print("vehicle stderr:", err[-2000:])
+    with contextlib.suppress(OSError):
+        for line in log.read_text().splitlines():
+            rec = json.loads(line)
+            if rec.get("type") in ("statustext", "lag", "collision"):
+                print("vehicle:", rec)
+
+
+@contextlib.contextmanager
+def _flight(empty_scene):
+    log = Path(empty_scene).with_name("vehicle.jsonl")
+    failed = False
+    vehicle = Vehicle("--obstacles", empty_scene, speed=SPEED, log=log)
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
+        system = sdk.first_autopilot(20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        drone = _Drone(system)
+        _wait(lambda: drone.tel.health().is_global_position_ok and drone.tel.health().is_home_position_ok, 20,
+              "healthy global position and home")
+        yield drone
+    except BaseException:
+        failed = True
+        raise
+    finally:
+        sdk.destroy()
+        out, err = vehicle.stop()
+        if failed:
+            _print_vehicle_story(log, err)
+        assert "Traceback" not in err, err
+
+
+def test_native_offboard_velocity_ned(empty_scene):
+    with _flight(empty_scene) as d:
+        alt = d.take_off()
+        with pytest.raises(OffboardError):  # no setpoint yet: MAVSDK refuses, as PX4 would
+            d.offboard.start()
+        n0, e0, d0 = d.ned()
+        # Due west and climbing, the nose turned to yaw 270 (west).
+        d.offboard.set_velocity_ned(VelocityNedYaw(0.0, -1.0, -0.5, 270.0))
+        d.offboard.start()
+        d.mode(FlightMode.OFFBOARD)
+        _wait(lambda: (lambda vn, ve, vd: ve < -0.5 and abs(vn) < 0.4 and vd < -0.1)(*d.velocity()), 20,
+              "the velocity west and up")
+        time.sleep(1.0 / SPEED)
+        n1, e1, d1 = d.ned()
+        assert e1 < e0 - 0.3 and d1 < d0
+        assert d.tel.position().relative_altitude_m > alt + 0.3
+        _wait(lambda: _angle_off(d.tel.heading().heading_deg, 270.0) < 10, 20, "the nose west")
+        # North-east and down.
+        d.offboard.set_velocity_ned(VelocityNedYaw(1.0, 1.0, 0.3, 270.0))
+        _wait(lambda: (lambda vn, ve, vd: vn > 0.5 and ve > 0.5 and vd > 0.05)(*d.velocity()), 20,
+              "the velocity north-east and down")
+        assert d.tel.flight_mode() == FlightMode.OFFBOARD
+        assert _angle_off(d.tel.heading().heading_deg, 270.0) < 10  # the nose stays west
+        d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 270.0))
+        d.offboard.stop()
+        d.mode(FlightMode.HOLD)
+        d.land()
+
+
+def test_native_offboard_position_ned(empty_scene):
+    with _flight(empty_scene) as d:
+        d.take_off()
+        n0, e0, _ = d.ned()
+        target = PositionNedYaw(n0 - 3.0, e0 + 4.0, -3.0, 180.0)  # south-east, 3 m up, nose south
+        d.offboard.set_position_ned(target)
+        d.offboard.start()
+        d.mode(FlightMode.OFFBOARD)
+        _wait(lambda: (lambda n, e, _: n < n0 - 0.2 and e > e0 + 0.2)(*d.ned()), 20, "under way south-east")
+
+        def there():
+            n, e, down = d.ned()
+            return math.hypot(n - target.north_m, e - target.east_m) < 0.5 and abs(down - target.down_m) < 0.3
+        _wait(there, 40, "arrival at the position setpoint")
+        _wait(lambda: _angle_off(d.tel.heading().heading_deg, 180.0) < 10, 20, "the nose south")
+        time.sleep(1.0 / SPEED)
+        assert d.tel.flight_mode() == FlightMode.OFFBOARD and there()  # and stays
+        d.offboard.stop()
+        d.mode(FlightMode.HOLD)
+        d.land()
+
+
+def test_native_parameters(empty_scene):
+    with _flight(empty_scene) as d:
+        assert d.param.get_param_int("RTL_CONE_ANG") == 45
+        d.param.set_param_int("RTL_CONE_ANG", 30)
+        assert d.param.get_param_int("RTL_CONE_ANG") == 30
+        assert d.param.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(2.0)
+        d.param.set_param_float("MIS_TAKEOFF_ALT", 3.5)
+        assert d.param.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(3.5)
+        assert d.action.get_takeoff_altitude() == pytest.approx(3.5)
+
+        every = d.param.get_all_params()
+        ints = {p.name: p.value for p in every.int_params}
+        floats = {p.name: p.value for p in every.float_params}
+        assert ints["RTL_CONE_ANG"] == 30 and ints["MAV_SYS_ID"] == 1 and ints["MAV_TYPE"] == 2
+        assert floats["MIS_TAKEOFF_ALT"] == pytest.approx(3.5)
+        assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
+        assert not set(ints) & set(floats)
+
+        with pytest.raises(ParamError):
+            d.param.get_param_float("NO_SUCH_PARAM")
+        with pytest.raises(ParamError):
+            d.param.get_param_int("MIS_TAKEOFF_ALT")  # a float
+
+        # The vehicle flies by the new value: the takeoff ends at 3.5 m.
+        d.action.arm()
+        d.action.takeoff()
+        _wait(lambda: d.tel.position().relative_altitude_m > 3.0, 30, "a climb past 3 m")
+        d.mode(FlightMode.HOLD, 20)
+        assert d.tel.position().relative_altitude_m == pytest.approx(3.5, abs=0.3)
+
+
+def test_native_telemetry(empty_scene):
+    with _flight(empty_scene) as d:
+        _wait(d.tel.health_all_ok, 10, "health all ok")
+        h = d.tel.health()
+        assert h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
+        assert h.is_magnetometer_calibration_ok and h.is_local_position_ok and h.is_armable
+        home, pos = d.tel.home(), d.tel.position()
+        assert pos.latitude_deg != 0 and pos.longitude_deg != 0
+        assert abs(pos.absolute_altitude_m - home.absolute_altitude_m) < 0.5
+        assert abs(pos.relative_altitude_m) < 0.5
+        att = d.tel.attitude_euler()
+        assert abs(att.roll_deg) < 2 and abs(att.pitch_deg) < 2 and _angle_off(att.yaw_deg, 0.0) < 5
+        q = d.tel.attitude_quaternion()
+        assert math.hypot(q.w, q.x, q.y, q.z) == pytest.approx(1.0, abs=1e-3)
+        battery = d.tel.battery()
+        assert battery.voltage_v > 10 and 0 < battery.remaining_percent <= 100
+        assert d.tel.flight_mode() == FlightMode.HOLD
+        gps = d.tel.gps_info()
+        assert gps.num_satellites >= 6 and gps.fix_type >= FixType.FIX_3D
+        assert d.info.get_version().flight_sw_major >= 1
+        d.tel.set_rate_position(5.0)
+
+        d.take_off()
+        assert d.tel.landed_state() == LandedState.IN_AIR and d.tel.armed() and d.tel.in_air()
+        d.offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
+        d.offboard.start()
+        # Accelerating north with the nose north: it pitches down (PX4: negative pitch).
+        _wait(lambda: d.tel.attitude_euler().pitch_deg < -1.0, 10, "nose down")
+        assert d.tel.health_all_ok()
+        d.offboard.stop()
+
+
+def test_native_hold_and_return_to_launch(empty_scene):
+    with _flight(empty_scene) as d:
+        d.take_off()
+        d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0))
+        d.offboard.start()
+        d.mode(FlightMode.OFFBOARD)
+        _wait(lambda: d.ned()[1] > 4.0, 30, "4 m east")
+        d.action.hold()
+        d.mode(FlightMode.HOLD)
+        n_hold, e_hold = _wait(lambda: _settled(d), 20, "the vehicle at rest in Hold")
+        assert e_hold > 3.5  # stopped out there, not sent home
+        time.sleep(1.0 / SPEED)
+        n, e, _ = d.ned()
+        assert math.hypot(n - n_hold, e - e_hold) < 0.2 and d.tel.flight_mode() == FlightMode.HOLD
+
+        d.action.return_to_launch()
+        d.mode(FlightMode.RETURN_TO_LAUNCH)
+        _wait(lambda: d.ned()[1] < e_hold - 1.0, 30, "the return towards home")
+        assert d.tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH
+        _wait(lambda: d.tel.landed_state() == LandedState.ON_GROUND, 60, "landed")
+        _wait(lambda: not d.tel.armed(), 20, "auto-disarm after landing")
+        n, e, _ = d.ned()
+        assert math.hypot(n, e) < 1.0  # at home, not where it held
+
+
+def test_native_refusals_come_back_as_errors(empty_scene):
+    with _flight(empty_scene) as d:
+        with pytest.raises(ActionError):
+            d.action.takeoff()  # disarmed
+        with pytest.raises(ActionError):
+            d.action.return_to_launch()  # on the ground
+        assert d.tel.flight_mode() == FlightMode.HOLD
+
+
+@pytest.mark.xfail(strict=True, reason="vehicle.py holds where Hold was commanded and flies back to it; PX4 "
+                   "(navigator Loiter::set_loiter_position, setLoiterItemFromCurrentPositionWithBreaking) holds "
+                   "at the braking stop point ahead of the vehicle")
+def test_native_hold_in_motion_stops_ahead_as_px4():
+    """PX4 multicopters entering Hold while moving hold at the point where braking brings them
+    to rest: they never fly back against their motion. This vehicle takes the point where Hold
+    was commanded, overshoots it and flies back. Reported, not fixed here (vehicle.py)."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = f"{tmp}/empty.json"
+        with open(scene, "w") as f:
+            json.dump({"obstacles": []}, f)
+        with _flight(scene) as d:
+            d.take_off()
+            d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0))
+            d.offboard.start()
+            _wait(lambda: d.ned()[1] > 3.0 and d.velocity()[1] > 1.8, 30, "2 m/s east")
+            d.action.hold()
+            d.mode(FlightMode.HOLD)
+            east = []
+            deadline = time.monotonic() + 4.0 / SPEED
+            while time.monotonic() < deadline:
+                east.append(d.ned()[1])
+                time.sleep(0.01)
+            assert max(east) - east[-1] < 0.1, f"flew back {max(east) - east[-1]:.2f} m against its motion"
