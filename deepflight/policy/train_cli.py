@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 
 from deepflight.cli import add_forest_option
@@ -70,6 +71,10 @@ def parse_overrides(items: list) -> dict:
     return out
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(args) -> int:
     from deepflight.policy.checkpoint import ModelFileError
     from deepflight.policy.train import Trainer, preset
@@ -103,6 +108,9 @@ def main(args) -> int:
     except (ValueError, ModelFileError) as e:
         print(f"deepflight train: error: {e}", file=sys.stderr)
         return 2
+    # SIGTERM (systemctl stop, kill, a batch scheduler's end of time) saves like Ctrl-C does; a
+    # run started in the background with & never sees Ctrl-C's SIGINT at all.
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         trainer.train()
     except KeyboardInterrupt:

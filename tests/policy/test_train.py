@@ -347,3 +347,35 @@ def test_average_writes_the_mean_network_and_refuses_mismatched_or_bad_files(tmp
         assert main(["average", *bad, "--out", target]) == 2
         assert why in capsys.readouterr().err
     assert not (tmp_path / "never.pt").exists()
+
+
+def test_sigterm_saves_the_run_like_ctrl_c_and_it_resumes(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import torch
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "deepflight.cli", "train", "--out", str(run), "--steps", "100000", "--no-progress",
+           "--set", "learning_starts=50", "--set", "buffer_size=2000", "--set", "eval_episodes=0",
+           "--set", "log_every=20", "--set", "checkpoint_every=100000"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (run / "metrics.jsonl").exists() or (run / "metrics.jsonl").stat().st_size == 0:
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        err = proc.communicate(timeout=60)[1]
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "saved. Continue with --resume" in err
+    step = torch.load(run / "checkpoint.pt", weights_only=False)["step"]
+    assert step >= 20 and (run / "replay.npz").exists()
+    res = subprocess.run(cmd[:7] + [str(step + 10)] + cmd[8:] + ["--resume"], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] >= step + 10
