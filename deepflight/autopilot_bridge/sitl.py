@@ -36,7 +36,8 @@ from deepflight.autopilot_bridge.link import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
 from deepflight.autopilot_bridge.personality import personality_for
 from deepflight.autopilot_bridge.signing import LinkSigning
-from deepflight.autopilot_bridge.vehicle import MAV_SEVERITY_CRITICAL, Autopilot
+from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL
+from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.sim.config import EnvConfig
 from deepflight.sim.forest import scripted_forest, start_yaw_and_forest

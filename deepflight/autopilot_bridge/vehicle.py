@@ -1,7 +1,7 @@
 """The simulated autopilot: arming, takeoff, landing, modes and offboard rules (SPEC §4).
 
 A state machine of its own, in the simulator's frames (ENU world, FLU body) and simulated
-time; it knows nothing of the MAVLink wire (``protocol.py`` decodes into it and encodes
+time; it knows nothing of the MAVLink wire (``protocol/`` decodes into it and encodes
 out of it). Each physics tick :meth:`Autopilot.update` turns the current mode, setpoint
 and vehicle state into the :class:`~deepflight.sim.vehicle.ControlCommand` the quadrotor's
 velocity / yaw-rate controller tracks, or into "motors off".
@@ -17,15 +17,13 @@ Every mode change, with its COMMAND_ACK result and STATUSTEXT, is tabled in docs
 """
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
 from deepflight.autopilot_bridge.frames import heading_to_world, world_to_heading, wrap_pi
+from deepflight.autopilot_bridge.mav_enums import (MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING,
+                                                   Landed, Result)
 from deepflight.autopilot_bridge.params import ParamStore
 from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.sim.vehicle import ControlCommand, VehicleState
@@ -34,28 +32,6 @@ if TYPE_CHECKING:
     from deepflight.autopilot_bridge.personality import Personality
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2 that forces (dis)arming
-MAV_SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
-MAV_SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
-MAV_SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
-
-
-class Result(enum.IntEnum):
-    """Command outcomes; the values are MAV_RESULT's."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-
-
-class Landed(enum.IntEnum):
-    """Values are MAV_LANDED_STATE's."""
-
-    ON_GROUND = 1
-    IN_AIR = 2
-    TAKEOFF = 3
-    LANDING = 4
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,8 @@ import abc
 import math
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
+from deepflight.autopilot_bridge.mav_enums import Result
 from deepflight.autopilot_bridge.px4_modes import Mode
-from deepflight.autopilot_bridge.vehicle import Result
-
-MAV_SEVERITY_CRITICAL = mavlink.MAV_SEVERITY_CRITICAL
-MAV_SEVERITY_WARNING = mavlink.MAV_SEVERITY_WARNING
-MAV_SEVERITY_INFO = mavlink.MAV_SEVERITY_INFO
 
 
 @dataclass(frozen=True)
