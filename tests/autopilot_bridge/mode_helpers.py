@@ -34,7 +34,8 @@ class Gcs:
         self.modes = []  # every heartbeat's custom_mode, in order
         self._last_sp = 0.0
         self.stream = None  # a setpoint dict sent at ~20 Hz of wall time while pumping
-        assert self.command(511, M.MAVLINK_MSG_ID_HEARTBEAT, 100000) == ACCEPTED  # 10 Hz: see each mode
+        # 10 Hz: see each mode
+        assert self.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 100000) == ACCEPTED
 
     # -- receiving ----------------------------------------------------------------------
     def _take(self, m):
@@ -107,22 +108,22 @@ class Gcs:
         return ack.get("r")
 
     def px4_mode(self, main, sub=0):
-        return self.command(176, 1, main, sub)
+        return self.command(M.MAV_CMD_DO_SET_MODE, 1, main, sub)
 
     def copter_mode(self, number):
-        return self.command(176, 1, number)
+        return self.command(M.MAV_CMD_DO_SET_MODE, 1, number)
 
     def arm(self, force=False):
-        return self.command(400, 1, FORCE if force else 0)
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE if force else 0)
 
     def disarm(self, force=False):
-        return self.command(400, 0, FORCE if force else 0)
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE if force else 0)
 
     def takeoff_px4(self):
-        return self.command(22, 0, 0, 0, NAN, NAN, NAN, NAN)
+        return self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
 
     def takeoff_copter(self, alt):
-        return self.command(22, 0, 0, 0, 0, 0, 0, alt)
+        return self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
 
     # -- common flights -----------------------------------------------------------------
     def px4_airborne(self):

@@ -14,12 +14,13 @@ def test_guided_flow(vehicle_factory):
     v, c = vehicle_factory("--autopilot", "ardupilot")
     hb = c.recv("HEARTBEAT")
     assert (hb.autopilot, hb.type, hb.custom_mode) == (M.MAV_AUTOPILOT_ARDUPILOTMEGA, M.MAV_TYPE_QUADROTOR, STABILIZE)
-    assert c.command(176, 1, 42).result == FAILED  # no such mode here ("No such mode 42")
-    assert c.command(176, 1, GUIDED).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 42).result == FAILED  # no such mode here ("No such mode 42")
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, GUIDED).result == ACCEPTED
     assert c.recv("HEARTBEAT", cond=lambda m: m.custom_mode == GUIDED) is not None
-    assert c.command(400, 1).result == ACCEPTED
-    assert c.command(22, 0, 0, 0, 0, 0, 0, math.nan).result == FAILED  # ArduCopter needs the altitude
-    assert c.command(22, 0, 0, 0, 0, 0, 0, 2.5).result == ACCEPTED  # param7: metres above home
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    # ArduCopter needs the altitude
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan).result == FAILED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.5).result == ACCEPTED  # param7: metres above home
     g = c.wait_until(lambda m: m.relative_alt > 2400, 20, "GLOBAL_POSITION_INT")
     assert g is not None
     time.sleep(1.0 / v.speed)
@@ -44,7 +45,7 @@ def test_guided_flow(vehicle_factory):
     assert abs(late.vx) < 0.15 and abs(late.vy) < 0.15
     assert c.recv("HEARTBEAT").custom_mode == GUIDED
     # LAND: descends, lands and disarms.
-    assert c.command(176, 1, LAND).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, LAND).result == ACCEPTED
     hb = c.wait_until(lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 30)
     assert hb is not None and hb.custom_mode == LAND
     assert c.recv("GLOBAL_POSITION_INT").relative_alt < 200

@@ -14,13 +14,13 @@ def _valid_packets(mav):
     nan, inf = math.nan, math.inf
     msgs = [
         mav.heartbeat_encode(6, 8, 0, 0, 0),
-        mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
-        mav.command_long_encode(1, 1, 176, 0, nan, inf, -inf, 0, 0, 0, 0),
-        mav.command_long_encode(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 1e30),
-        mav.command_long_encode(1, 1, 511, 0, 1e12, -1e12, 0, 0, 0, 0, 0),
-        mav.command_long_encode(1, 1, 512, 0, nan, 0, 0, 0, 0, 0, 0),
-        mav.command_long_encode(9, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0),  # another system
-        mav.command_int_encode(1, 1, 0, 22, 0, 0, nan, 0, 0, 0, 2 ** 31 - 1, -2 ** 31, inf),
+        mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+        mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, nan, inf, -inf, 0, 0, 0, 0),
+        mav.command_long_encode(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 1e30),
+        mav.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 1e12, -1e12, 0, 0, 0, 0, 0),
+        mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, nan, 0, 0, 0, 0, 0, 0),
+        mav.command_long_encode(9, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0),  # another system
+        mav.command_int_encode(1, 1, 0, M.MAV_CMD_NAV_TAKEOFF, 0, 0, nan, 0, 0, 0, 2 ** 31 - 1, -2 ** 31, inf),
         mav.set_position_target_local_ned_encode(0, 1, 1, 8, 1479, 0, 0, 0, nan, inf, -inf, 0, 0, 0, 0, nan),
         mav.set_position_target_local_ned_encode(0, 1, 1, 8, 1479, 0, 0, 0, 1e38, -1e38, 1e38, 0, 0, 0, 0, 1e38),
         mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0, 1e38, nan, -1e38, 0, 0, 0, 0, 0, 0, inf, 0),
@@ -91,7 +91,7 @@ def test_fuzz_then_still_answers(vehicle_factory):
         (hbs if m.get_type() == "HEARTBEAT" else att_times).append(m)
     sim_span = (att_times[-1].time_boot_ms - att_times[0].time_boot_ms) / 1000
     assert len(hbs) >= int(sim_span) - 1 and sim_span > 3.0
-    ack = c.command(31010)
+    ack = c.command(M.MAV_CMD_USER_1)
     assert ack is not None and ack.result == 3
     c.mav.param_request_read_send(1, 1, b"MPC_XY_VEL_MAX", -1)
     pv = c.recv("PARAM_VALUE", cond=lambda m: m.param_id == "MPC_XY_VEL_MAX")

@@ -8,6 +8,7 @@ runs faster than real time; positions are checked only as "climbed", "went home"
 import math
 
 import pytest
+from pymavlink.dialects.v20 import common as M
 
 from mode_helpers import (ACCEPTED, AUTO, CLAND, CRTL, DENIED, FAILED, GUIDED, HOLD, LAND, LOITER,
                           OFFBOARD, POSCTL, RTL, STABILIZE, TAKEOFF, TEMPORARILY_REJECTED, Gcs, scene)
@@ -33,7 +34,9 @@ def test_px4_ground_rows(px4):
     g = px4
     assert g.pump(5, lambda: g.mode == HOLD)  # P1: boots in Hold
     assert g.takeoff_px4() == TEMPORARILY_REJECTED and g.said("Takeoff denied: disarmed")  # P2
-    assert g.command(20) == TEMPORARILY_REJECTED and g.said("Switching to Return is currently not possible")  # P3
+    # P3
+    assert g.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == TEMPORARILY_REJECTED and \
+        g.said("Switching to Return is currently not possible")
     assert g.px4_mode(4, 4) == TEMPORARILY_REJECTED and g.said("Switching to Mission is currently not possible")  # P4
     for main, name in ((2, "Altitude"), (1, "Manual"), (7, "Stabilized"), (5, "Acro")):  # P5
         assert g.px4_mode(main) == TEMPORARILY_REJECTED, name
@@ -43,7 +46,7 @@ def test_px4_ground_rows(px4):
     assert g.px4_mode(9) == DENIED and g.said("no such mode")  # P7
     assert g.pump(1) and g.mode == HOLD  # none of them changed the mode
     # P8: Land on the ground is accepted (PX4 always allows Land) and Land does not arm
-    assert g.command(21) == ACCEPTED and g.wait_mode(LAND)
+    assert g.command(M.MAV_CMD_NAV_LAND) == ACCEPTED and g.wait_mode(LAND)
     assert g.arm() == TEMPORARILY_REJECTED and g.said("Arming denied: mode not suitable for arming")
     assert g.px4_mode(4, 3) == ACCEPTED and g.wait_mode(HOLD)
     # P9: arming in Hold on the ground
@@ -81,25 +84,25 @@ def test_px4_air_rows(px4):
     assert g.takeoff_px4() == ACCEPTED and g.said("Already higher than takeoff altitude")
     assert g.wait_mode(HOLD, 10) and g.up_m > 2.7
     # P17: NAV_LAND: Land, announced
-    assert g.command(21) == ACCEPTED and g.said("Landing at current position") and g.wait_mode(LAND)
+    assert g.command(M.MAV_CMD_NAV_LAND) == ACCEPTED and g.said("Landing at current position") and g.wait_mode(LAND)
     assert g.pump(20, lambda: g.up_m < 1.5)  # descending, below MIS_TAKEOFF_ALT now
     # P18: a new takeoff during the landing climbs back to MIS_TAKEOFF_ALT and holds
     assert g.takeoff_px4() == ACCEPTED and g.wait_mode(TAKEOFF)
     assert g.wait_mode(HOLD, 30) and g.said("Takeoff complete, holding") and g.up_m > 1.8
     # P19: Hold during a landing stops the descent
-    assert g.command(21) == ACCEPTED and g.pump(10, lambda: g.up_m < 1.4)
+    assert g.command(M.MAV_CMD_NAV_LAND) == ACCEPTED and g.pump(10, lambda: g.up_m < 1.4)
     assert g.px4_mode(4, 3) == ACCEPTED and g.wait_mode(HOLD)
     z = g.up_m
     assert g.pump(2) and g.up_m > z - 0.2 and g.mode == HOLD
     # P20: Offboard during a landing (stream live)
-    assert g.command(21) == ACCEPTED and g.wait_mode(LAND)
+    assert g.command(M.MAV_CMD_NAV_LAND) == ACCEPTED and g.wait_mode(LAND)
     g.stream = {"forward": 0.0}
     assert g.pump(0.3) and g.px4_mode(6) == ACCEPTED and g.wait_mode(OFFBOARD)
     z = g.up_m
     assert g.pump(2) and abs(g.up_m - z) < 0.3
     g.stream = None
     # P21: the landing touches down, the vehicle disarms after COM_DISARM_LAND and is in Hold
-    assert g.command(21) == ACCEPTED
+    assert g.command(M.MAV_CMD_NAV_LAND) == ACCEPTED
     assert g.said("Landing detected", 40)
     assert g.said("Disarmed by auto disarm on land", 15) and g.pump(3, lambda: not g.armed)
     assert g.pump(2, lambda: g.mode == HOLD)
@@ -124,7 +127,7 @@ def test_px4_rtl_climbs_returns_descends_and_lands(px4):
     assert g.pump(30, lambda: g.pos.x > 15.0)
     g.stream = None
     # P23: NAV_RETURN_TO_LAUNCH: RTL, announced; climbs to RTL_RETURN_ALT before returning
-    assert g.command(20) == ACCEPTED and g.said("Returning to launch") and g.wait_mode(RTL)
+    assert g.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == ACCEPTED and g.said("Returning to launch") and g.wait_mode(RTL)
     assert g.pump(20, lambda: g.up_m > 4.8)
     assert g.pos.x > 12.0  # climbed before it returned
     assert g.pump(40, lambda: math.hypot(g.pos.x, g.pos.y) < 0.5)

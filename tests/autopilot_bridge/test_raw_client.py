@@ -16,8 +16,8 @@ ACCEPTED, DENIED, UNSUPPORTED = 0, 2, 3
 
 
 def arm_and_take_off(c, alt=2.0):
-    assert c.command(400, 1).result == ACCEPTED
-    assert c.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
     m = c.wait_until(lambda m: m.custom_mode == LOITER and m.base_mode & 128, 20)
     assert m is not None, "takeoff never completed"
     g = c.recv("GLOBAL_POSITION_INT")
@@ -31,10 +31,10 @@ def test_heartbeat_fields_and_mode_encoding(vehicle_factory):
     assert hb.get_msgbuf()[0] == 0xFD  # MAVLink 2
     assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4)
     assert hb.base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.custom_mode == LOITER
-    assert c.command(400, 1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
     hb = c.recv("HEARTBEAT", cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb.base_mode == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
-    assert c.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
     assert c.wait_until(lambda m: m.custom_mode == TAKEOFF, 5) is not None
     st = c.recv("EXTENDED_SYS_STATE", cond=lambda m: m.landed_state == M.MAV_LANDED_STATE_TAKEOFF)
     assert st is not None
@@ -50,30 +50,30 @@ def test_heartbeat_fields_and_mode_encoding(vehicle_factory):
 def test_command_acks(vehicle_factory):
     v, c = vehicle_factory()
     t0 = time.monotonic()
-    ack = c.command(31010, 1, 2, 3)  # MAV_CMD_USER_1: not something this vehicle does
+    ack = c.command(M.MAV_CMD_USER_1, 1, 2, 3)  # MAV_CMD_USER_1: not something this vehicle does
     assert time.monotonic() - t0 < 0.5
     assert ack.result == UNSUPPORTED and (ack.target_system, ack.target_component) == (255, 190)
-    assert c.command(400, 1, target=(1, 0)).result == ACCEPTED  # component 0: broadcast
-    assert c.command(400, 1).result == ACCEPTED  # already armed
-    assert c.command(400, 7).result == DENIED  # out of range
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=(1, 0)).result == ACCEPTED  # component 0: broadcast
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED  # already armed
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 7).result == DENIED  # out of range
     c.drain()
-    assert c.command(400, 0, target=(7, 1), timeout=1.0) is None  # another system's: no ACK
-    c.mav.command_int_send(1, 1, 0, 21, 0, 0, 0, 0, 0, 0, 0, 0, 0)  # NAV_LAND as COMMAND_INT
-    assert c.recv("COMMAND_ACK", cond=lambda m: m.command == 21).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, target=(7, 1), timeout=1.0) is None  # another system's: no ACK
+    c.mav.command_int_send(1, 1, 0, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0, 0)  # NAV_LAND as COMMAND_INT
+    assert c.recv("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_NAV_LAND).result == ACCEPTED
     # Offboard without a setpoint stream: denied.
-    assert c.command(176, 1, 6).result == DENIED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == DENIED
     # A retransmission (confirmation 1) of that request gets the same answer, even though a
     # stream has started since: it is the same request, not a new one.
     c.setpoint()
-    assert c.command(176, 1, 6, confirmation=1).result == DENIED
-    assert c.command(176, 1, 6).result == ACCEPTED  # a new request
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6, confirmation=1).result == DENIED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED  # a new request
 
 
 def test_duplicate_arm_is_not_done_twice(vehicle_factory):
     v, c = vehicle_factory()
-    assert c.command(400, 1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
     c.drain()
-    assert c.command(400, 1, confirmation=1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, confirmation=1).result == ACCEPTED
     # One "Armed" notice only: the retransmission was answered from the cache.
     texts = []
     deadline = time.monotonic() + 0.5
@@ -144,26 +144,31 @@ def _rate(c, name, seconds_sim):
 def test_message_intervals(vehicle_factory):
     v, c = vehicle_factory()
     assert _rate(c, "LOCAL_POSITION_NED", 2.0) == pytest.approx(30, rel=0.15)  # default
-    assert c.command(511, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 200000).result == ACCEPTED  # 5 Hz
+    # 5 Hz
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 200000).result == ACCEPTED
     assert _rate(c, "LOCAL_POSITION_NED", 2.0) == pytest.approx(5, rel=0.25)
-    c.mav.command_long_send(1, 1, 510, 0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0, 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                            0, 0, 0, 0, 0, 0)
     mi = c.recv("MESSAGE_INTERVAL")
     assert (mi.message_id, mi.interval_us) == (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 200000)
-    assert c.command(511, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1).result == ACCEPTED  # off
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1).result == ACCEPTED  # off
     assert _rate(c, "LOCAL_POSITION_NED", 1.0) == 0
-    assert c.command(511, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0).result == ACCEPTED  # default again
+    # default again
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 0).result == ACCEPTED
     assert _rate(c, "LOCAL_POSITION_NED", 1.0) == pytest.approx(30, rel=0.2)
-    assert c.command(511, M.MAVLINK_MSG_ID_HEARTBEAT, -1).result == DENIED  # heartbeat never stops
-    assert c.command(511, 9999, 100000).result == DENIED  # not a message this vehicle streams
+    # heartbeat never stops
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, -1).result == DENIED
+    # not a message this vehicle streams
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100000).result == DENIED
 
 
 def test_requests_mission_and_timesync(vehicle_factory):
     v, c = vehicle_factory()
-    assert c.command(512, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == ACCEPTED
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == ACCEPTED
     av = c.recv("AUTOPILOT_VERSION")
     assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert av.capabilities & M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    assert c.command(512, M.MAVLINK_MSG_ID_HOME_POSITION).result == ACCEPTED
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == ACCEPTED
     home = c.recv("HOME_POSITION")
     assert home.latitude == pytest.approx(473977420, abs=2) and home.longitude == pytest.approx(85455940, abs=2)
     c.mav.mission_request_list_send(1, 1)
@@ -186,11 +191,12 @@ def _boot_time_tracker(c):
 def test_offboard_refused_then_left_after_loss(vehicle_factory):
     v, c = vehicle_factory()
     arm_and_take_off(c)
-    assert c.command(176, 1, 6).result == DENIED  # no setpoint stream yet
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == DENIED  # no setpoint stream yet
     # MAVSDK's sequence: one setpoint, then the mode switch at once, then 20 Hz.
     c.setpoint(forward=0.5)
-    assert c.command(176, 1, 6).result == ACCEPTED
-    assert c.command(511, M.MAVLINK_MSG_ID_HEARTBEAT, 50000).result == ACCEPTED  # 20 Hz, for timing
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED
+    # 20 Hz, for timing
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 50000).result == ACCEPTED
     last = {"wall": 0.0}
 
     def stream():
@@ -223,7 +229,7 @@ def test_setpoints_clamped_and_rejected(vehicle_factory):
     v, c = vehicle_factory()
     arm_and_take_off(c)
     c.setpoint(forward=40.0)
-    assert c.command(176, 1, 6).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED
     c.drain()
     texts, speeds = [], []
     t_end = time.monotonic() + 6.0 / v.speed
@@ -252,7 +258,7 @@ def test_body_velocity_signs(vehicle_factory):
     g0 = c.recv("GLOBAL_POSITION_INT")
     assert g0.hdg == pytest.approx(0, abs=200)  # facing north
     c.setpoint(forward=1.0)
-    assert c.command(176, 1, 6).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED
     last = {"w": 0.0}
 
     def feed(sp):
@@ -286,7 +292,7 @@ def test_collision_reported_and_disarms(vehicle_factory, tmp_path):
     v, c = vehicle_factory("--obstacles", str(scene), log=log)
     arm_and_take_off(c)
     c.setpoint(forward=1.0)
-    assert c.command(176, 1, 6).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED
     last = {"w": 0.0}
 
     def feed():
@@ -316,7 +322,7 @@ def test_several_clients(vehicle_factory):
         third = Client(free_udp_port(), v.port, sysid=253)  # nobody told the vehicle about this one
         try:
             third.mav.heartbeat_send(6, 8, 0, 0, 0)
-            assert third.command(400, 1).result == ACCEPTED  # answered
+            assert third.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED  # answered
             assert third.recv("HEARTBEAT") is not None  # and now streamed to
         finally:
             third.close()

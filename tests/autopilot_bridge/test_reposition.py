@@ -67,8 +67,8 @@ def _said(c, words):
 
 
 def _airborne_px4(c):
-    assert c.command(400, 1).result == ACCEPTED
-    assert c.command(22, 0, 0, 0, NAN, NAN, NAN, NAN).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN).result == ACCEPTED
     hb = c.wait_until(lambda m: m.custom_mode == LOITER and m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 30)
     assert hb is not None, "the takeoff did not end in Hold"
 
@@ -108,7 +108,7 @@ def test_px4_command_long_and_from_offboard(vehicle_factory, empty_scene):
     v, c = vehicle_factory("--obstacles", empty_scene)
     _airborne_px4(c)
     c.setpoint(forward=0.5)
-    assert c.command(176, 1, 6).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED
     assert c.wait_until(lambda m: m.custom_mode == px4_custom_mode(6), 5, feed=lambda: c.setpoint(forward=0.5))
     lat, lon = _geo(-4.0, 2.0)
     ack = c.command(M.MAV_CMD_DO_REPOSITION, -1, CHANGE_MODE, 0, NAN, lat, lon, ORIGIN.alt_m + 2.5)
@@ -143,11 +143,11 @@ def test_px4_refusals_and_the_grounded_case(vehicle_factory, empty_scene):
 
 def test_ardupilot_reposition_is_a_guided_target(vehicle_factory, empty_scene):
     v, c = vehicle_factory("--autopilot", "ardupilot", "--obstacles", empty_scene)
-    assert c.command(176, 1, GUIDED).result == ACCEPTED
-    assert c.command(400, 1).result == ACCEPTED
-    assert c.command(22, 0, 0, 0, 0, 0, 0, 2.0).result == ACCEPTED
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, GUIDED).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0).result == ACCEPTED
     assert c.wait_until(lambda m: m.relative_alt > 1900, 20, "GLOBAL_POSITION_INT") is not None
-    assert c.command(176, 1, 5).result == ACCEPTED  # LOITER
+    assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 5).result == ACCEPTED  # LOITER
     # Outside GUIDED without the change-mode flag: DENIED (ArduCopter's rule), mode unchanged.
     ack = _reposition_int(c, 5.0, 0.0, 2.5, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, flags=0)
     assert ack.result == DENIED

@@ -152,7 +152,8 @@ def test_signed_vehicle_answers_only_the_key(tmp_path):
         good = _signed_client(v.client_ports[0], v.port, KEY_HEX, link_id=7)
         hb = good.recv("HEARTBEAT", timeout=20)
         assert hb is not None and is_signed(hb) and hb.get_signed()  # signed, and checked against the key
-        assert good.command(20).result != ACCEPTED  # answered (RTL on the ground is refused)
+        # answered (RTL on the ground is refused)
+        assert good.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result != ACCEPTED
 
         def vehicle_state():
             good.drain()
@@ -164,10 +165,10 @@ def test_signed_vehicle_answers_only_the_key(tmp_path):
         before = vehicle_state()
         assert before[0] == 0
         # A captured signed command: the genuine client arms and disarms.
-        arm = good.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(good.mav)
+        arm = good.mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(good.mav)
         good.conn.write(arm)
-        assert good.recv("COMMAND_ACK", cond=lambda m: m.command == 400).result == ACCEPTED
-        assert good.command(400, 0).result == ACCEPTED
+        assert good.recv("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_COMPONENT_ARM_DISARM).result == ACCEPTED
+        assert good.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == ACCEPTED
         assert vehicle_state() == before
 
         unsigned = M.MAVLink(None, 255, 190)
@@ -175,9 +176,10 @@ def test_signed_vehicle_answers_only_the_key(tmp_path):
         LinkSigning(bytes.fromhex(OTHER_HEX), time.time, link_id=7).attach(wrong)
         attackers = {"unsigned": (_attacker(), unsigned), "wrong_key": (_attacker(), wrong)}
         for name, (sock, mav) in attackers.items():
-            for msg in (mav.heartbeat_encode(6, 8, 0, 0, 0), mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+            for msg in (mav.heartbeat_encode(6, 8, 0, 0, 0),
+                        mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
                         mav.param_set_encode(1, 1, b"MIS_TAKEOFF_ALT", 9.0, M.MAV_PARAM_TYPE_REAL32),
-                        mav.command_long_encode(1, 1, 176, 0, 1, 4, 6, 0, 0, 0, 0)):
+                        mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 6, 0, 0, 0, 0)):
                 for _ in range(3):
                     sock.sendto(msg.pack(mav), ("127.0.0.1", v.port))
         replayer = _attacker()
@@ -188,7 +190,7 @@ def test_signed_vehicle_answers_only_the_key(tmp_path):
             assert _silent(sock, 1.5) == [], name  # no answer, no telemetry
         assert _silent(replayer, 0.5) == []
         assert vehicle_state() == before  # still disarmed, same mode, same parameter
-        assert good.command(20).result != ACCEPTED  # the genuine client is still answered
+        assert good.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result != ACCEPTED  # the genuine client is still answered
     finally:
         for s in (attackers or {}).values():
             s[0].close()

@@ -31,8 +31,8 @@ SPEED = 2.0
 
 def _climb_to(c, height_m):
     """Arm, take off to MIS_TAKEOFF_ALT, and return the first position at or above ``height_m``."""
-    assert c.command(400, 1).result == ACCEPTED
-    assert c.command(22, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan).result == ACCEPTED
     assert c.wait_until(lambda m: m.custom_mode == TAKEOFF, 5) is not None
     g = c.wait_until(lambda m: m.relative_alt / 1000 >= height_m, 20, "GLOBAL_POSITION_INT")
     assert g is not None, f"the climb never reached {height_m} m"
@@ -73,10 +73,11 @@ def test_offboard_started_during_the_climb_stands(vehicle_factory, height_m):
     """MAVSDK's sequence (one setpoint, OFFBOARD at once, then a 20 Hz stream) mid-climb: the
     vehicle stays in OFFBOARD and flies the setpoints; it never switches to Hold."""
     v, c = vehicle_factory(speed=SPEED)
-    assert c.command(511, M.MAVLINK_MSG_ID_HEARTBEAT, 100000).result == ACCEPTED  # 10 Hz: see each mode
+    # 10 Hz: see each mode
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 100000).result == ACCEPTED
     _climb_to(c, height_m)
     c.setpoint(forward=1.0)
-    ack = c.command(176, 1, 6)
+    ack = c.command(M.MAV_CMD_DO_SET_MODE, 1, 6)
     assert ack is not None and ack.result == ACCEPTED
     # 4 simulated seconds: well past when the takeoff would have ended and switched to Hold.
     w = _Watch(c, {"forward": 1.0}).run(4.0)
@@ -96,10 +97,10 @@ def test_other_modes_commanded_during_the_climb_stand(vehicle_factory, mode, nam
     """Hold, Land and RTL commanded at 1 m of the climb end the takeoff: no later switch to
     Hold at the takeoff altitude, and the vehicle never climbs on to it."""
     v, c = vehicle_factory(speed=SPEED)
-    assert c.command(511, M.MAVLINK_MSG_ID_HEARTBEAT, 100000).result == ACCEPTED
+    assert c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_HEARTBEAT, 100000).result == ACCEPTED
     _climb_to(c, 1.0)
     main, sub = mode >> 16 & 0xFF, mode >> 24 & 0xFF
-    ack = c.command(176, 1, main, sub)
+    ack = c.command(M.MAV_CMD_DO_SET_MODE, 1, main, sub)
     assert ack is not None and ack.result == ACCEPTED
     w = _Watch(c).run(3.0)
     assert not [t for t in w.texts if "Takeoff complete" in t], w.texts

@@ -5,31 +5,45 @@ One COMMAND_LONG each over real UDP: each gets its COMMAND_ACK (SPEC §4), and a
 this vehicle cannot carry out is never claimed ACCEPTED.
 """
 import pytest
+from pymavlink.dialects.v20 import common as M
 
-UNSUPPORTED = 3
+UNSUPPORTED = M.MAV_RESULT_UNSUPPORTED
 
-# (command, name) as the README addition lists them
+# as the README addition lists them
 NOT_HERE = [
-    (17, "NAV_LOITER_UNLIM"), (34, "DO_ORBIT"), (84, "NAV_VTOL_TAKEOFF"), (85, "NAV_VTOL_LAND"),
-    (92, "NAV_GUIDED_ENABLE"), (178, "DO_CHANGE_SPEED"), (179, "DO_SET_HOME"), (183, "DO_SET_SERVO"),
-    (185, "DO_FLIGHTTERMINATION"), (186, "DO_CHANGE_ALTITUDE"), (187, "DO_SET_ACTUATOR"),
-    (193, "DO_PAUSE_CONTINUE"), (195, "DO_SET_ROI_LOCATION"), (197, "DO_SET_ROI_NONE"), (208, "DO_PARACHUTE"),
-    (209, "DO_MOTOR_TEST"), (211, "DO_GRIPPER"), (241, "PREFLIGHT_CALIBRATION"), (245, "PREFLIGHT_STORAGE"),
-    (246, "PREFLIGHT_REBOOT_SHUTDOWN"), (300, "MISSION_START"), (310, "ACTUATOR_TEST"),
-    (401, "RUN_PREARM_CHECKS"), (1000, "DO_GIMBAL_MANAGER_PITCHYAW"), (2000, "IMAGE_START_CAPTURE"),
-    (2003, "DO_TRIGGER_CONTROL"), (3000, "DO_VTOL_TRANSITION"),
+    M.MAV_CMD_NAV_LOITER_UNLIM, M.MAV_CMD_DO_ORBIT, M.MAV_CMD_NAV_VTOL_TAKEOFF, M.MAV_CMD_NAV_VTOL_LAND,
+    M.MAV_CMD_NAV_GUIDED_ENABLE, M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_DO_SET_HOME, M.MAV_CMD_DO_SET_SERVO,
+    M.MAV_CMD_DO_FLIGHTTERMINATION, M.MAV_CMD_DO_CHANGE_ALTITUDE, M.MAV_CMD_DO_SET_ACTUATOR,
+    M.MAV_CMD_DO_PAUSE_CONTINUE, M.MAV_CMD_DO_SET_ROI_LOCATION, M.MAV_CMD_DO_SET_ROI_NONE, M.MAV_CMD_DO_PARACHUTE,
+    M.MAV_CMD_DO_MOTOR_TEST, M.MAV_CMD_DO_GRIPPER, M.MAV_CMD_PREFLIGHT_CALIBRATION, M.MAV_CMD_PREFLIGHT_STORAGE,
+    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, M.MAV_CMD_MISSION_START, M.MAV_CMD_ACTUATOR_TEST,
+    M.MAV_CMD_RUN_PREARM_CHECKS, M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, M.MAV_CMD_IMAGE_START_CAPTURE,
+    M.MAV_CMD_DO_TRIGGER_CONTROL, M.MAV_CMD_DO_VTOL_TRANSITION,
 ]
+SUPPORTED = [
+    M.MAV_CMD_COMPONENT_ARM_DISARM,
+    M.MAV_CMD_NAV_TAKEOFF,
+    M.MAV_CMD_NAV_LAND,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    M.MAV_CMD_DO_SET_MODE,
+    M.MAV_CMD_DO_REPOSITION,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL,
+    M.MAV_CMD_REQUEST_MESSAGE,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    M.MAV_CMD_GET_HOME_POSITION,
+]
+NAMES = {v: k for k, v in vars(M).items() if k.startswith("MAV_CMD_") and isinstance(v, int)}
 
 
 @pytest.mark.slow
 def test_px4_commands_not_supported_here_are_answered_unsupported(vehicle_factory):
     v, c = vehicle_factory()
     answers = {}
-    for command, name in NOT_HERE:
+    for command in NOT_HERE:
         ack = c.command(command, 0, 0, 0, 0, 0, 0, 0)
-        answers[name] = None if ack is None else ack.result
-    assert answers == {name: UNSUPPORTED for _, name in NOT_HERE}
+        answers[NAMES[command]] = None if ack is None else ack.result
+    assert answers == {NAMES[command]: UNSUPPORTED for command in NOT_HERE}
     # ...and the supported ones are not (the README's other list): each answers something else
-    for command in (400, 22, 21, 20, 176, 192, 511, 512, 520, 410):
+    for command in SUPPORTED:
         ack = c.command(command, 0, 0, 0, 0, 0, 0, 0)
-        assert ack is not None and ack.result != UNSUPPORTED, command
+        assert ack is not None and ack.result != UNSUPPORTED, NAMES[command]
