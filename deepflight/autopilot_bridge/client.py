@@ -215,6 +215,21 @@ class VehicleClient(object):
         return px4_modes.mode_name(mode, self.autopilot == ARDUPILOT)
 
     @property
+    def takes_off_in_command_mode(self):
+        """ArduCopter arms and takes off in GUIDED; PX4 in its own Takeoff mode."""
+        return self.autopilot == ARDUPILOT
+
+    @property
+    def command_mode_needs_stream(self):
+        """PX4's OFFBOARD needs a live setpoint stream first (COM_OF_LOSS_T); ArduCopter's GUIDED does not."""
+        return self.autopilot == PX4
+
+    @property
+    def hold_mode_name(self):
+        """The name of the mode :meth:`request_hold` asks for (PX4 AUTO.LOITER, ArduCopter LOITER)."""
+        return px4_modes.mode_name(Mode.HOLD, self.autopilot == ARDUPILOT)
+
+    @property
     def in_command_mode(self):
         """True while the vehicle is in OFFBOARD (PX4) or GUIDED (ArduPilot): it takes our setpoints."""
         return self.mode is Mode.OFFBOARD

@@ -157,7 +157,7 @@ class Runner(object):
                                                               "armed" if link.state.armed else "disarmed"),
                  autopilot=kind)
         if cfg.arm:
-            if kind == "ardupilot" and link.mode is not Mode.OFFBOARD:
+            if link.takes_off_in_command_mode and link.mode is not Mode.OFFBOARD:
                 link.set_mode(Mode.OFFBOARD, feed=self._idle)  # ArduCopter arms and takes off in GUIDED
             if not link.state.armed:
                 link.arm(feed=self._idle)
@@ -169,7 +169,7 @@ class Runner(object):
             self.say("waiting for the pilot to arm and take off")
             link.wait_until(lambda: link.state.armed and not link.state.landed, math.inf, self._idle, "airborne")
         if link.mode is not Mode.OFFBOARD:
-            if kind == "px4":  # OFFBOARD needs a live setpoint stream first (COM_OF_LOSS_T)
+            if link.command_mode_needs_stream:  # PX4's OFFBOARD: a live setpoint stream first (COM_OF_LOSS_T)
                 t_end = self.clock.now_s() + 0.3
                 while self.clock.now_s() < t_end:
                     link.wait_readable(0.01)
@@ -333,7 +333,7 @@ class Runner(object):
             self.link.send_velocity(0.0, 0.0)
             self.setpoints += 1
             result = self.link.request_hold()
-            self.say("commanded hold (%s): %s" % ("LOITER" if self.link.autopilot == "ardupilot" else "AUTO.LOITER",
+            self.say("commanded hold (%s): %s" % (self.link.hold_mode_name,
                                                   "accepted" if result == 0 else "result %s" % result))
         self._command = None
 
