@@ -44,11 +44,7 @@ def main(args):
     from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
-    try:
-        config = EnvConfig(forest=forest_config(args.forest))
-    except ValueError as e:
-        print("deepflight demo: error: %s" % e, file=sys.stderr)
-        return 2
+    config = EnvConfig(forest=forest_config(args.forest))  # --forest was checked when it was parsed
     env = ForestEnv(config)
     forest, start = scene_for_seed(env, args.seed)
     env.close()

@@ -47,11 +47,7 @@ def main(args):
     from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
-    try:
-        config = EnvConfig(forest=forest_config(args.forest))
-    except ValueError as e:
-        print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
-        return 2
+    config = EnvConfig(forest=forest_config(args.forest))  # --forest was checked when it was parsed
     env = ForestEnv(config)
     workdir = args.workdir or tempfile.mkdtemp(prefix="sitl-eval-")
     results, latencies = [], []
