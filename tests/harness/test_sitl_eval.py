@@ -7,19 +7,20 @@ import sys
 import numpy as np
 import pytest
 
-from deepflight.harness.sitl_eval import EpisodeRun, episode_result, fly_episode, scene_for_seed, write_scene
+from deepflight.harness.sitl_eval import (EpisodeRun, episode_result, fly_episode, runner_summary, scene_for_seed,
+                                          write_scene)
 from deepflight.sim.config import FORESTS, EnvConfig
 from deepflight.sim.forest import scripted_forest
 from runner_helpers import ROOT
 
-# The fixed forest the shipped model must fly for 30 s: evaluation forest 1000002 of the
-# uniform (dense) layout grown at 0.03 cylinders/m² instead of the calibrated 0.066. Full-stack flights are not bit-for-bit
-# repeatable (frames and setpoints cross real sockets), and at the calibrated density a
-# model with 84 % avoidance crashed within 30 s now and then even in the forests it flies
-# best (1 of 9 flights of 1000047, 1 of 3 of 1000002); here it passes 3 cylinders in each
-# flight and flew 10 of 10 without a collision.
-SHIPPED_FOREST_SEED = 1000002
-SHIPPED_FOREST_DENSITY = 0.03
+# The shipped model flies evaluation forest 1000004 of the paper forest through the whole
+# stack. Full-stack flights are not bit-for-bit repeatable (frames and setpoints cross real
+# sockets in real time, and a loaded machine changes when each frame is decided), so this
+# test asserts what real time promises — the runner takes control, decides at the policy
+# rate and the flight ends by its time limit or by a collision that the vehicle logged —
+# and not the outcome; the in-process record test (tests/policy/test_shipped_model.py)
+# checks outcomes exactly, and lockstep flights will here (issue 13).
+SHIPPED_FOREST_SEED = 1000004
 
 
 def _log(tmp_path, states, collision=None):
@@ -85,20 +86,22 @@ def test_demo_flies_and_reports(models, tmp_path):
 
 
 @pytest.mark.slow
-def test_shipped_model_flies_30_s_of_a_fixed_forest_without_a_collision(shipped_model, tmp_path):
+def test_shipped_model_flies_30_s_of_the_paper_forest_through_the_whole_stack(shipped_model, tmp_path):
     from deepflight.sim.env import ForestEnv
 
-    from dataclasses import replace
-
-    config = EnvConfig()
-    env = ForestEnv(replace(config, forest=replace(FORESTS["dense"], density_per_m2=SHIPPED_FOREST_DENSITY)))
+    config = EnvConfig(forest=FORESTS["paper"])
+    env = ForestEnv(config)
     forest, start = scene_for_seed(env, SHIPPED_FOREST_SEED)
     env.close()
     run = fly_episode(str(shipped_model), forest, start, str(tmp_path), speed=2.0, max_s=30.0)
     r = episode_result(SHIPPED_FOREST_SEED, run, forest, config, max_s=30.0)
-    assert run.ended == "time limit", run.ended
-    assert not r.crashed and r.steps >= 295 and r.distance_m > 20.0
-    assert r.obstacles_encountered >= 1  # it had something to avoid
+    assert run.ended in ("time limit", "collision"), run.ended
+    assert r.crashed == (run.ended == "collision")
+    if not r.crashed:
+        assert r.steps >= 295 and r.distance_m > 20.0  # 30 s under the policy at 1 m/s
+    s = runner_summary(run)
+    # decisions at 10 Hz of camera time, each one a setpoint, whatever the machine's load
+    assert abs(s["decision_rate_camera_hz"] - 10.0) < 0.5 and s["setpoints"] >= s["decisions"] >= 0.8 * r.steps
 
 
 def test_two_proportion_test_of_avoidance_rates():

@@ -1,0 +1,53 @@
+"""The shipped model (models/): its evaluation record is what the files fly, in both forests,
+and its exports passed their checks."""
+import json
+from pathlib import Path
+
+import pytest
+
+from deepflight.policy.baselines import make_policy
+from deepflight.policy.evaluate import evaluate
+from deepflight.sim.config import FORESTS, EnvConfig
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
+RECORDS = {"paper": "eval.json", "dense": "eval_dense.json"}
+EPISODES = 6  # the first evaluation forests of each record, re-flown in process
+
+
+def _row(forest, policy):
+    rows = json.loads((MODELS / RECORDS[forest]).read_text())
+    return next(r for r in rows if r["policy"] == policy)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("forest", sorted(RECORDS))
+def test_shipped_model_flies_its_recorded_evaluation_episode_by_episode(forest):
+    row = _row(forest, "dqn.ts")
+    assert row["forest"] == forest and row["episodes"] == 200 and row["seed"] == 1_000_000
+    results = evaluate(lambda: make_policy(str(MODELS / "dqn.ts")), EPISODES, row["seed"],
+                       EnvConfig(forest=FORESTS[forest]), progress=False)
+    for r, rec in zip(results, row["episodes_detail"]):
+        assert (r.seed, r.crashed, r.obstacles_encountered, r.steps) == \
+            (rec["seed"], rec["crashed"], rec["obstacles_encountered"], rec["steps"])
+        assert r.distance_m == pytest.approx(rec["distance_m"], abs=1e-6)
+
+
+def test_shipped_model_record_in_the_papers_forest_and_in_dense():
+    paper, dense = _row("paper", "dqn.ts"), _row("dense", "dqn.ts")
+    # Fig. 8's bar is met (about 0.6 at 50 m); Table I's 96 % is not yet (94.5 %, README)
+    assert paper["avoidance_rate"] >= 0.94 and paper["collision_free"]["50"] >= 0.6
+    assert dense["avoidance_rate"] >= 0.80  # the model before it: 83.6 % (README)
+    assert _row("paper", "dqn_int8.ts")["avoidance_rate"] >= 0.94
+    straight = _row("paper", "straight")
+    assert straight["avoidance_rate"] < 0.6  # the forest is the authors': straight about 51 %
+
+
+def test_shipped_exports_passed_their_checks_in_both_forests():
+    report = json.loads((MODELS / "export.json").read_text())
+    int8 = report["dqn_int8.ts"]
+    assert int8["min_agreement"] >= 0.98 and int8["argmax_agreement"] >= 0.98  # 99 % not reached (README)
+    for engine in ("qnnpack", "fbgemm"):
+        for forest in FORESTS:
+            assert int8[f"argmax_agreement_{engine}_{forest}"] >= 0.98
+    assert report["heldout_forests"] == {"paper": 250, "dense": 250}
+    assert report["dqn.onnx"]["max_abs_diff_vs_torchscript"] <= 1e-4
