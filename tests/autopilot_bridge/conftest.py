@@ -1,5 +1,7 @@
 """Fixtures for the SITL tests; the helpers they use live in sitl_helpers.py (a unique
 module name: tests/policy has a conftest.py too)."""
+import json
+
 import pytest
 
 from sitl_helpers import Client, Vehicle
@@ -25,3 +27,11 @@ def vehicle_factory():
         v.client.close()
         v.stop()
 
+
+
+@pytest.fixture
+def empty_scene(tmp_path):
+    """A scene file with no obstacles, for `deepflight sitl --obstacles`."""
+    path = tmp_path / "empty.json"
+    path.write_text(json.dumps({"obstacles": []}))
+    return str(path)

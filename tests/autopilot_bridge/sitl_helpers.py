@@ -98,3 +98,19 @@ class Client:
     def close(self):
         self.conn.close()
 
+
+
+def wait_for(pred, timeout, what):
+    """``pred()``'s first truthy value within ``timeout`` wall seconds, else AssertionError naming ``what``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def angle_off_deg(a_deg, b_deg):
+    """The smallest difference between two compass angles, degrees in [0, 180]."""
+    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)

@@ -8,17 +8,7 @@ from mavsdk.plugins.action import Action
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed
 from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
-from sitl_helpers import Vehicle
-
-
-def _wait(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
+from sitl_helpers import Vehicle, wait_for
 
 
 @pytest.mark.slow
@@ -31,15 +21,15 @@ def test_mavsdk_arm_takeoff_offboard_land():
         system = sdk.first_autopilot(20.0)
         assert system is not None, "MAVSDK found no autopilot"
         tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
-        _wait(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 20,
+        wait_for(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 20,
               "healthy global position and home")
         assert tel.flight_mode() == FlightMode.HOLD
         action.arm()
-        _wait(tel.armed, 5, "armed")
+        wait_for(tel.armed, 5, "armed")
         action.takeoff()
-        _wait(lambda: tel.flight_mode() == FlightMode.TAKEOFF, 5, "TAKEOFF mode")
-        _wait(tel.in_air, 5, "in air")
-        _wait(lambda: tel.flight_mode() == FlightMode.HOLD and tel.position().relative_altitude_m > 1.9, 20,
+        wait_for(lambda: tel.flight_mode() == FlightMode.TAKEOFF, 5, "TAKEOFF mode")
+        wait_for(tel.in_air, 5, "in air")
+        wait_for(lambda: tel.flight_mode() == FlightMode.HOLD and tel.position().relative_altitude_m > 1.9, 20,
               "takeoff to MIS_TAKEOFF_ALT")
         assert tel.position().relative_altitude_m == pytest.approx(2.0, abs=0.1)
         home = tel.position()
@@ -48,7 +38,7 @@ def test_mavsdk_arm_takeoff_offboard_land():
         # Forward 1 m/s and 20 deg/s yawspeed: > 0 is clockwise seen from above (heading grows).
         offboard.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 20.0))
         offboard.start()
-        _wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5, "OFFBOARD mode")
+        wait_for(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5, "OFFBOARD mode")
         time.sleep(2.0 / speed)  # 2 simulated seconds: ~40 degrees of turn
         hdg = tel.heading().heading_deg
         assert 25 < hdg < 60, hdg
@@ -72,13 +62,13 @@ def test_mavsdk_arm_takeoff_offboard_land():
         assert tel.position().relative_altitude_m > 2.6
         offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
         offboard.stop()
-        _wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5, "HOLD after offboard stop")
+        wait_for(lambda: tel.flight_mode() == FlightMode.HOLD, 5, "HOLD after offboard stop")
         action.land()
-        _wait(lambda: tel.flight_mode() == FlightMode.LAND, 5, "LAND mode")
-        _wait(lambda: not tel.in_air(), 30, "landed")
+        wait_for(lambda: tel.flight_mode() == FlightMode.LAND, 5, "LAND mode")
+        wait_for(lambda: not tel.in_air(), 30, "landed")
         assert tel.position().relative_altitude_m < 0.2
         action.disarm()  # or the auto-disarm came first: both end disarmed
-        _wait(lambda: not tel.armed(), 5, "disarmed")
+        wait_for(lambda: not tel.armed(), 5, "disarmed")
     finally:
         sdk.destroy()
         vehicle.stop()
@@ -99,12 +89,12 @@ def test_mavsdk_offboard_started_during_the_climb(start_at_m):
         system = sdk.first_autopilot(20.0)
         assert system is not None, "MAVSDK found no autopilot"
         tel, action, offboard = Telemetry(system), Action(system), Offboard(system)
-        _wait(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 20,
+        wait_for(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 20,
               "healthy global position and home")
         action.arm()
-        _wait(tel.armed, 5, "armed")
+        wait_for(tel.armed, 5, "armed")
         action.takeoff()
-        _wait(lambda: tel.position().relative_altitude_m >= start_at_m, 20, f"the climb past {start_at_m} m")
+        wait_for(lambda: tel.position().relative_altitude_m >= start_at_m, 20, f"the climb past {start_at_m} m")
         assert tel.position().relative_altitude_m < 1.5  # still climbing (MIS_TAKEOFF_ALT is 2 m)
         start = tel.position()
         offboard.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 0.0))
@@ -117,7 +107,7 @@ def test_mavsdk_offboard_started_during_the_climb(start_at_m):
         assert pos.latitude_deg > start.latitude_deg  # flew the setpoint: north
         assert pos.relative_altitude_m < 1.95  # and did not finish the climb to the takeoff altitude
         offboard.stop()
-        _wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5, "HOLD after offboard stop")
+        wait_for(lambda: tel.flight_mode() == FlightMode.HOLD, 5, "HOLD after offboard stop")
     finally:
         sdk.destroy()
         vehicle.stop()

@@ -26,7 +26,7 @@ from mavsdk_grpc.action import ActionError
 from mavsdk_grpc.offboard import OffboardError, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
 from mavsdk_grpc.telemetry import FixType, FlightMode, LandedState
 
-from sitl_helpers import Vehicle
+from sitl_helpers import Vehicle, angle_off_deg
 
 pytestmark = [pytest.mark.slow,
               # mavsdk_grpc finds its mavsdk_server with importlib.resources.path
@@ -34,13 +34,6 @@ pytestmark = [pytest.mark.slow,
 
 SPEED = 4.0  # simulated seconds per wall second; MAVSDK streams offboard setpoints at 20 wall Hz
 EARTH_RADIUS_M = 6378137.0
-
-
-@pytest.fixture
-def empty_scene(tmp_path):
-    path = tmp_path / "empty.json"
-    path.write_text(json.dumps({"obstacles": []}))
-    return str(path)
 
 
 def _free_tcp_port() -> int:
@@ -82,10 +75,6 @@ async def _velocity(drone):
 
 async def _heading(drone):
     return (await _first(drone.telemetry.heading())).heading_deg
-
-
-def _angle_off(a_deg, b_deg):
-    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
 
 
 async def _eventually(check, timeout, what):
@@ -195,7 +184,7 @@ def test_grpc_offboard_velocity_body_and_ned(empty_scene):
             with pytest.raises(OffboardError):
                 await drone.offboard.start()
             n0, e0, d0 = await _ned(drone)
-            assert _angle_off(await _heading(drone), 0.0) < 5  # the start pose faces north
+            assert angle_off_deg(await _heading(drone), 0.0) < 5  # the start pose faces north
 
             # Body frame: forward 1 m/s while yawing clockwise (heading grows) at 20 deg/s.
             await drone.offboard.set_velocity_body(VelocityBodyYawspeed(1.0, 0.0, 0.0, 20.0))
@@ -214,8 +203,8 @@ def test_grpc_offboard_velocity_body_and_ned(empty_scene):
                 await _sleep_sim(0.5)
                 hdg = await _heading(drone)
                 vn, ve, _ = await _velocity(drone)
-                return (_angle_off(hdg, h0) < 2 and math.hypot(vn, ve) > 0.5
-                        and _angle_off(math.degrees(math.atan2(ve, vn)), hdg) < 15)
+                return (angle_off_deg(hdg, h0) < 2 and math.hypot(vn, ve) > 0.5
+                        and angle_off_deg(math.degrees(math.atan2(ve, vn)), hdg) < 15)
             await _eventually(straight_on, 20, "a straight course along the nose")
 
             # NED frame: due west and climbing, nose turned to yaw 270 (west).
@@ -228,7 +217,7 @@ def test_grpc_offboard_velocity_body_and_ned(empty_scene):
             n2, e2, d2 = await _ned(drone)
             assert e2 < e1 and d2 < d1  # west and up
             assert (await _first(drone.telemetry.position())).relative_altitude_m > takeoff_alt + 0.3
-            await _first(drone.telemetry.heading(), lambda h: _angle_off(h.heading_deg, 270.0) < 10, 20,
+            await _first(drone.telemetry.heading(), lambda h: angle_off_deg(h.heading_deg, 270.0) < 10, 20,
                          "the nose west")
 
             # Stop, leave offboard: PX4 holds where it is.
@@ -256,7 +245,7 @@ def test_grpc_offboard_position_ned(empty_scene):
                 return (math.hypot(p.north_m - target.north_m, p.east_m - target.east_m) < 0.5
                         and abs(p.down_m - target.down_m) < 0.3)
             await _first(drone.telemetry.position_velocity_ned(), there, 40, "arrival at the position setpoint")
-            await _first(drone.telemetry.heading(), lambda h: _angle_off(h.heading_deg, 90.0) < 10, 20,
+            await _first(drone.telemetry.heading(), lambda h: angle_off_deg(h.heading_deg, 90.0) < 10, 20,
                          "the nose east")
             await _sleep_sim(1.0)
             assert await _first(drone.telemetry.flight_mode()) == FlightMode.OFFBOARD
@@ -300,7 +289,7 @@ def test_grpc_goto_location(empty_scene):
                 n, e = _metres(home.latitude_deg, home.longitude_deg, p.latitude_deg, p.longitude_deg)
                 return math.hypot(n + 5.0, e - 4.0) < 0.5 and abs(p.relative_altitude_m - 3.0) < 0.3
             await _first(drone.telemetry.position(), there, 40, "arrival at the goto point")
-            await _first(drone.telemetry.heading(), lambda h: _angle_off(h.heading_deg, 90.0) < 10, 20,
+            await _first(drone.telemetry.heading(), lambda h: angle_off_deg(h.heading_deg, 90.0) < 10, 20,
                          "the nose east")
             await _sleep_sim(1.0)
             assert await _first(drone.telemetry.flight_mode()) == FlightMode.HOLD
@@ -360,7 +349,7 @@ def test_grpc_telemetry(empty_scene):
             assert abs(pos.absolute_altitude_m - home.absolute_altitude_m) < 0.5
             assert abs(pos.relative_altitude_m) < 0.5
             att = await _first(drone.telemetry.attitude_euler())
-            assert abs(att.roll_deg) < 2 and abs(att.pitch_deg) < 2 and _angle_off(att.yaw_deg, 0.0) < 5
+            assert abs(att.roll_deg) < 2 and abs(att.pitch_deg) < 2 and angle_off_deg(att.yaw_deg, 0.0) < 5
             q = await _first(drone.telemetry.attitude_quaternion())
             assert math.hypot(q.w, q.x, q.y, q.z) == pytest.approx(1.0, abs=1e-3)
             battery = await _first(drone.telemetry.battery())

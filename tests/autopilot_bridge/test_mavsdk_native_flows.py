@@ -21,32 +21,11 @@ from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, Vel
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState, Telemetry
 
-from sitl_helpers import Vehicle
+from sitl_helpers import Vehicle, angle_off_deg, wait_for
 
 pytestmark = pytest.mark.slow
 
 SPEED = 4.0  # simulated seconds per wall second; MAVSDK streams offboard setpoints at 20 wall Hz
-
-
-@pytest.fixture
-def empty_scene(tmp_path):
-    path = tmp_path / "empty.json"
-    path.write_text(json.dumps({"obstacles": []}))
-    return str(path)
-
-
-def _wait(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = pred()
-        if v:
-            return v
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def _angle_off(a_deg, b_deg):
-    return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
 
 
 class _Drone:
@@ -63,23 +42,23 @@ class _Drone:
         return v.north_m_s, v.east_m_s, v.down_m_s
 
     def mode(self, mode, timeout=10):
-        _wait(lambda: self.tel.flight_mode() == mode, timeout, f"flight mode {mode.name}")
+        wait_for(lambda: self.tel.flight_mode() == mode, timeout, f"flight mode {mode.name}")
 
     def take_off(self):
         self.action.arm()
-        _wait(self.tel.armed, 10, "armed")
+        wait_for(self.tel.armed, 10, "armed")
         self.action.takeoff()
-        _wait(self.tel.in_air, 10, "in air")
+        wait_for(self.tel.in_air, 10, "in air")
         alt = self.param.get_param_float("MIS_TAKEOFF_ALT")
-        _wait(lambda: self.tel.flight_mode() == FlightMode.HOLD and self.tel.position().relative_altitude_m
+        wait_for(lambda: self.tel.flight_mode() == FlightMode.HOLD and self.tel.position().relative_altitude_m
               > alt - 0.25, 30, "the takeoff to MIS_TAKEOFF_ALT")
         return alt
 
     def land(self):
         self.action.land()
         self.mode(FlightMode.LAND)
-        _wait(lambda: self.tel.landed_state() == LandedState.ON_GROUND, 60, "landed")
-        _wait(lambda: not self.tel.armed(), 20, "auto-disarm after landing")
+        wait_for(lambda: self.tel.landed_state() == LandedState.ON_GROUND, 60, "landed")
+        wait_for(lambda: not self.tel.armed(), 20, "auto-disarm after landing")
 
 
 def _settled(d):
@@ -112,7 +91,7 @@ def _flight(empty_scene):
         system = sdk.first_autopilot(20.0)
         assert system is not None, "MAVSDK found no autopilot"
         drone = _Drone(system)
-        _wait(lambda: drone.tel.health().is_global_position_ok and drone.tel.health().is_home_position_ok, 20,
+        wait_for(lambda: drone.tel.health().is_global_position_ok and drone.tel.health().is_home_position_ok, 20,
               "healthy global position and home")
         yield drone
     except BaseException:
@@ -136,19 +115,19 @@ def test_native_offboard_velocity_ned(empty_scene):
         d.offboard.set_velocity_ned(VelocityNedYaw(0.0, -1.0, -0.5, 270.0))
         d.offboard.start()
         d.mode(FlightMode.OFFBOARD)
-        _wait(lambda: (lambda vn, ve, vd: ve < -0.5 and abs(vn) < 0.4 and vd < -0.1)(*d.velocity()), 20,
+        wait_for(lambda: (lambda vn, ve, vd: ve < -0.5 and abs(vn) < 0.4 and vd < -0.1)(*d.velocity()), 20,
               "the velocity west and up")
         time.sleep(1.0 / SPEED)
         n1, e1, d1 = d.ned()
         assert e1 < e0 - 0.3 and d1 < d0
         assert d.tel.position().relative_altitude_m > alt + 0.3
-        _wait(lambda: _angle_off(d.tel.heading().heading_deg, 270.0) < 10, 20, "the nose west")
+        wait_for(lambda: angle_off_deg(d.tel.heading().heading_deg, 270.0) < 10, 20, "the nose west")
         # North-east and down.
         d.offboard.set_velocity_ned(VelocityNedYaw(1.0, 1.0, 0.3, 270.0))
-        _wait(lambda: (lambda vn, ve, vd: vn > 0.5 and ve > 0.5 and vd > 0.05)(*d.velocity()), 20,
+        wait_for(lambda: (lambda vn, ve, vd: vn > 0.5 and ve > 0.5 and vd > 0.05)(*d.velocity()), 20,
               "the velocity north-east and down")
         assert d.tel.flight_mode() == FlightMode.OFFBOARD
-        assert _angle_off(d.tel.heading().heading_deg, 270.0) < 10  # the nose stays west
+        assert angle_off_deg(d.tel.heading().heading_deg, 270.0) < 10  # the nose stays west
         d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 270.0))
         d.offboard.stop()
         d.mode(FlightMode.HOLD)
@@ -163,13 +142,13 @@ def test_native_offboard_position_ned(empty_scene):
         d.offboard.set_position_ned(target)
         d.offboard.start()
         d.mode(FlightMode.OFFBOARD)
-        _wait(lambda: (lambda n, e, _: n < n0 - 0.2 and e > e0 + 0.2)(*d.ned()), 20, "under way south-east")
+        wait_for(lambda: (lambda n, e, _: n < n0 - 0.2 and e > e0 + 0.2)(*d.ned()), 20, "under way south-east")
 
         def there():
             n, e, down = d.ned()
             return math.hypot(n - target.north_m, e - target.east_m) < 0.5 and abs(down - target.down_m) < 0.3
-        _wait(there, 40, "arrival at the position setpoint")
-        _wait(lambda: _angle_off(d.tel.heading().heading_deg, 180.0) < 10, 20, "the nose south")
+        wait_for(there, 40, "arrival at the position setpoint")
+        wait_for(lambda: angle_off_deg(d.tel.heading().heading_deg, 180.0) < 10, 20, "the nose south")
         time.sleep(1.0 / SPEED)
         assert d.tel.flight_mode() == FlightMode.OFFBOARD and there()  # and stays
         d.offboard.stop()
@@ -203,14 +182,14 @@ def test_native_parameters(empty_scene):
         # The vehicle flies by the new value: the takeoff ends at 3.5 m.
         d.action.arm()
         d.action.takeoff()
-        _wait(lambda: d.tel.position().relative_altitude_m > 3.0, 30, "a climb past 3 m")
+        wait_for(lambda: d.tel.position().relative_altitude_m > 3.0, 30, "a climb past 3 m")
         d.mode(FlightMode.HOLD, 20)
         assert d.tel.position().relative_altitude_m == pytest.approx(3.5, abs=0.3)
 
 
 def test_native_telemetry(empty_scene):
     with _flight(empty_scene) as d:
-        _wait(d.tel.health_all_ok, 10, "health all ok")
+        wait_for(d.tel.health_all_ok, 10, "health all ok")
         h = d.tel.health()
         assert h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok
         assert h.is_magnetometer_calibration_ok and h.is_local_position_ok and h.is_armable
@@ -219,7 +198,7 @@ def test_native_telemetry(empty_scene):
         assert abs(pos.absolute_altitude_m - home.absolute_altitude_m) < 0.5
         assert abs(pos.relative_altitude_m) < 0.5
         att = d.tel.attitude_euler()
-        assert abs(att.roll_deg) < 2 and abs(att.pitch_deg) < 2 and _angle_off(att.yaw_deg, 0.0) < 5
+        assert abs(att.roll_deg) < 2 and abs(att.pitch_deg) < 2 and angle_off_deg(att.yaw_deg, 0.0) < 5
         q = d.tel.attitude_quaternion()
         assert math.hypot(q.w, q.x, q.y, q.z) == pytest.approx(1.0, abs=1e-3)
         battery = d.tel.battery()
@@ -235,7 +214,7 @@ def test_native_telemetry(empty_scene):
         d.offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
         d.offboard.start()
         # Accelerating north with the nose north: it pitches down (PX4: negative pitch).
-        _wait(lambda: d.tel.attitude_euler().pitch_deg < -1.0, 10, "nose down")
+        wait_for(lambda: d.tel.attitude_euler().pitch_deg < -1.0, 10, "nose down")
         assert d.tel.health_all_ok()
         d.offboard.stop()
 
@@ -246,10 +225,10 @@ def test_native_hold_and_return_to_launch(empty_scene):
         d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0))
         d.offboard.start()
         d.mode(FlightMode.OFFBOARD)
-        _wait(lambda: d.ned()[1] > 4.0, 30, "4 m east")
+        wait_for(lambda: d.ned()[1] > 4.0, 30, "4 m east")
         d.action.hold()
         d.mode(FlightMode.HOLD)
-        n_hold, e_hold = _wait(lambda: _settled(d), 20, "the vehicle at rest in Hold")
+        n_hold, e_hold = wait_for(lambda: _settled(d), 20, "the vehicle at rest in Hold")
         assert e_hold > 3.5  # stopped out there, not sent home
         time.sleep(1.0 / SPEED)
         n, e, _ = d.ned()
@@ -257,10 +236,10 @@ def test_native_hold_and_return_to_launch(empty_scene):
 
         d.action.return_to_launch()
         d.mode(FlightMode.RETURN_TO_LAUNCH)
-        _wait(lambda: d.ned()[1] < e_hold - 1.0, 30, "the return towards home")
+        wait_for(lambda: d.ned()[1] < e_hold - 1.0, 30, "the return towards home")
         assert d.tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH
-        _wait(lambda: d.tel.landed_state() == LandedState.ON_GROUND, 60, "landed")
-        _wait(lambda: not d.tel.armed(), 20, "auto-disarm after landing")
+        wait_for(lambda: d.tel.landed_state() == LandedState.ON_GROUND, 60, "landed")
+        wait_for(lambda: not d.tel.armed(), 20, "auto-disarm after landing")
         n, e, _ = d.ned()
         assert math.hypot(n, e) < 1.0  # at home, not where it held
 
@@ -290,7 +269,7 @@ def test_native_hold_in_motion_stops_ahead_as_px4():
             d.take_off()
             d.offboard.set_velocity_ned(VelocityNedYaw(0.0, 2.0, 0.0, 0.0))
             d.offboard.start()
-            _wait(lambda: d.ned()[1] > 3.0 and d.velocity()[1] > 1.8, 30, "2 m/s east")
+            wait_for(lambda: d.ned()[1] > 3.0 and d.velocity()[1] > 1.8, 30, "2 m/s east")
             d.action.hold()
             d.mode(FlightMode.HOLD)
             east = []

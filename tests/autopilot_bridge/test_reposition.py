@@ -6,7 +6,6 @@ COMMAND_LONG with degrees in param5/6; the vehicle flies there and holds (PX4: A
 param4 the yaw in radians (NaN keeps the heading). Positions are asserted to within
 generous tolerances, never exact paths or timings; and MAVSDK's ``goto_location``.
 """
-import json
 import math
 import time
 
@@ -25,13 +24,6 @@ GUIDED, STABILIZE = 4, 0
 ORIGIN = frames.GeoOrigin()
 CHANGE_MODE = M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
 NAN = math.nan
-
-
-@pytest.fixture
-def empty_scene(tmp_path):
-    path = tmp_path / "empty.json"
-    path.write_text(json.dumps({"obstacles": []}))
-    return str(path)
 
 
 def _geo(north_m, east_m):
