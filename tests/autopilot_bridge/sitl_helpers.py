@@ -1,4 +1,6 @@
 """A SITL vehicle in a subprocess on free loopback ports, and a raw pymavlink client for it."""
+import contextlib
+import json
 import os
 import select
 import subprocess
@@ -114,3 +116,14 @@ def wait_for(pred, timeout, what):
 def angle_off_deg(a_deg, b_deg):
     """The smallest difference between two compass angles, degrees in [0, 180]."""
     return abs((a_deg - b_deg + 180.0) % 360.0 - 180.0)
+
+
+def print_vehicle_story(log, err):
+    """On a failure, what the vehicle said and whether it kept its speed (pytest shows stdout):
+    its stderr's tail and the STATUSTEXT, lag and collision records of its run log ``log``."""
+    print("vehicle stderr:", err[-2000:])
+    with contextlib.suppress(OSError):
+        for line in log.read_text().splitlines():
+            rec = json.loads(line)
+            if rec.get("type") in ("statustext", "lag", "collision"):
+                print("vehicle:", rec)

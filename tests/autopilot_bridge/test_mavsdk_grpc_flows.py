@@ -14,7 +14,6 @@ neither overwrites the other); both come with the ``test`` extra. Users of the o
 """
 import asyncio
 import contextlib
-import json
 import math
 import socket
 import time
@@ -26,7 +25,7 @@ from mavsdk_grpc.action import ActionError
 from mavsdk_grpc.offboard import OffboardError, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
 from mavsdk_grpc.telemetry import FixType, FlightMode, LandedState
 
-from sitl_helpers import Vehicle, angle_off_deg
+from sitl_helpers import Vehicle, print_vehicle_story, angle_off_deg
 
 pytestmark = [pytest.mark.slow,
               # mavsdk_grpc finds its mavsdk_server with importlib.resources.path
@@ -92,16 +91,6 @@ async def _sleep_sim(seconds):
     await asyncio.sleep(seconds / SPEED)
 
 
-def _print_vehicle_story(log, err):
-    """On a failure, what the vehicle said and whether it kept its speed (pytest shows stdout)."""
-    print("vehicle stderr:", err[-2000:])
-    with contextlib.suppress(OSError):
-        for line in log.read_text().splitlines():
-            rec = json.loads(line)
-            if rec.get("type") in ("statustext", "lag", "collision"):
-                print("vehicle:", rec)
-
-
 @contextlib.asynccontextmanager
 async def _flight(empty_scene):
     """A fresh vehicle and a connected, healthy MAVSDK gRPC ``System`` for it."""
@@ -127,7 +116,7 @@ async def _flight(empty_scene):
             server.wait(10)
         out, err = vehicle.stop()
         if failed:
-            _print_vehicle_story(log, err)
+            print_vehicle_story(log, err)
         assert "Traceback" not in err, err
 
 

@@ -21,7 +21,7 @@ from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, Vel
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState, Telemetry
 
-from sitl_helpers import Vehicle, angle_off_deg, wait_for
+from sitl_helpers import Vehicle, print_vehicle_story, angle_off_deg, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -70,16 +70,6 @@ def _settled(d):
     return (n1, e1) if still else None
 
 
-def _print_vehicle_story(log, err):
-    """On a failure, what the vehicle said and whether it kept its speed (pytest shows stdout)."""
-    print("vehicle stderr:", err[-2000:])
-    with contextlib.suppress(OSError):
-        for line in log.read_text().splitlines():
-            rec = json.loads(line)
-            if rec.get("type") in ("statustext", "lag", "collision"):
-                print("vehicle:", rec)
-
-
 @contextlib.contextmanager
 def _flight(empty_scene):
     log = Path(empty_scene).with_name("vehicle.jsonl")
@@ -101,7 +91,7 @@ def _flight(empty_scene):
         sdk.destroy()
         out, err = vehicle.stop()
         if failed:
-            _print_vehicle_story(log, err)
+            print_vehicle_story(log, err)
         assert "Traceback" not in err, err
 
 
@@ -210,7 +200,10 @@ def test_native_telemetry(empty_scene):
         d.tel.set_rate_position(5.0)
 
         d.take_off()
-        assert d.tel.landed_state() == LandedState.IN_AIR and d.tel.armed() and d.tel.in_air()
+        # EXTENDED_SYS_STATE streams at 5 Hz, apart from the altitude take_off() waited for:
+        # wait for its report instead of racing it (a loaded machine delays it)
+        wait_for(lambda: d.tel.landed_state() == LandedState.IN_AIR, 5, "landed state IN_AIR")
+        assert d.tel.armed() and d.tel.in_air()
         d.offboard.set_velocity_ned(VelocityNedYaw(2.0, 0.0, 0.0, 0.0))
         d.offboard.start()
         # Accelerating north with the nose north: it pitches down (PX4: negative pitch).
