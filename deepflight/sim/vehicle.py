@@ -142,6 +142,13 @@ class Quadrotor:
         p.applyExternalForce(body, -1, force, pos, p.WORLD_FRAME, physicsClientId=c)
         ixx, iyy, izz = self._inertia
         yaw_rate_cmd = _clip(cmd.yaw_rate_rad_s, cfg.max_yaw_rate_rad_s)
-        torque = (ixx * (-cfg.kp_att * roll - cfg.kd_att * ang[0]), iyy * (-cfg.kp_att * pitch - cfg.kd_att * ang[1]),
+        # Roll and pitch are held level about the body's own axes: the PD acts on the body
+        # rates and its torque is turned back into the world frame by the heading. (Acting on
+        # world-frame axes, as before, turned the pitch loop into positive feedback at headings
+        # beyond ±90°: a vehicle that left the ground there tumbled, and its Euler yaw flipped.)
+        w_roll, w_pitch = cy * ang[0] + sy * ang[1], -sy * ang[0] + cy * ang[1]
+        t_roll = ixx * (-cfg.kp_att * roll - cfg.kd_att * w_roll)
+        t_pitch = iyy * (-cfg.kp_att * pitch - cfg.kd_att * w_pitch)
+        torque = (cy * t_roll - sy * t_pitch, sy * t_roll + cy * t_pitch,
                   izz * cfg.kp_yaw_rate * (yaw_rate_cmd - ang[2]))
         p.applyExternalTorque(body, -1, torque, p.WORLD_FRAME, physicsClientId=c)

@@ -53,3 +53,24 @@ def test_climb_rate_command(world):
     world.step(ControlCommand(up_m_s=0.5), 240)
     s = world.state()
     assert s.vz == pytest.approx(0.5, abs=0.05)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 1.0, math.pi / 2, 2.5, math.pi, -2.0, -math.pi / 2])
+def test_a_knocked_vehicle_levels_itself_at_every_heading(world, yaw):
+    # A bump (the ground at lift-off, a touch) leaves roll and pitch rates; the attitude loop
+    # must level the body whatever the heading. Acting on world axes it diverged beyond ±90°:
+    # the body tumbled in pitch and its Euler yaw flipped by π in full-stack flights.
+    from deepflight.sim._pybullet import p
+
+    world.reset(scripted_forest([], 6.0), 0.0, 0.0, 2.0, yaw, 1.0)
+    q = world.quad
+    p.resetBaseVelocity(q.body, [math.cos(yaw), math.sin(yaw), 0], [0.6, -0.4, 0.0], physicsClientId=q._client)
+    cmd = ControlCommand(forward_m_s=1.0, altitude_m=2.0)
+    worst = 0.0
+    for _ in range(20):  # 2 s
+        world.step(cmd, 24)
+        s = world.state()
+        worst = max(worst, abs(s.roll), abs(s.pitch))
+    assert worst < 0.2  # never tips far
+    assert abs(s.roll) < 1e-3 and abs(s.pitch) < 1e-3 and abs(s.roll_rate) < 1e-2 and abs(s.pitch_rate) < 1e-2
+    assert abs(math.remainder(s.yaw - yaw, 2 * math.pi)) < 0.05  # the heading is where it was
