@@ -262,12 +262,17 @@ class VehicleClient(object):
         return self.autopilot
 
     # -- commanding --------------------------------------------------------------------
-    def send_velocity(self, forward_m_s, yaw_rate_rad_s):
-        """Body velocity (forward, FLU) and yaw rate (FLU, > 0 counter-clockwise), altitude held."""
+    def send_velocity(self, forward_m_s, yaw_rate_rad_s, stamp_s=None):
+        """Body velocity (forward, FLU) and yaw rate (FLU, > 0 counter-clockwise), altitude held.
+
+        ``stamp_s``: the capture time (camera clock, seconds) of the frame the command was
+        chosen on; it goes out in ``time_boot_ms``, rounded to the millisecond, so a lockstep
+        vehicle knows which frame this setpoint answers. None: this client's clock."""
         fwd, right, down = frames.flu_to_frd(forward_m_s, 0.0, 0.0)
         rate_frd = frames.yaw_rate_flu_to_frd(yaw_rate_rad_s)
+        t_ms = int(round(stamp_s * 1000)) if stamp_s is not None else int(self.clock.now_s() * 1000)
         self.conn.mav.set_position_target_local_ned_send(
-            int(self.clock.now_s() * 1000) & 0xFFFFFFFF, self.target_system or 1, self.target_component,
+            t_ms & 0xFFFFFFFF, self.target_system or 1, self.target_component,
             M.MAV_FRAME_BODY_NED, VELOCITY_YAW_RATE_MASK, 0, 0, 0, fwd, right, down + 0.0, 0, 0, 0, 0, rate_frd)
         self.setpoints_sent += 1
 

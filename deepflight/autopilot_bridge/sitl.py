@@ -13,7 +13,20 @@ simulated time:
 5. a camera frame when one is due (``camera_rate_hz`` of simulated time), and a run-log line.
 
 Every timestamp (telemetry, frames, log) is simulated time, so ``speed`` F changes only
-how fast the wall clock runs past it. When the machine cannot hold F, the loop runs as
+how fast the wall clock runs past it.
+
+Lockstep (``lockstep``, ``deepflight sitl --lockstep``): simulated time stops at each camera
+frame while the runner flies (armed, in OFFBOARD/GUIDED) until a setpoint stamped with that
+frame's capture time has arrived (``time_boot_ms``, the runner's stamp), and otherwise runs
+as fast as the CPU allows. The camera then runs at the policy rate (one frame per decision,
+10 Hz) and the collision rule, the state log and the frames fall on the same physics ticks
+as the env's steps (every 24th), so with ``in_flight`` (spawned at the env's start pose,
+2.0 m, 1.0 m/s forward) the flight is ``ForestEnv``'s episode tick for tick. While it is
+held, the network is read only at those frames, so what arrives when on the wall clock
+cannot change the flight. A runner that stays silent for ``lockstep_timeout_s`` of wall
+time ends the run with a ``lockstep_timeout`` record; while time stands, the heartbeat, the
+streams and the frame are repeated every ``_KEEPALIVE_S`` of wall time (a runner that came
+up late still finds the vehicle). When the machine cannot hold F, the loop runs as
 fast as it can, logs a ``lag`` record with the speed it did hold, and stops owing the
 lost time (it does not sprint to catch up). ``speed`` 0 runs unpaced.
 
@@ -37,6 +50,7 @@ from deepflight.autopilot_bridge.protocol import VehicleProtocol
 from deepflight.autopilot_bridge.personality import personality_for
 from deepflight.autopilot_bridge.signing import LinkSigning
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL
+from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.sim.config import EnvConfig
@@ -45,6 +59,8 @@ from deepflight.sim.vehicle import ControlCommand
 from deepflight.sim.world import ForestWorld
 
 _LAG_TOLERANCE_S = 0.25  # wall seconds behind schedule before it counts as not keeping up
+_KEEPALIVE_S = 0.25  # lockstep: wall seconds between repeats of telemetry and frame while time stands
+_STAMP_TOLERANCE_MS = 1  # a setpoint answers a frame whose capture time is this close (ms)
 
 
 @dataclass(frozen=True)
@@ -61,7 +77,9 @@ class SitlConfig:
     speed: float = 1.0  # real-time factor; 0: as fast as possible
     seed: int = 0
     obstacles: tuple | None = None  # ((x, y, radius), ...) instead of a random forest
-    start: tuple = (0.0, 0.0, math.pi / 2)  # (x, y, yaw) ENU: forest centre, facing north
+    # (x, y, yaw) ENU; None: the forest centre facing north, or with in_flight in a seeded
+    # forest the env's start of that seed (its random yaw), as ForestEnv.reset(seed) starts
+    start: tuple | None = None
     log_path: str | None = None
     log_rate_hz: float = 10.0
     collision_check_hz: float = 60.0
@@ -69,6 +87,10 @@ class SitlConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     signing_key: bytes | None = field(default=None, repr=False)  # SPEC §5; never printed
     signing_link_id: int = 0
+    lockstep: bool = False  # hold simulated time at each frame until its stamped setpoint arrives
+    lockstep_timeout_s: float = 30.0  # wall seconds a held frame waits for its answer
+    in_flight: bool = False  # spawn at the start pose at the env's altitude and speed, armed, airborne
+    exit_on_collision: bool = False  # end the run at the first collision, as an env episode ends
 
     def __post_init__(self):
         personality_for(self.autopilot)  # ValueError unless it names one
@@ -78,6 +100,12 @@ class SitlConfig:
             raise ValueError(f"speed={self.speed!r} must be 0 (unpaced) or in [0.01, 1000]")
         if not 0 <= self.camera_rate_hz <= 240 or not 0 < self.log_rate_hz <= 240:
             raise ValueError("camera_rate_hz must be in [0, 240] and log_rate_hz in (0, 240]")
+        if self.lockstep:
+            if self.camera_rate_hz != self.env.policy_hz:
+                raise ValueError(f"lockstep holds time at each frame, one per policy decision: the camera rate "
+                                 f"must be the policy rate, {self.env.policy_hz:g} Hz (--camera-rate {self.camera_rate_hz:g})")
+            if not math.isfinite(self.lockstep_timeout_s) or not 0.1 <= self.lockstep_timeout_s <= 3600:
+                raise ValueError(f"lockstep_timeout_s={self.lockstep_timeout_s!r} must be in [0.1, 3600] s")
 
 
 class RunLog:
@@ -114,22 +142,29 @@ class Sitl:
         env = cfg.env
         self.wall = wall_clock or MonotonicClock()
         self.world = ForestWorld(env.vehicle, env.camera, env.laser)
+        start = cfg.start if cfg.start is not None else (0.0, 0.0, math.pi / 2)
         if cfg.obstacles is not None:
             forest = scripted_forest(cfg.obstacles, env.forest.cylinder_height_m)
         else:
             # the env's draw order: the same seed gives the env's forest (SPEC §1)
-            forest = start_yaw_and_forest(env.forest, np.random.default_rng(cfg.seed), cfg.start[:2])[1]
+            env_yaw, forest = start_yaw_and_forest(env.forest, np.random.default_rng(cfg.seed), start[:2])
+            if cfg.start is None and cfg.in_flight:
+                start = (0.0, 0.0, env_yaw)
         self.forest = forest
+        self.start = start
         self.rest_z_m = env.vehicle.size_m[2] / 2
-        x, y, yaw = cfg.start
-        self.world.reset(forest, x, y, self.rest_z_m, yaw, 0.0)
-        self.world.quad.armed = False
+        x, y, yaw = start
+        if cfg.in_flight:  # where ForestEnv.reset starts: its altitude, already at its speed
+            self.world.reset(forest, x, y, env.altitude_m, yaw, env.forward_speed_m_s)
+        else:
+            self.world.reset(forest, x, y, self.rest_z_m, yaw, 0.0)
+            self.world.quad.armed = False
         self.clock = self.world.clock
         self.log = RunLog(cfg.log_path)
         # which world this run flew: a named forest of SPEC §1 and its seed, or a scripted scene
         self.log.write({"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
                         "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
-                        "start": list(cfg.start)})
+                        "start": list(start), "in_flight": cfg.in_flight, "lockstep": cfg.lockstep})
         self.autopilot = Autopilot(personality_for(cfg.autopilot), rest_z_m=self.rest_z_m,
                                    notify=self._notify, clock=self.clock)
         self.peers: dict = {}
@@ -144,7 +179,11 @@ class Sitl:
         self.protocol.peers = self.peers
         self.camera = CameraStreamWriter(cfg.camera_targets) if cfg.camera_rate_hz > 0 else None
         self._dt = self.world.dt_s
-        self._check_every = max(1, int(round(env.vehicle.physics_hz / cfg.collision_check_hz)))
+        # lockstep: the env's rule at the env's rate (each step's end), the state log on the same ticks
+        check_hz = env.policy_hz if cfg.lockstep else cfg.collision_check_hz
+        self._check_every = max(1, int(round(env.vehicle.physics_hz / check_hz)))
+        self._ticks_per_frame = max(1, int(round(env.vehicle.physics_hz / env.policy_hz)))
+        self._ticks_per_log = max(1, int(round(env.vehicle.physics_hz / cfg.log_rate_hz)))
         self._next_cam = 0.0
         self._next_log = 0.0
         self._in_contact = False
@@ -154,8 +193,21 @@ class Sitl:
         self._running = False
         self.state = self.world.state()
         self.autopilot.reset_home(self.state)
-        self.protocol.tick(self.state)
+        if cfg.in_flight:
+            self.autopilot.spawn_in_flight(self.state)
         self.held_speeds: list = []
+        # lockstep: the frame held (capture time in ms) until a setpoint stamped with it is taken
+        self._held_ms: int | None = None
+        self._answered = False
+        self._last_frame = None  # (us, image) of the newest frame, repeated while time stands
+        self._first_control = cfg.in_flight  # spawned: time stands at 0 until the runner first answers
+        self.lockstep_timeouts = 0
+        self.protocol.setpoints.on_taken = self._on_setpoint_taken
+        self.protocol.tick(self.state)
+        if cfg.lockstep:  # tick 0 is the env's reset: its frame, its log line (in flight: once the runner has it)
+            if not self._first_control:
+                self._log_state(self.state)
+            self._send_frame(self.state)
 
     # -- wiring -------------------------------------------------------------------------
     def _notify(self, severity: int, text: str) -> None:
@@ -183,17 +235,80 @@ class Sitl:
             self._check_collision(s)
         self.protocol.tick(s)
         t = s.t_s
-        if self.camera is not None and t + 1e-9 >= self._next_cam:
-            self._next_cam += 1.0 / self.cfg.camera_rate_hz
-            if self._next_cam <= t:
-                self._next_cam = t + 1.0 / self.cfg.camera_rate_hz
-            us = self.clock.now_us()
-            self.camera.send(us, us, world.render(s))
-        if t + 1e-9 >= self._next_log:
-            self._next_log += 1.0 / self.cfg.log_rate_hz
-            self._log_state(s)
+        if self.cfg.lockstep:  # on the env's ticks: a frame per step, the log on the same grid
+            if self.camera is not None and world.ticks % self._ticks_per_frame == 0:
+                self._send_frame(s)
+            if world.ticks % self._ticks_per_log == 0:
+                self._log_state(s)
+        else:
+            if self.camera is not None and t + 1e-9 >= self._next_cam:
+                self._next_cam += 1.0 / self.cfg.camera_rate_hz
+                if self._next_cam <= t:
+                    self._next_cam = t + 1.0 / self.cfg.camera_rate_hz
+                us = self.clock.now_us()
+                self.camera.send(us, us, world.render(s))
+            if t + 1e-9 >= self._next_log:
+                self._next_log += 1.0 / self.cfg.log_rate_hz
+                self._log_state(s)
         if self.signing is not None:
             self._log_signing_drops()
+
+    # -- lockstep -----------------------------------------------------------------------
+    def _send_frame(self, s) -> None:
+        us = self.clock.now_us()
+        image = self.world.render(s)
+        self._last_frame = (us, image)
+        self.camera.send(us, us, image)
+        if self.cfg.lockstep and self._gated():
+            self._held_ms, self._answered = int(round(us / 1000)), False
+
+    def _gated(self) -> bool:
+        """Whether the runner flies now, so time waits for its answers: from an in-flight spawn
+        until its first answer, then while armed in OFFBOARD (PX4) or GUIDED (ArduCopter)."""
+        ap = self.autopilot
+        return self._first_control or (ap.armed and ap.mode is Mode.OFFBOARD and not ap.crashed)
+
+    def _on_setpoint_taken(self, stamp_ms: int) -> None:
+        held = self._held_ms
+        if held is not None and abs((stamp_ms - held + (1 << 31)) % (1 << 32) - (1 << 31)) <= _STAMP_TOLERANCE_MS:
+            self._answered = True
+
+    def _keepalive(self) -> None:
+        """While time stands: telemetry and the held frame again (a new sequence number, the
+        same capture time), for a runner that was not listening yet when they first went out."""
+        self.protocol.streams.send_all()
+        if self._last_frame is not None:
+            us, image = self._last_frame
+            self.camera.send(us, us, image)
+
+    def _wait_for_answer(self) -> None:
+        """Hold simulated time at the held frame until a setpoint stamped with it is taken,
+        the runner lets go (the mode left, disarmed), or ``lockstep_timeout_s`` of wall time."""
+        wall, timeout = self.wall, self.cfg.lockstep_timeout_s
+        start = wall.now_s()
+        next_keepalive = start + _KEEPALIVE_S
+        while self._running and not self._answered and self._gated():
+            self.poll(0.01)
+            if self._answered:
+                break
+            now = wall.now_s()
+            if now >= next_keepalive:
+                self._keepalive()
+                next_keepalive = now + _KEEPALIVE_S
+            if now - start > timeout:
+                self.lockstep_timeouts += 1
+                t = self.clock.now_s()
+                self.log.write({"type": "lockstep_timeout", "t_s": t, "frame_t_s": self._held_ms / 1000,
+                                "waited_wall_s": now - start, "mode": self._mode_name()})
+                print(f"deepflight sitl: lockstep: no setpoint stamped with the frame of t = {t:.3f} s within "
+                      f"{timeout:g} s of wall time; is the runner flying (its log says why not)? Stopping.",
+                      file=sys.stderr, flush=True)
+                self._running = False
+                break
+        if self._answered and self._first_control:
+            self._first_control = False
+            self._log_state(self.state)  # t = 0 in the runner's hands: where the env's episode starts
+        self._held_ms = None
 
     def _log_signing_drops(self) -> None:
         """A ``signing_drops`` record when more messages were dropped for their signature, at
@@ -220,6 +335,8 @@ class Sitl:
             self.protocol.statustext(MAV_SEVERITY_CRITICAL, f"collision: obstacle at {self.d_obs_m:.2f} m, disarmed")
             self.log.write({"type": "collision", "t_s": s.t_s, "pose": self._pose(s), "d_obs_m": self.d_obs_m,
                             "mode": self._mode_name(), "setpoint": _setpoint_json(self.autopilot.setpoint)})
+            if self.cfg.exit_on_collision:
+                self._running = False
         self._in_contact = hit
 
     def _pose(self, s) -> dict:
@@ -260,7 +377,16 @@ class Sitl:
         start_w, start_s = w0, s0
         while self._running and self.clock.now_s() + 1e-9 < t_end:
             sim_next = self.clock.now_s() + self._dt
-            if speed > 0:
+            if self.cfg.lockstep:
+                if self._held_ms is not None:
+                    self._wait_for_answer()
+                    if not self._running:
+                        break
+                elif not self._gated():
+                    self.poll(0.0)  # nobody to wait for: as fast as the CPU allows
+                # else: the runner flies and this is no frame's tick: nothing is read, so the
+                # moment a datagram arrives on the wall clock cannot change the flight
+            elif speed > 0:
                 deadline = w0 + (sim_next - s0) / speed
                 while True:
                     left = deadline - wall.now_s()
@@ -292,6 +418,7 @@ class Sitl:
             self._log_signing_drops()  # the final count, whatever the rate limit
         return {"sim_s": sim, "wall_s": elapsed, "speed_held": sim / elapsed if elapsed > 0 else math.inf,
                 "lag_events": self.lag_events, "collisions": self.collisions,
+                "lockstep_timeouts": self.lockstep_timeouts,
                 "counters": vars(self.protocol.counters),
                 "signing_drops": dict(self.signing.drops) if self.signing is not None else None}
 

@@ -39,7 +39,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help='scripted scene: [[x, y, radius], ...] or {"obstacles": [...], "start": [x, y, heading_deg]}')
     parser.add_argument("--start", type=_start, metavar="X,Y,HEADING_DEG",
                         help="start pose: ENU metres and compass heading (default 0,0,0: forest centre, north)")
-    parser.add_argument("--speed", type=float, default=1.0, help="real-time factor F (default 1; 0: unpaced)")
+    parser.add_argument("--speed", type=float, default=None, help="real-time factor F (default 1; 0: unpaced)")
     parser.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     parser.add_argument("--listen", type=_hostport, default=("0.0.0.0", 14580), metavar="[HOST:]PORT",
                         help="local UDP address the vehicle binds (default 0.0.0.0:14580)")
@@ -47,10 +47,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="where telemetry goes, repeatable (default 127.0.0.1:14540 and 127.0.0.1:14550)")
     parser.add_argument("--camera-target", type=_hostport, action="append", metavar="[HOST:]PORT",
                         help="where camera frames go, repeatable (default 127.0.0.1:5600)")
-    parser.add_argument("--camera-rate", type=float, default=30.0, help="camera frames per simulated second "
-                        "(default 30; 0: off)")
+    parser.add_argument("--camera-rate", type=float, default=None, help="camera frames per simulated second "
+                        "(default 30, with --lockstep 10: one per policy decision; 0: off)")
     parser.add_argument("--log", metavar="FILE", help="run log, JSON lines (time, pose, mode, setpoints, collisions)")
     parser.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="hold simulated time at each camera frame until the runner's setpoint for it "
+                             "(time_boot_ms = the frame's capture time) has arrived; otherwise run as fast as "
+                             "the CPU allows. Deterministic: the same flight whatever the machine's load")
+    parser.add_argument("--lockstep-timeout", type=float, default=30.0, metavar="SECONDS",
+                        help="with --lockstep: wall seconds a frame waits for its answer before the run ends "
+                             "with an error (default 30)")
+    parser.add_argument("--in-flight", action="store_true",
+                        help="spawn in flight where the env's episode starts: at the start pose, 2.0 m up, "
+                             "1.0 m/s forward, armed (PX4 Hold, ArduCopter GUIDED)")
+    parser.add_argument("--exit-on-collision", action="store_true",
+                        help="end the run at the first collision, as an env episode ends")
     parser.add_argument("--signing-key", metavar="FILE",
                         help="MAVLink 2 signing (SPEC §5): FILE holds the 32-byte secret as 64 hex characters, "
                              "mode 0600; sign everything sent, drop what is unsigned, wrongly signed or replayed")
@@ -92,10 +104,14 @@ def _check_args(args) -> None:
     """The checks argparse's types do not make; ValueError (one line, naming the option)."""
     if args.seed < 0:
         raise ValueError(f"--seed {args.seed}: must be >= 0 (numpy's generators take non-negative seeds)")
-    if not math.isfinite(args.speed) or not (args.speed == 0 or 0.01 <= args.speed <= 1000):
+    if args.lockstep and args.speed is not None:
+        raise ValueError("--speed has no meaning with --lockstep: simulated time follows the runner's answers")
+    if args.speed is not None and (not math.isfinite(args.speed) or not (args.speed == 0 or 0.01 <= args.speed <= 1000)):
         raise ValueError(f"--speed {args.speed:g}: must be 0 (unpaced) or in [0.01, 1000]")
-    if not math.isfinite(args.camera_rate) or not 0 <= args.camera_rate <= 240:
+    if args.camera_rate is not None and (not math.isfinite(args.camera_rate) or not 0 <= args.camera_rate <= 240):
         raise ValueError(f"--camera-rate {args.camera_rate:g}: must be in [0, 240] (0: off)")
+    if not (math.isfinite(args.lockstep_timeout) and 0.1 <= args.lockstep_timeout <= 3600):
+        raise ValueError(f"--lockstep-timeout {args.lockstep_timeout:g}: must be in [0.1, 3600] wall seconds")
     if not 1 <= args.sysid <= 255:
         raise ValueError(f"--sysid {args.sysid}: must be in [1, 255]")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
@@ -132,8 +148,12 @@ def main(args) -> int:
                          listen_port=args.listen[1],
                          targets=tuple(args.target or (("127.0.0.1", 14540), ("127.0.0.1", 14550))),
                          camera_targets=tuple(args.camera_target or (("127.0.0.1", 5600),)),
-                         camera_rate_hz=args.camera_rate, speed=args.speed, seed=args.seed, obstacles=obstacles,
-                         log_path=args.log, env=env, signing_key=signing_key,
+                         camera_rate_hz=(args.camera_rate if args.camera_rate is not None else
+                                         env.policy_hz if args.lockstep else 30.0),
+                         speed=args.speed if args.speed is not None else 1.0, seed=args.seed, obstacles=obstacles,
+                         log_path=args.log, env=env, signing_key=signing_key, lockstep=args.lockstep,
+                         lockstep_timeout_s=args.lockstep_timeout, in_flight=args.in_flight,
+                         exit_on_collision=args.exit_on_collision,
                          **({"start": start} if start is not None else {}))
     except ValueError as e:
         return error(str(e))
@@ -152,7 +172,8 @@ def main(args) -> int:
     print(f"deepflight sitl: {cfg.autopilot} sysid {cfg.sysid} on udp {cfg.listen_host}:{sitl.port}, "
           f"telemetry to {', '.join(f'{h}:{p}' for h, p in cfg.targets)}, "
           f"camera to {', '.join(f'{h}:{p}' for h, p in cfg.camera_targets)} at {cfg.camera_rate_hz:g} Hz, "
-          f"speed {cfg.speed:g}x{', MAVLink 2 signing on' if cfg.signing_key else ''}", flush=True)
+          f"{'lockstep' if cfg.lockstep else f'speed {cfg.speed:g}x'}{', in flight' if cfg.in_flight else ''}"
+          f"{', MAVLink 2 signing on' if cfg.signing_key else ''}", flush=True)
     try:
         summary = sitl.run(args.duration)
     except KeyboardInterrupt:
@@ -164,6 +185,8 @@ def main(args) -> int:
         print(f"deepflight sitl: {summary['sim_s']:.1f} s simulated in {summary['wall_s']:.1f} s "
               f"({summary['speed_held']:.2f}x), {summary['collisions']} collision(s), "
               f"{summary['lag_events']} lag event(s)", file=sys.stderr)
+        if summary["lockstep_timeouts"]:
+            return 1  # the runner stopped answering: said on stderr and in the run log
         if summary["signing_drops"] is not None:
             print("deepflight sitl: signing drops: " + ", ".join(f"{k} {v}" for k, v in summary["signing_drops"].items()),
                   file=sys.stderr)

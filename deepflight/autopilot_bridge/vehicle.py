@@ -172,6 +172,16 @@ class Autopilot:
         self._state = s
         self.home = (s.x, s.y, s.z, s.yaw)
 
+    def spawn_in_flight(self, s: VehicleState) -> None:
+        """Begin already airborne at ``s`` (``sitl --in-flight``): armed, in the air, in the
+        personality's flying mode (PX4 Hold, ArduCopter GUIDED), home below the vehicle."""
+        self._state = s
+        self.home = (s.x, s.y, self.rest_z_m, s.yaw)
+        self.armed, self.landed, self._took_off = True, Landed.IN_AIR, True
+        self._armed_t = s.t_s
+        self.mode = self.personality.FLYING_MODE
+        self._hold = (s.x, s.y, s.z, s.yaw)
+
     # -- refusals -----------------------------------------------------------------------
     def refuse(self, text: str) -> Result:
         """A command the vehicle cannot carry out now, answered as its autopilot answers it

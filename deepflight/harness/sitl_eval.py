@@ -6,6 +6,11 @@ handed to the vehicle as a scripted scene. The runner arms, takes off to 2.0 m a
 until a collision or 100 s of vehicle time under the policy (the env's 1000 steps); this
 module watches as a ground station would (heartbeat mode, STATUSTEXT, vehicle time).
 
+With ``lockstep`` the vehicle builds the forest of that seed itself (``sitl --seed S``),
+spawns in flight at the env's start pose and holds simulated time at each frame until the
+runner's setpoint for it is in (``sitl --lockstep --in-flight``): the runner takes over where
+``ForestEnv.reset`` starts, and the flight is the env's episode tick for tick.
+
 Distance, encounters, crash and return come from the vehicle's run log, read the way the
 environment counts them: its 10 Hz ``state`` records from the moment OFFBOARD/GUIDED
 began, the env's encounter tracker fed with the env's laser ranges at each logged pose,
@@ -79,8 +84,12 @@ class EpisodeRun(object):
 
 
 def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
-                boot_timeout_s=60.0, say=None):
-    """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`."""
+                boot_timeout_s=60.0, say=None, lockstep=None):
+    """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`.
+
+    ``lockstep``: None (real time at ``speed``: the runner arms, takes off and takes over), or
+    ``(seed, forest_name)``: the vehicle flies that seed's forest in lockstep from the env's
+    start in flight, and ends the episode itself (first collision, or ``max_s``)."""
     from deepflight.autopilot_bridge.client import VehicleClient
     from deepflight.common.clock import MonotonicClock
 
@@ -90,12 +99,19 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     vlog, rlog = os.path.join(workdir, "vehicle.jsonl"), os.path.join(workdir, "runner.jsonl")
     listen, runner_port, watch_port, cam_port = (free_udp_port() for _ in range(4))
     py = [sys.executable, "-m", "deepflight.cli"]
-    vehicle = subprocess.Popen(py + ["sitl", "--obstacles", scene, "--speed", str(speed), "--autopilot", autopilot,
+    if lockstep is None:
+        world = ["--obstacles", scene, "--speed", str(speed)]
+        takeoff = ["--arm", "--takeoff"]
+    else:
+        world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
+                 "--exit-on-collision", "--duration", repr(float(max_s))]
+        takeoff = []  # already flying: the runner takes over as from a pilot
+    vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
                                      "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
                                      "--target", "127.0.0.1:%d" % watch_port,
                                      "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
                                stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"))
-    runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend, "--arm", "--takeoff",
+    runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
                                     "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
                                     "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
                                     "--max-flight-time", "100000", "--geofence", "100000"],
@@ -107,24 +123,26 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     t0_wall = time.monotonic()
     t_control = None
     ended = "timeout"
-    limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 else 1.0)
+    limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
     try:
         while time.monotonic() - t0_wall < limit_wall:
             watch.wait_readable(0.05)
             watch.poll()
             if vehicle.poll() is not None:
                 ended = "vehicle exited (%s)" % vehicle.returncode
+                if lockstep is not None and vehicle.returncode == 0:  # it ends the episode itself
+                    ended = "collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"
                 break
             if runner.poll() is not None:
                 ended = "runner exited (%s)" % runner.returncode
                 break
-            if any("collision" in text for _, _, text in watch.statustexts):
+            if lockstep is None and any("collision" in text for _, _, text in watch.statustexts):
                 ended = "collision"
                 break
             now_v = watch.vehicle_time_s
             if t_control is None and watch.in_command_mode and now_v is not None:
                 t_control = now_v
-            if t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
+            if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
                 ended = "time limit"
                 break
     finally:
@@ -147,13 +165,16 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     if start is None:
         raise RuntimeError("the runner never took control (%s); see %s" % (run.ended, run.vehicle_log))
     t0 = states[start]["t_s"]
-    collisions = [r for r in log if r["type"] == "collision" and t0 <= r["t_s"] <= t0 + max_s]
+    collisions = [r for r in log if r["type"] == "collision" and t0 <= r["t_s"] <= t0 + max_s + 1e-6]
     t_end = collisions[0]["t_s"] if collisions else t0 + max_s
-    window = [r for r in states[start:] if r["t_s"] <= t_end + 1e-6]
+    # up to the crash (whose own record, at the crash's tick in lockstep, the collision stands for)
+    window = [r for r in states[start:] if (r["t_s"] < t_end - 1e-9 if collisions else r["t_s"] <= t_end + 1e-6)]
     tracker = EncounterTracker(env_config.reward.safe_distance_m)
     reach = env_config.laser.range_m + float(np.max(forest.radius)) if len(forest.x) else 0.0
     distance, total, path = 0.0, 0.0, []
-    for k, r in enumerate(window):
+    crashed = bool(collisions)
+    # the crash step last: the env's -10 as its last reward, its encounter counted as the env counts it
+    for r in window + collisions[:1]:
         p = r["pose"]
         if path:
             distance += math.hypot(p["x"] - path[-1][0], p["y"] - path[-1][1])
@@ -163,14 +184,8 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
         ranges = per_cylinder_min_range(env_config.laser, p["x"], p["y"], p["yaw"], forest.x[near], forest.y[near],
                                         forest.radius[near])
         tracker.update(near, ranges)
-    crashed = bool(collisions)
-    if crashed:  # the crash step: the env's -10, as its last reward
-        p = collisions[0]["pose"]
-        if path:
-            distance += math.hypot(p["x"] - path[-1][0], p["y"] - path[-1][1])
-        path.append((p["x"], p["y"]))
-        total += reward(collisions[0]["d_obs_m"], env_config.reward)
-    steps = max(1, int(round((min(t_end, window[-1]["t_s"]) - t0) / 0.1)))
+    t_last = t_end if crashed else min(t_end, window[-1]["t_s"])
+    steps = max(1, int(round((t_last - t0) / 0.1)))
     displacement = math.hypot(path[-1][0] - path[0][0], path[-1][1] - path[0][1]) if path else 0.0
     result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total), displacement)
     result.path = path

@@ -15,6 +15,11 @@ One thread, in this order every turn:
 5. between decisions the current setpoint is repeated at ``setpoint_hz`` (20 Hz), so the
    autopilot's offboard stream never starves.
 
+Every setpoint sent in flight carries, in ``time_boot_ms``, the capture time of the frame its
+command was chosen on (a decision and its repeats: the decision's frame; a hover: the newest
+frame), so a vehicle can tell which frame a setpoint answers: ``deepflight sitl --lockstep``
+holds simulated time at each frame until its answer is in. Nothing else here knows of lockstep.
+
 Latency is measured from the moment a frame is in hand to the moment its setpoint is
 written to the link. Time comes from the injected clock. Python 3.6 compatible: imports
 neither pybullet, gymnasium, mavsdk nor the trainer.
@@ -80,7 +85,7 @@ class Runner(object):
         self.safety = SafetyMonitor(config.limits)
         self.stacker = FrameStacker(period_s=config.policy_period_s)
         self._stop_reason = None
-        self._command = None  # (forward, yaw_rate) being streamed, or None
+        self._command = None  # (forward, yaw_rate, frame capture time or None) being streamed, or None
         self._next_setpoint = 0.0
         self._next_decision_t = None
         self.latencies_ms = []
@@ -222,7 +227,7 @@ class Runner(object):
                 if cfg.on_link_loss == "exit":
                     return EXIT_LINK_LOST, verdict.reason
             elif verdict.action == HOVER:
-                self._command = (0.0, 0.0)
+                self._command = (0.0, 0.0, self.stacker.newest_time_s)
                 self._next_decision_t = None
             elif verdict.action == FLY and frame is not None and self._decision_due(frame.t_s):
                 self._decide(frame)
@@ -309,8 +314,8 @@ class Runner(object):
         infer_ms = (time.perf_counter() - t0) * 1e3
         action = int(np.argmax(q))
         forward, rate = self.safety.clamp(self.cfg.forward_m_s, yaw_rate_of(action))
-        self._command = (forward, rate)
-        self._send(forward, rate)
+        self._command = (forward, rate, frame.t_s)
+        self._send(forward, rate, frame.t_s)
         latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
         self.decisions += 1
         self.latencies_ms.append(latency_ms)
@@ -322,15 +327,15 @@ class Runner(object):
                         "action": action, "yaw_rate_rad_s": rate, "forward_m_s": forward,
                         "latency_ms": round(latency_ms, 3), "infer_ms": round(infer_ms, 3)})
 
-    def _send(self, forward, rate):
-        self.link.send_velocity(forward, rate)
+    def _send(self, forward, rate, stamp_s=None):
+        self.link.send_velocity(forward, rate, stamp_s)
         self.setpoints += 1
         self._next_setpoint = self.clock.now_s() + 1.0 / self.cfg.setpoint_hz
 
     def _hold(self):
         """Zero setpoint, then the autopilot's own hold: the aircraft is the pilot's again."""
         if not self.safety.pilot_took_over and self.link.in_command_mode:
-            self.link.send_velocity(0.0, 0.0)
+            self.link.send_velocity(0.0, 0.0, self.stacker.newest_time_s)
             self.setpoints += 1
             result = self.link.request_hold()
             self.say("commanded hold (%s): %s" % (self.link.hold_mode_name,

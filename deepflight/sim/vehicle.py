@@ -49,6 +49,11 @@ class VehicleState:
     roll_rate: float
     pitch_rate: float
     yaw_rate: float
+    # The roll and pitch a real airframe flies at for the thrust vector the controller applies
+    # (FLU: pitch > 0 nose down, as accelerating forward). This body stays level, as the
+    # gimbal-stabilised camera does; the autopilot's ATTITUDE telemetry reports the airframe.
+    tilt_roll: float = 0.0
+    tilt_pitch: float = 0.0
 
     @property
     def forward_speed_m_s(self) -> float:
@@ -81,6 +86,7 @@ class Quadrotor:
         self.armed = True
         self._int_f = 0.0
         self._int_l = 0.0
+        self._tilt = (0.0, 0.0)
 
     def reset(self, x: float, y: float, z: float, yaw: float, forward_m_s: float = 0.0) -> None:
         c = self._client
@@ -89,6 +95,7 @@ class Quadrotor:
         p.resetBaseVelocity(self.body, [forward_m_s * math.cos(yaw), forward_m_s * math.sin(yaw), 0],
                             [0, 0, 0], physicsClientId=c)
         self._int_f = self._int_l = 0.0
+        self._tilt = (0.0, 0.0)
 
     def state(self, t_s: float) -> VehicleState:
         c = self._client
@@ -100,12 +107,13 @@ class Quadrotor:
         wx_b = cy * ang[0] + sy * ang[1]
         wy_b = -sy * ang[0] + cy * ang[1]
         return VehicleState(t_s, pos[0], pos[1], pos[2], roll, pitch, yaw, lin[0], lin[1], lin[2],
-                            wx_b, wy_b, ang[2])
+                            wx_b, wy_b, ang[2], *self._tilt)
 
     def apply_control(self, cmd: ControlCommand) -> None:
         """One controller tick: compute and apply force and torque for the next physics step."""
         if not self.armed:
             self._int_f = self._int_l = 0.0
+            self._tilt = (0.0, 0.0)
             return
         c, cfg, body = self._client, self.cfg, self.body
         pos, (qx, qy, qz, qw) = p.getBasePositionAndOrientation(body, physicsClientId=c)
@@ -137,8 +145,10 @@ class Quadrotor:
         else:
             vz_cmd = _clip(cmd.up_m_s, cfg.max_climb_m_s)
         m = cfg.mass_kg
-        force = (m * (a_f * cy - a_l * sy), m * (a_f * sy + a_l * cy),
-                 m * (cfg.kp_climb * (vz_cmd - lin[2]) + GRAVITY_M_S2))
+        a_up = cfg.kp_climb * (vz_cmd - lin[2]) + GRAVITY_M_S2
+        force = (m * (a_f * cy - a_l * sy), m * (a_f * sy + a_l * cy), m * a_up)
+        lift = max(a_up, 0.1 * GRAVITY_M_S2)
+        self._tilt = (-math.atan2(a_l, lift), math.atan2(a_f, lift))
         p.applyExternalForce(body, -1, force, pos, p.WORLD_FRAME, physicsClientId=c)
         ixx, iyy, izz = self._inertia
         yaw_rate_cmd = _clip(cmd.yaw_rate_rad_s, cfg.max_yaw_rate_rad_s)

@@ -34,6 +34,8 @@ def _one_error_line(res, *fragments):
     (("--camera-rate", "1000"), ("--camera-rate 1000",)),
     (("--sysid", "0"), ("--sysid 0", "[1, 255]")),
     (("--duration", "-2"), ("--duration -2",)),
+    (("--lockstep",), ("--speed has no meaning with --lockstep",)),  # _sitl passes --speed 0
+    (("--lockstep-timeout", "0"), ("--lockstep-timeout 0", "[0.1, 3600]")),
 ])
 def test_bad_numbers(args, fragments):
     _one_error_line(_sitl(*args), *fragments)

@@ -13,13 +13,11 @@ from deepflight.sim.config import FORESTS, EnvConfig
 from deepflight.sim.forest import scripted_forest
 from runner_helpers import ROOT
 
-# The shipped model flies evaluation forest 1000004 of the paper forest through the whole
-# stack. Full-stack flights are not bit-for-bit repeatable (frames and setpoints cross real
-# sockets in real time, and a loaded machine changes when each frame is decided), so this
-# test asserts what real time promises — the runner takes control, decides at the policy
-# rate and the flight ends by its time limit or by a collision that the vehicle logged —
-# and not the outcome; the in-process record test (tests/policy/test_shipped_model.py)
-# checks outcomes exactly, and lockstep flights will here (issue 13).
+# A real-time full-stack flight is not bit-for-bit repeatable (frames and setpoints cross real
+# sockets in real time, and a loaded machine changes when each frame is decided), so the
+# real-time test below asserts only what real time promises: the policy's rate, the setpoint
+# stream, latency bounds and a vehicle that kept up at 1x. Outcomes are asserted exactly by
+# the lockstep flights (test_lockstep.py) and the in-process record (tests/policy).
 SHIPPED_FOREST_SEED = 1000004
 
 
@@ -50,7 +48,9 @@ def test_episode_metrics_come_from_the_vehicle_log_as_the_env_counts_them(tmp_pa
     crash = {"type": "collision", "t_s": 10.5, "pose": {"x": 0.0, "y": 10.0, "z": 2.0, "yaw": 0.0}, "d_obs_m": 0.7}
     r2 = episode_result(7, _log(tmp_path, states, crash), forest, EnvConfig(), max_s=100.0)
     assert r2.crashed and r2.distance_m == pytest.approx(10.0, abs=1e-6) and r2.steps == 100
-    assert r2.episode_return == pytest.approx(r.episode_return / 199 * 100 - 10.0, abs=1e-6)
+    # steps 1-99 earn +0.25 each; the crash step (t = 10.5, whose state record the collision
+    # stands for) earns the env's -10 once
+    assert r2.episode_return == pytest.approx(r.episode_return / 199 * 99 - 10.0, abs=1e-6)
     # Only 100 s under the policy count (the env's 1000 steps).
     r3 = episode_result(7, _log(tmp_path, states), forest, EnvConfig(), max_s=5.0)
     assert r3.distance_m == pytest.approx(5.0, abs=1e-6)
@@ -86,22 +86,26 @@ def test_demo_flies_and_reports(models, tmp_path):
 
 
 @pytest.mark.slow
-def test_shipped_model_flies_30_s_of_the_paper_forest_through_the_whole_stack(shipped_model, tmp_path):
+def test_a_real_time_flight_keeps_the_policy_rate_the_setpoint_stream_and_latency(shipped_model, tmp_path):
     from deepflight.sim.env import ForestEnv
 
     config = EnvConfig(forest=FORESTS["paper"])
     env = ForestEnv(config)
     forest, start = scene_for_seed(env, SHIPPED_FOREST_SEED)
     env.close()
-    run = fly_episode(str(shipped_model), forest, start, str(tmp_path), speed=2.0, max_s=30.0)
-    r = episode_result(SHIPPED_FOREST_SEED, run, forest, config, max_s=30.0)
+    run = fly_episode(str(shipped_model), forest, start, str(tmp_path), speed=1.0, max_s=10.0)
     assert run.ended in ("time limit", "collision"), run.ended
-    assert r.crashed == (run.ended == "collision")
-    if not r.crashed:
-        assert r.steps >= 295 and r.distance_m > 20.0  # 30 s under the policy at 1 m/s
+    r = episode_result(SHIPPED_FOREST_SEED, run, forest, config, max_s=10.0)
+    assert r.crashed == (run.ended == "collision")  # a collision is the vehicle's verdict, logged
+    log = [json.loads(line) for line in open(run.vehicle_log)]
+    assert not [x for x in log if x["type"] == "lag"]  # the vehicle held 1x
     s = runner_summary(run)
-    # decisions at 10 Hz of camera time, each one a setpoint, whatever the machine's load
+    # decisions at 10 Hz of camera time, each a setpoint; the stream between them at 20 Hz
     assert abs(s["decision_rate_camera_hz"] - 10.0) < 0.5 and s["setpoints"] >= s["decisions"] >= 0.8 * r.steps
+    assert s["setpoint_rate_hz"] >= 18.0
+    assert s["latency_ms_p50"] < 20.0 and s["latency_ms_p99"] < 100.0  # frame in hand to setpoint sent
+    verdicts = [x for x in map(json.loads, open(run.runner_log)) if x["type"] == "safety"]
+    assert verdicts and verdicts[0]["action"] == "fly"
 
 
 def test_two_proportion_test_of_avoidance_rates():

@@ -74,3 +74,15 @@ def test_a_knocked_vehicle_levels_itself_at_every_heading(world, yaw):
     assert worst < 0.2  # never tips far
     assert abs(s.roll) < 1e-3 and abs(s.pitch) < 1e-3 and abs(s.roll_rate) < 1e-2 and abs(s.pitch_rate) < 1e-2
     assert abs(math.remainder(s.yaw - yaw, 2 * math.pi)) < 0.05  # the heading is where it was
+
+
+def test_the_airframe_tilts_with_its_thrust_while_the_body_stays_level(world):
+    world.step(ControlCommand(forward_m_s=1.0, altitude_m=2.0), 12)  # accelerating forward from hover
+    s = world.state()
+    assert s.tilt_pitch > math.radians(3) and abs(s.tilt_roll) < 1e-6  # nose down (FLU pitch > 0)
+    assert s.pitch == 0.0 and s.roll == 0.0  # the body is the gimbal: the camera stays level
+    world.step(ControlCommand(forward_m_s=1.0, left_m_s=1.0, altitude_m=2.0), 12)  # now also to the left
+    assert world.state().tilt_roll < -math.radians(3)  # left side down: FLU roll < 0
+    world.step(ControlCommand(forward_m_s=1.0, left_m_s=1.0, altitude_m=2.0), 720)  # steady: level again
+    s = world.state()
+    assert abs(s.tilt_pitch) < math.radians(0.5) and abs(s.tilt_roll) < math.radians(0.5)

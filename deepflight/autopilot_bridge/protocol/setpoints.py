@@ -26,6 +26,9 @@ class Setpoints:
         self.proto = proto
         self.ap = proto.ap
         self.dirty = False  # a setpoint was taken: its reflection goes out with the next tick
+        # on_taken(time_boot_ms) after each setpoint the autopilot took: a lockstep vehicle
+        # (sitl.Sitl) reads the stamp to know which camera frame the setpoint answers
+        self.on_taken = None
 
     def handlers(self) -> dict:
         return {"SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target}
@@ -76,3 +79,5 @@ class Setpoints:
                       alt, yaw, rate)
         if self.ap.on_setpoint(sp):
             self.dirty = True
+            if self.on_taken is not None:
+                self.on_taken(msg.time_boot_ms)

@@ -116,8 +116,9 @@ def sys_status(v: Snapshot):
 
 @stream(M.MAVLINK_MSG_ID_ATTITUDE, 50.0)
 def attitude(v: Snapshot):
+    """The airframe's attitude: the body's (level) plus the tilt of its thrust vector."""
     s = v.s
-    r, pch, y = frames.attitude_flu_to_frd(s.roll, s.pitch, s.yaw)
+    r, pch, y = frames.attitude_flu_to_frd(s.roll + s.tilt_roll, s.pitch + s.tilt_pitch, s.yaw)
     rr, pr, yr = frames.rates_flu_to_frd(s.roll_rate, s.pitch_rate, s.yaw_rate)
     return v.enc.attitude_encode(v.t_ms, r, pch, y, rr, pr, yr)
 
@@ -125,7 +126,7 @@ def attitude(v: Snapshot):
 @stream(M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0)
 def attitude_quaternion(v: Snapshot):
     s = v.s
-    q = frames.euler_to_quaternion(*frames.attitude_flu_to_frd(s.roll, s.pitch, s.yaw))
+    q = frames.euler_to_quaternion(*frames.attitude_flu_to_frd(s.roll + s.tilt_roll, s.pitch + s.tilt_pitch, s.yaw))
     rr, pr, yr = frames.rates_flu_to_frd(s.roll_rate, s.pitch_rate, s.yaw_rate)
     return v.enc.attitude_quaternion_encode(v.t_ms, q[0], q[1], q[2], q[3], rr, pr, yr, [0, 0, 0, 0])
 
@@ -250,6 +251,13 @@ class StreamSchedule:
                 self.proto.broadcast(self.message(mid))
                 # Stay on the grid, but never try to catch up a backlog.
                 due[mid] = t_due + iv if t_due + iv > now else now + iv
+
+    def send_all(self) -> None:
+        """Every stream that is on, now, off the schedule: a lockstep vehicle's keepalive while
+        simulated time stands (the schedule, in simulated time, would send nothing)."""
+        for mid, iv in self.intervals_s.items():
+            if not math.isinf(iv):
+                self.proto.broadcast(self.message(mid))
 
     def reset(self, t: float) -> None:
         for mid in self._next_due:

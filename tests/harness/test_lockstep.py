@@ -1,0 +1,153 @@
+"""Lockstep full-stack flights (``sitl --lockstep --in-flight`` + ``fly``, two processes over
+real MAVLink and the frame stream): the env's episode tick for tick, whatever the load.
+
+The vehicle holds simulated time at each frame until the runner's setpoint stamped with that
+frame's capture time is in, and its frames, collision rule and log fall on the env's ticks;
+so the same frames reach the same network and each setpoint acts on the physics tick the
+env's action does. These tests assert equality, not statistics.
+"""
+import json
+import math
+import subprocess
+import sys
+import time
+
+import pytest
+
+from deepflight.harness.sitl_eval import episode_result, fly_episode, scene_for_seed
+from deepflight.policy.baselines import make_policy
+from deepflight.policy.evaluate import evaluate
+from deepflight.sim.config import FORESTS, EnvConfig
+from sitl_helpers import Client, free_udp_port
+
+SHORT_S = 30.0  # episodes cut at 30 s (300 env steps) keep the suite short
+# evaluation forests 1000000 (a crash after 19.9 s) and 1000001 (100 s without one)
+SEEDS = (1000000, 1000001)
+
+
+def _env_and_stack(model, seeds, forest, workdir, max_s=SHORT_S):
+    from deepflight.sim.env import ForestEnv
+
+    config = EnvConfig(forest=FORESTS[forest], max_steps=int(round(max_s * 10)))
+    in_process = evaluate(lambda: make_policy(str(model)), len(seeds), seeds[0], config, progress=False)
+    env = ForestEnv(config)
+    stack = []
+    for seed in seeds:
+        scene_forest, start = scene_for_seed(env, seed)
+        run = fly_episode(str(model), scene_forest, start, str(workdir / str(seed)), max_s=max_s,
+                          lockstep=(seed, forest))
+        assert run.ended in ("collision", "time limit"), (run.ended, (workdir / str(seed) / "vehicle.err").read_text())
+        stack.append((run, episode_result(seed, run, scene_forest, config, max_s=max_s)))
+    env.close()
+    return in_process, stack
+
+
+def _fields(r):
+    return (r.seed, r.steps, r.crashed, r.obstacles_encountered, r.distance_m, r.episode_return)
+
+
+@pytest.mark.slow
+def test_lockstep_full_stack_flights_are_the_env_episodes_exactly(shipped_model, tmp_path):
+    in_process, stack = _env_and_stack(shipped_model, list(SEEDS), "paper", tmp_path)
+    assert [r.seed for r in in_process] == list(SEEDS)
+    for env_r, (run, sitl_r) in zip(in_process, stack):
+        # the same crash, encounters, steps, and distance and return to the last bit
+        assert _fields(sitl_r) == _fields(env_r)
+    assert in_process[0].crashed and not in_process[1].crashed  # both endings are covered
+    # and the vehicle's pose at every step is the env's
+    from deepflight.sim.env import ForestEnv
+
+    env = ForestEnv(EnvConfig(forest=FORESTS["paper"]))
+    policy = make_policy(str(shipped_model))
+    obs, _ = env.reset(seed=SEEDS[0])
+    policy.reset(SEEDS[0])
+    done = False
+    while not done:
+        obs, _, term, trunc, _ = env.step(policy.act(obs))
+        done = term or trunc
+    env.close()
+    states = [json.loads(line) for line in open(stack[0][0].vehicle_log)]
+    states = [r for r in states if r["type"] == "state"]
+    poses = [(r["pose"]["x"], r["pose"]["y"], r["pose"]["yaw"]) for r in states]
+    assert poses[:len(env.trajectory)] == env.trajectory
+
+
+def _without_wall_clock(path):
+    out = []
+    for line in open(path):
+        r = json.loads(line)
+        r.pop("wall_s", None)
+        out.append(r)
+    return out
+
+
+def _decisions(path):
+    return [(r["frame_t_s"], r["action"]) for r in map(json.loads, open(path)) if r["type"] == "decision"]
+
+
+@pytest.mark.slow
+def test_a_lockstep_episode_repeats_exactly_beside_a_cpu_hungry_process(shipped_model, tmp_path):
+    seed = SEEDS[0]
+    config = EnvConfig(forest=FORESTS["paper"])
+    from deepflight.sim.env import ForestEnv
+
+    env = ForestEnv(config)
+    forest, start = scene_for_seed(env, seed)
+    env.close()
+    quiet = fly_episode(str(shipped_model), forest, start, str(tmp_path / "quiet"), max_s=SHORT_S,
+                        lockstep=(seed, "paper"))
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        loaded = fly_episode(str(shipped_model), forest, start, str(tmp_path / "loaded"), max_s=SHORT_S,
+                             lockstep=(seed, "paper"))
+    finally:
+        hog.kill()
+        hog.wait()
+    assert quiet.ended == loaded.ended == "collision"
+    a, b = _without_wall_clock(quiet.vehicle_log), _without_wall_clock(loaded.vehicle_log)
+    assert len(a) > 190 and a == b  # every record: scene, commands, states, setpoints, the collision
+    assert _decisions(quiet.runner_log) == _decisions(loaded.runner_log)
+    decisions = _decisions(quiet.runner_log)
+    # one per env step on frames 0.0 ... 19.8 s, and one on the crash's frame (19.9 s) that no tick used
+    assert len(decisions) == 200 and decisions[-1][0] == pytest.approx(19.9)
+
+
+def test_time_stands_until_the_runner_answers_and_silence_is_a_clear_error(tmp_path):
+    port, gcs = free_udp_port(), free_udp_port()
+    log = tmp_path / "vehicle.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "deepflight.cli", "sitl", "--seed", "5", "--lockstep", "--in-flight",
+                             "--lockstep-timeout", "3", "--listen", "127.0.0.1:%d" % port,
+                             "--target", "127.0.0.1:%d" % gcs, "--camera-target", "127.0.0.1:%d" % free_udp_port(),
+                             "--log", str(log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.0)  # a ground station that comes up late, after the first heartbeat went out
+        client = Client(gcs, port)
+        hb = client.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0)
+        assert hb is not None and hb.base_mode & 128  # repeated while time stands; armed, in flight
+        stamps = set()
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            m = client.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5)
+            if m is not None:
+                stamps.add(m.time_boot_ms)
+                assert m.vx ** 2 + m.vy ** 2 == pytest.approx(1.0, abs=1e-6)  # spawned at 1.0 m/s
+        assert stamps == {0}  # no runner has answered frame 0: simulated time has not moved
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1
+    assert "lockstep: no setpoint stamped with the frame of t = 0.000 s within 3 s" in err
+    records = [json.loads(line) for line in open(log)]
+    timeout = [r for r in records if r["type"] == "lockstep_timeout"]
+    assert len(timeout) == 1 and timeout[0]["t_s"] == 0.0 and timeout[0]["waited_wall_s"] > 3.0
+    assert not [r for r in records if r["type"] == "state"]  # it never flew a tick
+
+
+def test_lockstep_needs_one_frame_per_policy_decision():
+    from deepflight.autopilot_bridge.sitl import SitlConfig
+
+    with pytest.raises(ValueError, match="camera rate must be the policy rate, 10 Hz"):
+        SitlConfig(lockstep=True, camera_rate_hz=30.0)
+    assert SitlConfig(lockstep=True, camera_rate_hz=10.0).lockstep
