@@ -17,7 +17,10 @@ def configure(parser):
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
                         help="forest seed, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of flight under the policy (default 60)")
-    parser.add_argument("--speed", type=float, default=1.0, help="the vehicle's real-time factor (default 1)")
+    parser.add_argument("--speed", type=float, default=None, help="the vehicle's real-time factor (default 1)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="fly in lockstep from the env's start pose (`sitl --lockstep --in-flight`): as fast as "
+                             "the CPU allows, and the very flight `deepflight eval` flies in this forest")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     add_forest_option(parser)
     parser.add_argument("--plot", default="demo.png", metavar="OUT.png", help="top-down plot (default demo.png)")
@@ -37,7 +40,11 @@ def main(args):
             print("  (the shipped model lands in models/; or pass --model DIR/dqn.ts from `deepflight export`)",
                   file=sys.stderr)
         return 2
-    if not 1.0 <= args.duration <= 100.0 or not 0.1 <= args.speed <= 20:
+    if args.lockstep and args.speed is not None:
+        print("deepflight demo: error: --speed has no meaning with --lockstep (time follows the runner)", file=sys.stderr)
+        return 2
+    speed = 1.0 if args.speed is None else args.speed
+    if not 1.0 <= args.duration <= 100.0 or not 0.1 <= speed <= 20:
         print("deepflight demo: error: --duration must be in [1, 100] s and --speed in [0.1, 20]", file=sys.stderr)
         return 2
     from deepflight.harness.sitl_eval import episode_result, fly_episode, runner_summary, scene_for_seed
@@ -49,10 +56,12 @@ def main(args):
     forest, start = scene_for_seed(env, args.seed)
     env.close()
     workdir = args.workdir or tempfile.mkdtemp(prefix="deepflight-demo-")
-    print("deepflight demo: %s flies %s forest %d for %.0f s (vehicle at %gx); logs in %s"
-          % (policy.describe(), config.forest.name, args.seed, args.duration, args.speed, workdir), flush=True)
-    run = fly_episode(args.model, forest, start, workdir, speed=args.speed, max_s=args.duration,
-                      backend=args.backend, autopilot=args.autopilot)
+    print("deepflight demo: %s flies %s forest %d for %.0f s (%s); logs in %s"
+          % (policy.describe(), config.forest.name, args.seed, args.duration,
+             "lockstep" if args.lockstep else "vehicle at %gx" % speed, workdir), flush=True)
+    run = fly_episode(args.model, forest, start, workdir, speed=speed, max_s=args.duration,
+                      backend=args.backend, autopilot=args.autopilot,
+                      lockstep=(args.seed, config.forest.name) if args.lockstep else None)
     try:
         r = episode_result(args.seed, run, forest, config, max_s=args.duration)
     except RuntimeError as e:

@@ -209,6 +209,45 @@ def two_proportion_test(crashes_a, encountered_a, crashes_b, encountered_b, z_cr
     return z, abs(z) < z_crit
 
 
+DISTANCE_TOLERANCE_M = 0.01  # issue 13: "distance within 1 cm"
+
+
+def episode_identity(full_stack, in_process):
+    """Episode by episode: is the full-stack episode the in-process one (same crash, encounters
+    and steps, distance within 1 cm)? For each that is not, the first step whose position
+    differs (both need ``path``). Returns the JSON record ``sitl-eval --lockstep --compare`` keeps."""
+    same, differ, worst = 0, [], 0.0
+    for a, b in zip(full_stack, in_process):
+        d = abs(a.distance_m - b.distance_m)
+        worst = max(worst, d)
+        if (a.crashed, a.obstacles_encountered, a.steps) == (b.crashed, b.obstacles_encountered, b.steps) \
+                and d <= DISTANCE_TOLERANCE_M:
+            same += 1
+            continue
+        first = next((k for k, (p, q) in enumerate(zip(a.path, b.path)) if p != q), min(len(a.path), len(b.path)))
+        gap = math.hypot(a.path[first][0] - b.path[first][0], a.path[first][1] - b.path[first][1]) \
+            if first < min(len(a.path), len(b.path)) else None
+        differ.append({"seed": a.seed, "first_differing_step": first, "gap_m_there": gap,
+                       "full_stack": [a.steps, a.crashed, a.obstacles_encountered, a.distance_m],
+                       "in_process": [b.steps, b.crashed, b.obstacles_encountered, b.distance_m]})
+    bit_exact = sum(a.path == b.path for a, b in zip(full_stack, in_process))
+    return {"episodes": len(full_stack), "identical": same, "bit_exact_paths": bit_exact,
+            "max_distance_diff_m": worst, "differing": differ}
+
+
+def format_identity(rec):
+    lines = ["lockstep: %d of %d episodes identical to the in-process evaluation (same crash, encounters and "
+             "steps, distance within 1 cm); %d with every step's position equal to the bit; largest distance "
+             "difference %.3g m" % (rec["identical"], rec["episodes"], rec["bit_exact_paths"],
+                                     rec["max_distance_diff_m"])]
+    for d in rec["differing"]:
+        lines.append("  seed %d differs first at step %d (%s): full stack %s, in process %s"
+                     % (d["seed"], d["first_differing_step"],
+                        "%.3g m apart" % d["gap_m_there"] if d["gap_m_there"] is not None else "one path ended",
+                        d["full_stack"], d["in_process"]))
+    return "\n".join(lines)
+
+
 def runner_summary(run):
     ends = [r for r in _read_jsonl(run.runner_log) if r["type"] == "end"]
     return ends[-1] if ends else None

@@ -151,3 +151,41 @@ def test_lockstep_needs_one_frame_per_policy_decision():
     with pytest.raises(ValueError, match="camera rate must be the policy rate, 10 Hz"):
         SitlConfig(lockstep=True, camera_rate_hz=30.0)
     assert SitlConfig(lockstep=True, camera_rate_hz=10.0).lockstep
+
+
+def test_episode_identity_counts_equal_episodes_and_finds_the_first_differing_step():
+    from deepflight.harness.sitl_eval import episode_identity, format_identity
+    from deepflight.policy.evaluate import EpisodeResult
+
+    def ep(seed, path, crashed=False, enc=1):
+        r = EpisodeResult(seed, len(path) - 1, float(sum(math.dist(p, q) for p, q in zip(path, path[1:]))), crashed,
+                          enc, 0.0)
+        r.path = path
+        return r
+
+    line = [(0.0, 0.1 * k) for k in range(11)]
+    bent = line[:6] + [(0.004, 0.1 * k) for k in range(6, 11)]  # 4 mm aside from step 6: within 1 cm
+    off = line[:3] + [(0.5, 0.1 * k) for k in range(3, 11)]
+    rec = episode_identity([ep(1, line), ep(2, bent), ep(3, off), ep(4, line, crashed=True)],
+                           [ep(1, line), ep(2, line), ep(3, line), ep(4, line)])
+    assert (rec["episodes"], rec["identical"], rec["bit_exact_paths"]) == (4, 2, 2)
+    assert [(d["seed"], d["first_differing_step"]) for d in rec["differing"]] == [(3, 3), (4, 11)]
+    assert rec["differing"][0]["gap_m_there"] == pytest.approx(0.5)
+    text = format_identity(rec)
+    assert "2 of 4 episodes identical" in text and "seed 3 differs first at step 3 (0.5 m apart)" in text
+
+
+@pytest.mark.slow
+def test_sitl_eval_lockstep_compare_counts_identical_episodes(shipped_model, tmp_path):
+    from runner_helpers import ROOT
+
+    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl-eval", "--model", str(shipped_model),
+                          "--lockstep", "--compare", "--episodes", "1", "--json", str(tmp_path / "out.json")],
+                         capture_output=True, text=True, timeout=300, cwd=str(ROOT))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "lockstep: 1 of 1 episodes identical to the in-process evaluation" in res.stdout
+    out = json.loads((tmp_path / "out.json").read_text())
+    assert out["lockstep"]["identical"] == 1 and out["full_stack"]["lockstep"] is True
+    bad = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl-eval", "--lockstep", "--speed", "2"],
+                         capture_output=True, text=True, timeout=60, cwd=str(ROOT))
+    assert bad.returncode == 2 and "--speed has no meaning with --lockstep" in bad.stderr
