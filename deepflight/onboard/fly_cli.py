@@ -58,6 +58,9 @@ def configure(parser):
     parser.add_argument("--takeoff", action="store_true", help="with --arm: take off to --altitude first")
     parser.add_argument("--altitude", type=_positive, default=2.0, help="takeoff altitude, m (default 2.0)")
     parser.add_argument("--log", metavar="FILE.jsonl", help="JSON lines: decisions, latency, safety verdicts")
+    parser.add_argument("--record-frames", metavar="DIR",
+                        help="keep each decision's policy frame (84x84 gray) in DIR, for `deepflight replay` "
+                             "(off by default; about 70 kB a second of flight)")
     parser.add_argument("--on-link-loss", choices=("wait", "exit"), default="wait",
                         help="no heartbeat for --link-timeout: stop commanding and wait, or exit 3")
     g = parser.add_argument_group("safety limits")
@@ -126,11 +129,23 @@ def main(args):
     except (IOError, OSError) as e:
         say("refusing to start: cannot write the log %s (%s)" % (args.log, e.strerror or e))
         return EXIT_REFUSED
+    recorder = None
+    if getattr(args, "record_frames", None):
+        from deepflight.onboard.frame_record import FrameRecorder
+
+        try:
+            recorder = FrameRecorder(args.record_frames, say)
+        except (IOError, OSError) as e:
+            say("refusing to start: cannot record frames in %s (%s)" % (args.record_frames, e.strerror or e))
+            log.close()
+            return EXIT_REFUSED
     try:
         camera = open_camera(args.camera, clock, args.camera_size)
     except (IOError, OSError, ValueError) as e:
         say("refusing to start: %s" % e)
         log.close()
+        if recorder is not None:
+            recorder.close()
         return EXIT_REFUSED
     try:
         link = VehicleClient(args.mavlink, clock, signing=signing)
@@ -138,11 +153,13 @@ def main(args):
         say("cannot open %s: %s" % (args.mavlink, e))
         camera.close()
         log.close()
+        if recorder is not None:
+            recorder.close()
         return EXIT_LINK_ERROR
     cfg = RunnerConfig(duration_s=args.duration if args.duration else math.inf, arm=args.arm,
                        takeoff=args.takeoff, takeoff_alt_m=args.altitude, on_link_loss=args.on_link_loss,
                        limits=limits)
-    runner = Runner(policy, camera, link, clock, cfg, log, say)
+    runner = Runner(policy, camera, link, clock, cfg, log, say, recorder)
 
     def _signal(signum, frame):
         runner.stop("signal %d" % signum)
@@ -156,6 +173,8 @@ def main(args):
         log.close()
         camera.close()
         link.close()
+        if recorder is not None:
+            recorder.close()
     s = runner.summary
     lat = "" if s["latency_ms_p50"] is None else ", latency p50 %.2f ms p99 %.2f ms" % (
         s["latency_ms_p50"], s["latency_ms_p99"])

@@ -20,6 +20,10 @@ command was chosen on (a decision and its repeats: the decision's frame; a hover
 frame), so a vehicle can tell which frame a setpoint answers: ``deepflight sitl --lockstep``
 holds simulated time at each frame until its answer is in. Nothing else here knows of lockstep.
 
+With a :class:`~deepflight.onboard.frame_record.FrameRecorder` (``fly --record-frames DIR``)
+each decision's newest policy frame is kept for ``deepflight replay``, written after the
+setpoint has gone out.
+
 Latency is measured from the moment a frame is in hand to the moment its setpoint is
 written to the link. Time comes from the injected clock. Python 3.6 compatible: imports
 neither pybullet, gymnasium, mavsdk nor the trainer.
@@ -76,7 +80,7 @@ class _Stop(Exception):
 
 
 class Runner(object):
-    def __init__(self, policy, camera, link, clock, config=RunnerConfig(), log=None, say=None):
+    def __init__(self, policy, camera, link, clock, config=RunnerConfig(), log=None, say=None, recorder=None):
         if config.on_link_loss not in ("wait", "exit"):
             raise ValueError("on_link_loss must be 'wait' or 'exit', got %r" % config.on_link_loss)
         self.policy, self.camera, self.link, self.clock, self.cfg = policy, camera, link, clock, config
@@ -84,6 +88,7 @@ class Runner(object):
         self._say = say or (lambda text: None)
         self.safety = SafetyMonitor(config.limits)
         self.stacker = FrameStacker(period_s=config.policy_period_s)
+        self.recorder = recorder  # a FrameRecorder, or None: frames are not kept
         self._stop_reason = None
         self._command = None  # (forward, yaw_rate, frame capture time or None) being streamed, or None
         self._next_setpoint = 0.0
@@ -121,6 +126,7 @@ class Runner(object):
                         "config": {k: (v._asdict() if hasattr(v, "_asdict") else v)
                                    for k, v in self.cfg._asdict().items() if k != "duration_s"},
                         "duration_s": self.cfg.duration_s if math.isfinite(self.cfg.duration_s) else None,
+                        "record_frames": self.recorder.folder if self.recorder is not None else None,
                         # maps the log's t_s onto the OS monotonic clock (shared by processes on Linux)
                         "monotonic_minus_t_s": time.monotonic() - self.clock.now_s()})
         code, reason = EXIT_OK, ""
@@ -317,15 +323,19 @@ class Runner(object):
         self._command = (forward, rate, frame.t_s)
         self._send(forward, rate, frame.t_s)
         latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
+        kept = self.recorder.write(obs[-1]) if self.recorder is not None else None  # after the setpoint
         self.decisions += 1
         self.latencies_ms.append(latency_ms)
         if self._first_decision_t is None:
             self._first_decision_t = frame.t_s
         self._last_decision_t = frame.t_s
         self.infer_ms.append(infer_ms)
-        self.log.write({"type": "decision", "t_s": self.clock.now_s(), "frame_t_s": frame.t_s, "seq": frame.seq,
-                        "action": action, "yaw_rate_rad_s": rate, "forward_m_s": forward,
-                        "latency_ms": round(latency_ms, 3), "infer_ms": round(infer_ms, 3)})
+        rec = {"type": "decision", "t_s": self.clock.now_s(), "frame_t_s": frame.t_s, "seq": frame.seq,
+               "action": action, "yaw_rate_rad_s": rate, "forward_m_s": forward,
+               "latency_ms": round(latency_ms, 3), "infer_ms": round(infer_ms, 3)}
+        if kept is not None:
+            rec["frame_index"] = kept
+        self.log.write(rec)
 
     def _send(self, forward, rate, stamp_s=None):
         self.link.send_velocity(forward, rate, stamp_s)
