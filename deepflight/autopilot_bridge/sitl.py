@@ -162,10 +162,15 @@ class Sitl:
         self.clock = self.world.clock
         self.log = RunLog(cfg.log_path)
         # which world this run flew: a named forest of SPEC §1 and its seed, or a scripted scene
-        self.log.write({"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
-                        "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
-                        "start": list(start), "in_flight": cfg.in_flight, "lockstep": cfg.lockstep})
+        # with its cylinders (x, y, radius), so the log alone redraws the flight (deepflight replay)
+        scene = {"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
+                 "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
+                 "start": list(start), "in_flight": cfg.in_flight, "lockstep": cfg.lockstep}
+        if cfg.obstacles is not None:
+            scene["obstacles"] = [list(ob) for ob in forest.as_list()]
+        self.log.write(scene)
         self.autopilot = Autopilot(personality_for(cfg.autopilot), rest_z_m=self.rest_z_m,
+                                   brake_m_s2=env.vehicle.max_accel_m_s2,
                                    notify=self._notify, clock=self.clock)
         self.peers: dict = {}
         self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)

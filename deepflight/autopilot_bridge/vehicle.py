@@ -71,6 +71,7 @@ class Status:
 # Guidance gains of the position-holding outer loops (the inner loops are the sim's).
 _KP_POS = 1.0  # 1/s
 _HOLD_SPEED_M_S = 2.0
+_SETTLE_S = 0.28  # Hold's approach: 1/|slow root| of s² + kp_vel s + kp_vel·_KP_POS (kp_vel 5/s)
 _KP_YAW = 1.5  # 1/s
 _HOLD_YAW_RATE = 1.0  # rad/s
 _KP_ALT = 2.0  # 1/s
@@ -97,11 +98,14 @@ def _clip(v: float, lo: float, hi: float) -> float:
 class Autopilot:
     """The autopilot of one simulated vehicle."""
 
-    def __init__(self, personality: Personality, rest_z_m: float = 0.125, notify=None, clock=None):
+    def __init__(self, personality: Personality, rest_z_m: float = 0.125, notify=None, clock=None,
+                 brake_m_s2: float = 4.0):
         """``personality``: PX4 or ArduCopter (``personality.personality_for``);
         ``notify(severity, text)`` receives operator messages (MAV_SEVERITY numbers);
-        ``clock`` has ``now_s()`` (simulated time)."""
+        ``clock`` has ``now_s()`` (simulated time); ``brake_m_s2``: the airframe's horizontal
+        acceleration limit (the sim's ``VehicleConfig.max_accel_m_s2``), for Hold's stop point."""
         self.personality = personality
+        self.brake_m_s2 = brake_m_s2
         self.params = ParamStore(personality.PARAMS, bytewise_ints=personality.BYTEWISE_INTS)
         self.rest_z_m = rest_z_m
         self._notify = notify or (lambda severity, text: None)
@@ -161,12 +165,23 @@ class Autopilot:
                       self.crashed)
 
     def _enter_hold(self, mode: Mode = Mode.HOLD) -> None:
+        """Hold where braking brings the vehicle to rest, as PX4's navigator (Loiter: the
+        current position "with braking") and ArduCopter's Loiter do: never back against its
+        motion. The stop point is the braking distance at the airframe's acceleration limit,
+        v²/2a, plus the travel the position loop needs to settle without overshoot (the slow
+        root of its cascade with the velocity loop: 0.28 s at these gains)."""
         s = self._state
         self.mode = mode
         self._hold_speed = _HOLD_SPEED_M_S
         if s is not None:
-            z = max(s.z, self.rest_z_m) if self.landed in (Landed.IN_AIR, Landed.TAKEOFF) else s.z
-            self._hold = (s.x, s.y, z, s.yaw)
+            airborne = self.landed in (Landed.IN_AIR, Landed.TAKEOFF)
+            z = max(s.z, self.rest_z_m) if airborne else s.z
+            x, y = s.x, s.y
+            v = math.hypot(s.vx, s.vy)
+            if self.landed == Landed.IN_AIR and v > 0.05:
+                ahead = v / (2.0 * self.brake_m_s2) + _SETTLE_S
+                x, y = x + s.vx * ahead, y + s.vy * ahead
+            self._hold = (x, y, z, s.yaw)
 
     def reset_home(self, s: VehicleState) -> None:
         self._state = s

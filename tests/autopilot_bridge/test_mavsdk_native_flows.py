@@ -246,13 +246,10 @@ def test_native_refusals_come_back_as_errors(empty_scene):
         assert d.tel.flight_mode() == FlightMode.HOLD
 
 
-@pytest.mark.xfail(strict=True, reason="vehicle.py holds where Hold was commanded and flies back to it; PX4 "
-                   "(navigator Loiter::set_loiter_position, setLoiterItemFromCurrentPositionWithBreaking) holds "
-                   "at the braking stop point ahead of the vehicle")
 def test_native_hold_in_motion_stops_ahead_as_px4():
     """PX4 multicopters entering Hold while moving hold at the point where braking brings them
-    to rest: they never fly back against their motion. This vehicle takes the point where Hold
-    was commanded, overshoots it and flies back. Reported, not fixed here (vehicle.py)."""
+    to rest (navigator Loiter::set_loiter_position, setLoiterItemFromCurrentPositionWithBreaking):
+    they never fly back against their motion. So does this vehicle (vehicle.py _enter_hold)."""
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
         scene = f"{tmp}/empty.json"

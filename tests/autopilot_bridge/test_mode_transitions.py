@@ -151,8 +151,15 @@ def test_px4_rtl_interrupted_by_hold(px4):
     assert g.px4_mode(4, 5) == ACCEPTED and g.wait_mode(RTL)  # RTL by DO_SET_MODE: no announcement
     assert g.pump(30, lambda: g.pos.x < 10.0)
     assert g.px4_mode(4, 3) == ACCEPTED and g.wait_mode(HOLD)  # P25
-    x = g.pos.x
-    assert g.pump(3) and abs(g.pos.x - x) < 1.5 and g.mode == HOLD and g.pos.x > 3.0
+    x, v = g.pos.x, abs(g.pos.vx)
+    xs = []
+    while len(xs) < 60:  # 3 s
+        g.pump(0.05)
+        xs.append(g.pos.x)
+    # Hold brakes to a stop ahead (PX4: the loiter point "with braking"), never back against the motion
+    assert g.mode == HOLD and g.pos.x > 3.0
+    assert max(b - a for a, b in zip([x] + xs, xs)) < 0.05  # it was flying towards -x: no step back
+    assert x - g.pos.x < v * v / (2 * 4.0) + 0.28 * v + 0.5  # within the braking distance at 4 m/s²
 
 
 def test_px4_collision_then_arming_refused(vehicle_factory, tmp_path):
