@@ -21,6 +21,8 @@ COMMANDS = {
     "onboard-check": ("deepflight.onboard.check_cli", "on the companion computer: torch, CUDA, model backends, "
                       "camera, autopilot link; non-zero on any failure"),
     "demo": ("deepflight.harness.demo_cli", "fly one forest with the shipped model: vehicle, runner, summary, plot"),
+    "replay": ("deepflight.ground.replay_cli", "a flight video from its logs: the policy's frames and choices, "
+               "the top-down map"),
 }
 
 

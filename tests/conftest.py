@@ -29,3 +29,12 @@ def models(tmp_path_factory):
     out = root / "models"
     export(ckpt, str(out), calibration_frames=16, heldout_frames=16, min_int8_agreement=0.0, log=lambda *_: None)
     return out
+
+
+@pytest.fixture(scope="session")
+def shipped_model():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "models" / "dqn.ts"
+    assert path.is_file(), "no shipped model at models/dqn.ts: main ships one (deepflight export writes it)"
+    return path

@@ -12,6 +12,9 @@ AUTO.LOITER; ArduCopter takes GUIDED and holds in LOITER. Setpoints are body vel
 and a yaw rate in the policy's FLU frame, sent as SET_POSITION_TARGET_LOCAL_NED in
 MAV_FRAME_BODY_NED; the FLU -> FRD conversion happens here, once, with :mod:`frames`.
 
+With ``listen_only`` it is a pure listener (``deepflight view``, beside a ground station):
+it never sends, not even its own heartbeat, and every command raises.
+
 Callers never touch raw MAVLink. Time comes from an injected clock; waiting for replies
 polls the link through :meth:`poll` so the caller's ``feed`` (e.g. a setpoint stream) keeps
 running meanwhile. Python 3.6 compatible; imports pymavlink, never the simulator.
@@ -81,10 +84,12 @@ def open_connection(url, source_system, source_component):
 
 class VehicleClient(object):
     def __init__(self, url, clock, source_system=1, source_component=M.MAV_COMP_ID_ONBOARD_COMPUTER,
-                 connection=None, signing=None):
+                 connection=None, signing=None, listen_only=False):
         """``signing``: a :class:`~deepflight.autopilot_bridge.signing.LinkSigning`: sign all we
-        send, drop all that is not signed with the key (SPEC §5); None: no signing."""
+        send, drop all that is not signed with the key (SPEC §5); None: no signing.
+        ``listen_only``: send nothing at all (see the module docstring)."""
         self.url = url
+        self.listen_only = listen_only
         self.clock = clock
         self.conn = connection or open_connection(url, source_system, source_component)
         self.signing = signing
@@ -104,6 +109,8 @@ class VehicleClient(object):
         self._pos = (0.0, 0.0, 0.0)
         self._speed = 0.0
         self._yaw_rate = 0.0
+        self._yaw = None  # ENU yaw (rad) in the newest ATTITUDE
+        self._target_yaw_rate = None  # FLU yaw rate of the setpoint in force (POSITION_TARGET_LOCAL_NED)
         self._rel_alt = None
         self._home_amsl = None
         self._landed = True
@@ -173,6 +180,10 @@ class VehicleClient(object):
             self._speed = math.hypot(msg.vx, msg.vy)
         elif kind == "ATTITUDE":
             self._yaw_rate = frames.yaw_rate_frd_to_flu(msg.yawspeed)
+            self._yaw = frames.yaw_ned_to_enu(msg.yaw)
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            self._target_yaw_rate = (None if msg.type_mask & M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+                                     else frames.yaw_rate_frd_to_flu(msg.yaw_rate))
         elif kind == "GLOBAL_POSITION_INT":
             self._rel_alt = msg.relative_alt / 1000.0
             self._home_amsl = (msg.alt - msg.relative_alt) / 1000.0
@@ -193,7 +204,7 @@ class VehicleClient(object):
         now = self.clock.now_s()
         if self.signing is not None:
             self.signing.refresh()
-        if now >= self._next_own_hb:
+        if now >= self._next_own_hb and not self.listen_only:
             self._next_own_hb = now + OWN_HEARTBEAT_S
             self.conn.mav.heartbeat_send(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
                                          M.MAV_STATE_ACTIVE)
@@ -235,6 +246,16 @@ class VehicleClient(object):
         return self.mode is Mode.OFFBOARD
 
     @property
+    def yaw_enu_rad(self):
+        """The heading (ENU yaw, rad: 0 east, counter-clockwise) in the newest ATTITUDE, or None."""
+        return self._yaw
+
+    @property
+    def target_yaw_rate_rad_s(self):
+        """The yaw rate (FLU) of the setpoint the autopilot reports in force, or None."""
+        return self._target_yaw_rate
+
+    @property
     def state(self):
         x, y, z = self._pos
         return VehicleState(self.clock.now_s(), self.autopilot, self.mode, self.mode_name, self._armed, x, y,
@@ -268,6 +289,7 @@ class VehicleClient(object):
         ``stamp_s``: the capture time (camera clock, seconds) of the frame the command was
         chosen on; it goes out in ``time_boot_ms``, rounded to the millisecond, so a lockstep
         vehicle knows which frame this setpoint answers. None: this client's clock."""
+        self._may_send()
         fwd, right, down = frames.flu_to_frd(forward_m_s, 0.0, 0.0)
         rate_frd = frames.yaw_rate_flu_to_frd(yaw_rate_rad_s)
         t_ms = int(round(stamp_s * 1000)) if stamp_s is not None else int(self.clock.now_s() * 1000)
@@ -276,7 +298,12 @@ class VehicleClient(object):
             M.MAV_FRAME_BODY_NED, VELOCITY_YAW_RATE_MASK, 0, 0, 0, fwd, right, down + 0.0, 0, 0, 0, 0, rate_frd)
         self.setpoints_sent += 1
 
+    def _may_send(self):
+        if self.listen_only:
+            raise LinkError("a listen-only client sends nothing to the vehicle")
+
     def send_command(self, command, params, confirmation=0):
+        self._may_send()
         p = list(params) + [0.0] * (7 - len(params))
         self._acks.pop(command, None)
         self.conn.mav.command_long_send(self.target_system or 1, self.target_component, command, confirmation, *p)

@@ -68,9 +68,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "mode 0600; sign everything sent, drop what is unsigned, wrongly signed or replayed")
 
 
-def _load_scene(path: str):
+def load_scene(path: str):
     """(obstacles, start heading-degrees pose or None) from a scene file; ValueError, one line,
-    naming the file, when it cannot be read or is not a scene."""
+    naming the file, when it cannot be read or is not a scene. (`deepflight replay` and `view`
+    read the same files with it.)"""
     import json
 
     try:
@@ -133,7 +134,7 @@ def main(args) -> int:
     try:
         _check_args(args)
         env = EnvConfig(forest=forest_config(args.forest))
-        obstacles, start = _load_scene(args.obstacles) if args.obstacles else (None, None)
+        obstacles, start = load_scene(args.obstacles) if args.obstacles else (None, None)
         if args.start is not None:
             start = args.start
         signing_key = None

@@ -2,7 +2,8 @@
 
 Starts ``deepflight sitl`` and ``deepflight fly`` as separate processes (MAVLink and the
 camera stream over loopback), flies about a minute, prints a summary and writes a
-top-down plot of the flight.
+top-down plot of the flight and its video (``deepflight replay`` of the flight's logs, the
+runner keeping its policy frames).
 """
 import os
 import sys
@@ -24,6 +25,9 @@ def configure(parser):
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     add_forest_option(parser)
     parser.add_argument("--plot", default="demo.png", metavar="OUT.png", help="top-down plot (default demo.png)")
+    parser.add_argument("--video", metavar="OUT.mp4",
+                        help="the flight's video, as `deepflight replay` draws it (default: beside the plot, "
+                             "demo.mp4)")
     parser.add_argument("--workdir", metavar="DIR", help="keep the vehicle's and runner's logs here")
 
 
@@ -61,7 +65,8 @@ def main(args):
              "lockstep" if args.lockstep else "vehicle at %gx" % speed, workdir), flush=True)
     run = fly_episode(args.model, forest, start, workdir, speed=speed, max_s=args.duration,
                       backend=args.backend, autopilot=args.autopilot,
-                      lockstep=(args.seed, config.forest.name) if args.lockstep else None)
+                      lockstep=(args.seed, config.forest.name) if args.lockstep else None,
+                      record_frames=os.path.join(workdir, "frames"))
     try:
         r = episode_result(args.seed, run, forest, config, max_s=args.duration)
     except RuntimeError as e:
@@ -82,6 +87,17 @@ def main(args):
                                           "collision" if r.crashed else "no collision")
     _plot(forest, r, args.plot, config.reward.safe_distance_m, title)
     print("wrote %s" % args.plot)
+    video = args.video or os.path.splitext(args.plot)[0] + ".mp4"
+    from deepflight.ground.flightlog import LogError, load_flight
+    from deepflight.ground.replay import FlightRenderer, VideoError, write_video
+
+    try:
+        n = write_video(FlightRenderer(load_flight([run.vehicle_log, run.runner_log])), video)
+    except (LogError, VideoError) as e:
+        print("deepflight demo: no video: %s" % e, file=sys.stderr)
+        return 1
+    print("wrote %s (%d frames at 10 Hz of vehicle time; deepflight replay %s %s -o FILE.mp4 draws it again)"
+          % (video, n, run.vehicle_log, run.runner_log))
     return 0
 
 

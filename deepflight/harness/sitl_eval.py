@@ -84,8 +84,11 @@ class EpisodeRun(object):
 
 
 def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
-                boot_timeout_s=60.0, say=None, lockstep=None):
+                boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None):
     """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`.
+
+    ``record_frames``: a folder where the runner keeps its policy frames (``fly
+    --record-frames``), for ``deepflight replay``; None: not kept.
 
     ``lockstep``: None (real time at ``speed``: the runner arms, takes off and takes over), or
     ``(seed, forest_name)``: the vehicle flies that seed's forest in lockstep from the env's
@@ -114,7 +117,8 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
                                     "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
                                     "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
-                                    "--max-flight-time", "100000", "--geofence", "100000"],
+                                    "--max-flight-time", "100000", "--geofence", "100000"]
+                              + (["--record-frames", str(record_frames)] if record_frames else []),
                               stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"))
     clock = MonotonicClock()
     watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, clock, source_system=254, source_component=190)

@@ -3,16 +3,7 @@ vehicle (tests/autopilot_bridge/sitl_helpers.py)."""
 import sys
 from pathlib import Path
 
-import pytest
-
 TESTS = Path(__file__).resolve().parents[1]
 for folder in ("onboard", "autopilot_bridge"):
     if str(TESTS / folder) not in sys.path:
         sys.path.insert(0, str(TESTS / folder))
-
-
-@pytest.fixture(scope="session")
-def shipped_model():
-    path = TESTS.parent / "models" / "dqn.ts"
-    assert path.is_file(), "no shipped model at models/dqn.ts: main ships one (deepflight export writes it)"
-    return path

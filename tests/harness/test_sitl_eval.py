@@ -81,6 +81,12 @@ def test_demo_flies_and_reports(models, tmp_path):
         assert line in res.stdout
     assert "flies paper forest 1000000" in res.stdout  # the default forest (SPEC §1)
     assert (tmp_path / "demo.png").stat().st_size > 10000
+    import cv2
+
+    # beside the plot, the flight's video as `deepflight replay` draws it: takeoff and 3 s at 10 Hz
+    video = cv2.VideoCapture(str(tmp_path / "demo.mp4"))
+    assert "wrote %s" % (tmp_path / "demo.mp4") in res.stdout and video.get(cv2.CAP_PROP_FRAME_COUNT) >= 30
+    assert video.get(cv2.CAP_PROP_FRAME_WIDTH) == 840
     flown = float(res.stdout.split("flown:")[1].split("s of vehicle time")[0])
     assert 2.5 <= flown <= 3.1 or "collisions:        1" in res.stdout
 
