@@ -23,6 +23,7 @@ COMMANDS = {
     "demo": ("deepflight.harness.demo_cli", "fly one forest with the shipped model: vehicle, runner, summary, plot"),
     "replay": ("deepflight.ground.replay_cli", "a flight video from its logs: the policy's frames and choices, "
                "the top-down map"),
+    "view": ("deepflight.ground.view_cli", "a live page of a flight in the browser, listening as a ground station"),
 }
 
 

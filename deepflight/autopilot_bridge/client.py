@@ -107,6 +107,7 @@ class VehicleClient(object):
         self._custom_mode = None
         self._armed = False
         self._pos = (0.0, 0.0, 0.0)
+        self.position_t_s = None  # when the newest LOCAL_POSITION_NED arrived (None: none yet)
         self._speed = 0.0
         self._yaw_rate = 0.0
         self._yaw = None  # ENU yaw (rad) in the newest ATTITUDE
@@ -177,6 +178,7 @@ class VehicleClient(object):
         if kind == "LOCAL_POSITION_NED":
             e, n, u = frames.ned_to_enu(msg.x, msg.y, msg.z)
             self._pos = (e, n, u)
+            self.position_t_s = now
             self._speed = math.hypot(msg.vx, msg.vy)
         elif kind == "ATTITUDE":
             self._yaw_rate = frames.yaw_rate_frd_to_flu(msg.yawspeed)

@@ -152,35 +152,46 @@ def _states(path: str, records: list) -> list:
     return out
 
 
-def _forest(path: str, records: list, obstacles_path: str | None):
+def forest_of_scene(scene: dict):
+    """The cylinders of a ``scene`` record: a scripted scene's own list, or a named forest of
+    SPEC §1 rebuilt from its seed in the env's draw order around the start (as ``sitl --seed``
+    builds it). KeyError, TypeError or ValueError when the record cannot say."""
     from deepflight.sim.config import forest_config
     from deepflight.sim.forest import scripted_forest, start_yaw_and_forest
 
-    height = forest_config(None).cylinder_height_m
-    if obstacles_path is not None:
-        from deepflight.autopilot_bridge.sitl_cli import load_scene
+    if scene.get("forest") == "scripted":
+        return scripted_forest(scene["obstacles"], forest_config(None).cylinder_height_m)
+    start = scene.get("start") or (0.0, 0.0)
+    _, forest = start_yaw_and_forest(forest_config(scene["forest"]), np.random.default_rng(int(scene["seed"])),
+                                     tuple(start[:2]))
+    return forest
 
-        try:
-            obstacles, _ = load_scene(obstacles_path)
-            return scripted_forest(obstacles, height), {"forest": "scripted", "file": obstacles_path}
-        except ValueError as e:
-            raise LogError(str(e)) from None
+
+def forest_of_file(path: str):
+    """The cylinders of a scene file (``sitl --obstacles FILE``); LogError, one line, if it is not one."""
+    from deepflight.autopilot_bridge.sitl_cli import load_scene
+
+    try:
+        obstacles, _ = load_scene(path)
+        return forest_of_scene({"forest": "scripted", "obstacles": obstacles})
+    except ValueError as e:
+        raise LogError(str(e)) from None
+
+
+def _forest(path: str, records: list, obstacles_path: str | None):
+    if obstacles_path is not None:
+        return forest_of_file(obstacles_path), {"forest": "scripted", "file": obstacles_path}
     scene = next((r for r in records if r["type"] == "scene"), None)
     if scene is None:
         raise LogError(f"{path}: no scene record (a log from before they were written): give the scene file "
                        "that sitl flew with --obstacles FILE")
-    if scene.get("forest") == "scripted":
-        if "obstacles" not in scene:
-            raise LogError(f"{path}: a scripted scene whose log does not list its cylinders: give the scene file "
-                           "that sitl flew (sitl --obstacles FILE) with --obstacles FILE")
-        return scripted_forest(scene["obstacles"], height), scene
+    if scene.get("forest") == "scripted" and "obstacles" not in scene:
+        raise LogError(f"{path}: a scripted scene whose log does not list its cylinders: give the scene file "
+                       "that sitl flew (sitl --obstacles FILE) with --obstacles FILE")
     try:
-        cfg = forest_config(scene["forest"])
-        start = scene.get("start") or (0.0, 0.0)
-        _, forest = start_yaw_and_forest(cfg, np.random.default_rng(int(scene["seed"])), tuple(start[:2]))
+        return forest_of_scene(scene), scene
     except (KeyError, TypeError, ValueError) as e:
         raise LogError(f"{path}: the scene record cannot be rebuilt ({e})") from None
-    return forest, scene
 
 
 def _decisions(path: str, records: list) -> list:
