@@ -14,11 +14,12 @@ standard library's) answers, each request in its own thread:
 - ``/``: the page (``view.html``), which polls ``/state.json`` every 50 ms and reloads an
   image when its version moved, and shows how many updates a second it gets;
 - ``/state.json``: mode, armed, altitude, speed, heading, position, vehicle time, the path's
-  length, the image versions;
+  length, the vehicle's newest STATUSTEXT, the image versions;
 - ``/camera.jpg``: the newest frame enlarged, with the yaw rate the autopilot reports in
   force as the replay's arrow (:func:`~deepflight.ground.drawing.policy_panel`);
 - ``/map.png``: the replay's top-down map around the vehicle with the path
-  (:class:`~deepflight.ground.drawing.MapView`), lossless so a test can count the path's pixels.
+  (:class:`~deepflight.ground.drawing.MapView`), lossless so a test can count the path's pixels,
+  with a mark where the vehicle said "collision".
 
 Images are drawn on request from the newest state and kept until it changes.
 """
@@ -34,6 +35,7 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import numpy as np
 
 from deepflight.ground import drawing
+from deepflight.ground.flightlog import Mark
 
 PATH_STEP_M = 0.05  # a new path point each 5 cm moved
 MAX_PATH_POINTS = 20000  # 1 km at that step; older points go first
@@ -49,6 +51,7 @@ class LiveState:
         self.telemetry = None  # dict, see Listener._telemetry
         self.path = []  # [(x, y)]
         self.path_m = 0.0
+        self.marks = []  # flightlog.Mark: where the vehicle said "collision"
         self.frame = None  # (seq, image)
         self.frames = 0
         self.version = 0  # bumped with every change to telemetry or path
@@ -56,7 +59,7 @@ class LiveState:
 
     def snapshot(self):
         with self.lock:
-            return self.telemetry, list(self.path), self.frame, self.version, self.camera_version
+            return self.telemetry, list(self.path), self.frame, self.version, self.camera_version, list(self.marks)
 
 
 class Listener:
@@ -96,7 +99,8 @@ class Listener:
         s = c.state
         now = self.clock.now_s()
         heard = c.heartbeat_t_s is not None
-        rec = {"heard": heard, "heartbeat_age_s": None if not heard else round(now - c.heartbeat_t_s, 2),
+        texts = c.statustexts[-1:]
+        rec = {"heard": heard, "statustext": texts[0][2] if texts else None, "heartbeat_age_s": None if not heard else round(now - c.heartbeat_t_s, 2),
                "autopilot": c.autopilot, "mode": c.mode_name if heard else None, "armed": s.armed if heard else None,
                "altitude_m": s.z_m, "speed_m_s": s.forward_m_s, "x_m": s.x_m, "y_m": s.y_m,
                "yaw_enu_rad": c.yaw_enu_rad,
@@ -106,7 +110,7 @@ class Listener:
         with st.lock:
             vt = c.vehicle_time_s
             if vt is not None and self._last_vehicle_t is not None and vt < self._last_vehicle_t - REBOOT_BACK_S:
-                st.path, st.path_m = [], 0.0  # the vehicle rebooted: a new flight
+                st.path, st.path_m, st.marks = [], 0.0, []  # the vehicle rebooted: a new flight
             if vt is not None:
                 self._last_vehicle_t = vt
             if c.position_t_s is not None:
@@ -116,6 +120,9 @@ class Listener:
                     st.path_m += step if st.path else 0.0
                     st.path.append(p)
                     del st.path[:-MAX_PATH_POINTS]
+            for t, _, said in c.statustexts:  # the vehicle's own word on a collision (SPEC §4), marked there
+                if said.startswith("collision") and (not st.marks or st.marks[-1].t_s < t):
+                    st.marks.append(Mark(t, s.x_m, s.y_m, "collision", said))
             rec["path_points"], rec["path_m"] = len(st.path), st.path_m
             st.telemetry = rec
             st.version += 1
@@ -154,7 +161,7 @@ class LiveView:
             self.page = f.read()
 
     def state_json(self) -> bytes:
-        tel, _, frame, version, cam_version = self.state.snapshot()
+        tel, _, frame, version, cam_version, _ = self.state.snapshot()
         out = dict(self.describe)
         out.update(tel or {"heard": False})
         out.update({"version": version, "camera_version": cam_version, "camera_frames": self.state.frames,
@@ -162,18 +169,18 @@ class LiveView:
         return json.dumps(out).encode()
 
     def map_png(self) -> bytes:
-        tel, path, _, version, _ = self.state.snapshot()
-        return self._map.get(version, tel, path)
+        tel, path, _, version, _, marks = self.state.snapshot()
+        return self._map.get(version, tel, path, marks)
 
     def camera_jpg(self) -> bytes:
-        tel, _, frame, _, cam_version = self.state.snapshot()
+        tel, _, frame, _, cam_version, _ = self.state.snapshot()
         rate = tel.get("yaw_rate_setpoint_rad_s") if tel else None
         return self._camera.get((cam_version, rate), frame, rate)
 
-    def _draw_map(self, tel, path):
+    def _draw_map(self, tel, path, marks):
         centre = path[-1] if path else (0.0, 0.0)
         yaw = tel.get("yaw_enu_rad") if tel else None
-        return self.map.draw(centre, np.array(path) if path else None, yaw)
+        return self.map.draw(centre, np.array(path) if path else None, yaw, marks)
 
     def _draw_camera(self, frame, rate):
         if frame is None:
