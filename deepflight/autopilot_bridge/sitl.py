@@ -22,8 +22,10 @@ as fast as the CPU allows. The camera then runs at the policy rate (one frame pe
 10 Hz) and the collision rule, the state log and the frames fall on the same physics ticks
 as the env's steps (every 24th), so with ``in_flight`` (spawned at the env's start pose,
 2.0 m, 1.0 m/s forward) the flight is ``ForestEnv``'s episode tick for tick. While it is
-held, the network is read only at those frames, so what arrives when on the wall clock
-cannot change the flight. A runner that stays silent for ``lockstep_timeout_s`` of wall
+held, the network is read only at those frames, and the first setpoint stamped with the
+held frame is its answer (what the runner sent after it waits for the next frame: a runner
+starved of CPU may go to hover on its wall clock right after deciding), so what arrives
+when on the wall clock cannot change the flight. A runner that stays silent for ``lockstep_timeout_s`` of wall
 time ends the run with a ``lockstep_timeout`` record; while time stands, the heartbeat, the
 streams and the frame are repeated every ``_KEEPALIVE_S`` of wall time (a runner that came
 up late still finds the vehicle). When the machine cannot hold F, the loop runs as
@@ -34,6 +36,7 @@ The wall clock is injected (``wall_clock.now_s()``); the logic never reads time 
 """
 from __future__ import annotations
 
+import collections
 import json
 import math
 import select
@@ -61,6 +64,7 @@ from deepflight.sim.world import ForestWorld
 _LAG_TOLERANCE_S = 0.25  # wall seconds behind schedule before it counts as not keeping up
 _KEEPALIVE_S = 0.25  # lockstep: wall seconds between repeats of telemetry and frame while time stands
 _STAMP_TOLERANCE_MS = 1  # a setpoint answers a frame whose capture time is this close (ms)
+_MAX_PENDING = 1000  # datagrams read but not yet handled (lockstep): no more are read beyond
 
 
 @dataclass(frozen=True)
@@ -173,6 +177,7 @@ class Sitl:
                                    brake_m_s2=env.vehicle.max_accel_m_s2,
                                    notify=self._notify, clock=self.clock)
         self.peers: dict = {}
+        self._pending: collections.deque = collections.deque()  # (data, addr) read, not yet handled
         self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)
         self.signing = LinkSigning(cfg.signing_key, unix_clock, cfg.signing_link_id) if cfg.signing_key else None
         self.log.write({"type": "signing", "enabled": self.signing is not None, "link_id": cfg.signing_link_id})
@@ -359,13 +364,22 @@ class Sitl:
 
     # -- the real-time loop -------------------------------------------------------------
     def poll(self, timeout_s: float = 0.0) -> int:
-        """Handle every datagram waiting, waiting up to ``timeout_s`` for the first."""
-        if timeout_s > 0:
+        """Handle every datagram waiting, waiting up to ``timeout_s`` for the first. In
+        lockstep, the datagram that answers the held frame is the last one handled: what
+        the runner sent after it (a repeat, a hover chosen while this process was starved of
+        CPU) waits for the next frame, so the held frame's answer flies its step."""
+        pending = self._pending
+        if timeout_s > 0 and not pending:
             select.select([self.link.sock], [], [], timeout_s)
+        if len(pending) < _MAX_PENDING:
+            pending.extend(self.link.recv_all())
         n = 0
-        for data, addr in self.link.recv_all():
+        while pending:
+            data, addr = pending.popleft()
             self.protocol.handle_datagram(data, addr)
             n += 1
+            if self._held_ms is not None and self._answered:
+                break
         return n
 
     def stop(self) -> None:

@@ -189,3 +189,32 @@ def test_sitl_eval_lockstep_compare_counts_identical_episodes(shipped_model, tmp
     bad = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl-eval", "--lockstep", "--speed", "2"],
                          capture_output=True, text=True, timeout=60, cwd=str(ROOT))
     assert bad.returncode == 2 and "--speed has no meaning with --lockstep" in bad.stderr
+
+
+def test_the_first_setpoint_stamped_with_the_held_frame_is_its_answer():
+    # A runner starved of CPU may decide on frame k and, before the vehicle has read that, go
+    # to hover (its frame went stale on the wall clock) and stream the hover with frame k's
+    # stamp. The decision is the answer: it flies step k; the hover waits for the next frame.
+    from pymavlink import mavutil
+
+    from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
+    from deepflight.autopilot_bridge.client import VELOCITY_YAW_RATE_MASK
+
+    sitl = Sitl(SitlConfig(autopilot="ardupilot", lockstep=True, in_flight=True, camera_rate_hz=10.0, seed=5,
+                           listen_host="127.0.0.1", listen_port=0, targets=(("127.0.0.1", free_udp_port()),),
+                           camera_targets=(("127.0.0.1", free_udp_port()),)))
+    try:
+        yaw0 = sitl.state.yaw
+        out = mavutil.mavlink_connection("udpout:127.0.0.1:%d" % sitl.port, source_system=255, source_component=190)
+        for forward, rate_frd in ((1.0, -0.4), (0.0, 0.0)):  # the decision (0.4 rad/s left), then a hover
+            out.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_BODY_NED,
+                                                       VELOCITY_YAW_RATE_MASK, 0, 0, 0, forward, 0, 0, 0, 0, 0, 0,
+                                                       rate_frd)
+        time.sleep(0.2)  # both wait in the vehicle's socket before it reads either
+        sitl.run(duration_s=0.1)  # frame 0 answered, then its step: 24 ticks
+        s = sitl.state
+        assert s.t_s == pytest.approx(0.1)
+        assert s.forward_speed_m_s == pytest.approx(1.0, abs=0.01) and s.yaw - yaw0 > 0.02  # the decision flew
+        out.close()
+    finally:
+        sitl.close()
