@@ -44,12 +44,14 @@ def cpu_s(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_backend(model, backend, seconds, workdir):
+def run_backend(model, backend, seconds, workdir, extra=(), name=None):
+    """One flight of ``seconds``; ``extra``: more ``deepflight fly`` options (``name`` tells the
+    flight's log from the others' in ``workdir``)."""
     mav_port, cam_port = free_udp_port(), free_udp_port()
-    log = os.path.join(workdir, "runner-%s.jsonl" % backend)
+    log = os.path.join(workdir, "runner-%s.jsonl" % (name or backend))
     runner = subprocess.Popen([sys.executable, "-m", "deepflight.cli", "fly", "--model", model, "--backend", backend,
                                "--mavlink", "udpin:127.0.0.1:%d" % mav_port, "--camera", "udp:127.0.0.1:%d" % cam_port,
-                               "--log", log, "--duration", str(seconds)],
+                               "--log", log, "--duration", str(seconds)] + list(extra),
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     ap = mavutil.mavlink_connection("udpout:127.0.0.1:%d" % mav_port, source_system=1, source_component=1)
     cam = CameraStreamWriter((("127.0.0.1", cam_port),))
