@@ -18,7 +18,8 @@ how fast the wall clock runs past it.
 Lockstep (``lockstep``, ``deepflight sitl --lockstep``): simulated time stops at each camera
 frame while the runner flies (armed, in OFFBOARD/GUIDED) until a setpoint stamped with that
 frame's capture time has arrived (``time_boot_ms``, the runner's stamp), and otherwise runs
-as fast as the CPU allows. The camera then runs at the policy rate (one frame per decision,
+as fast as the CPU allows; with nobody in control (on the ground, taking off, after the
+runner let go) it runs in real time, as a vehicle waiting for its pilot does. The camera then runs at the policy rate (one frame per decision,
 10 Hz) and the collision rule, the state log and the frames fall on the same physics ticks
 as the env's steps (every 24th), so with ``in_flight`` (spawned at the env's start pose,
 2.0 m, 1.0 m/s forward) the flight is ``ForestEnv``'s episode tick for tick. While it is
@@ -382,6 +383,14 @@ class Sitl:
                 break
         return n
 
+    def _poll_until(self, deadline_wall_s: float) -> None:
+        """Handle datagrams until the wall clock reaches ``deadline_wall_s`` (at least one poll)."""
+        while True:
+            left = deadline_wall_s - self.wall.now_s()
+            self.poll(left if left > 0 else 0.0)
+            if left <= 0:
+                break
+
     def stop(self) -> None:
         self._running = False
 
@@ -394,24 +403,26 @@ class Sitl:
         w0, s0 = wall.now_s(), self.clock.now_s()
         win_w, win_s = w0, s0  # the window over which the held speed is measured
         start_w, start_s = w0, s0
+        free = None  # lockstep without a runner in control: (wall, sim) that real time runs from
         while self._running and self.clock.now_s() + 1e-9 < t_end:
             sim_next = self.clock.now_s() + self._dt
             if self.cfg.lockstep:
                 if self._held_ms is not None:
+                    free = None
                     self._wait_for_answer()
                     if not self._running:
                         break
-                elif not self._gated():
-                    self.poll(0.0)  # nobody to wait for: as fast as the CPU allows
-                # else: the runner flies and this is no frame's tick: nothing is read, so the
-                # moment a datagram arrives on the wall clock cannot change the flight
+                elif self._gated():
+                    free = None  # the runner flies, no frame's tick: nothing is read, so the
+                    # moment a datagram arrives on the wall clock cannot change the flight
+                else:  # nobody to wait for (on the ground, taking off, after the runner let go): 1x
+                    now_w = wall.now_s()
+                    if free is None or now_w - (free[0] + sim_next - free[1]) > _LAG_TOLERANCE_S:
+                        free = (now_w, self.clock.now_s())
+                    self._poll_until(free[0] + sim_next - free[1])
             elif speed > 0:
                 deadline = w0 + (sim_next - s0) / speed
-                while True:
-                    left = deadline - wall.now_s()
-                    self.poll(left if left > 0 else 0.0)
-                    if left <= 0:
-                        break
+                self._poll_until(deadline)
                 behind = wall.now_s() - deadline
                 if behind > _LAG_TOLERANCE_S:
                     now_w, now_s = wall.now_s(), self.clock.now_s()

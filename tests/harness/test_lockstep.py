@@ -218,3 +218,17 @@ def test_the_first_setpoint_stamped_with_the_held_frame_is_its_answer():
         out.close()
     finally:
         sitl.close()
+
+
+def test_with_nobody_in_control_a_lockstep_vehicle_runs_in_real_time():
+    # On the ground (no --in-flight) there is no runner to wait for: time runs as for a pilot
+    # about to arm, not unpaced (which would flood a client with 50 Hz streams at 1000x).
+    t0 = time.monotonic()
+    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl", "--lockstep", "--duration", "2",
+                          "--listen", "127.0.0.1:%d" % free_udp_port(), "--target", "127.0.0.1:%d" % free_udp_port(),
+                          "--camera-target", "127.0.0.1:%d" % free_udp_port()],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert "2.0 s simulated in" in res.stderr
+    held = float(res.stderr.split("2.0 s simulated in")[1].split("s")[0])
+    assert 1.8 <= held <= 3.0 and time.monotonic() - t0 >= 1.8
