@@ -6,6 +6,7 @@ import argparse
 import math
 
 from deepflight.onboard.config import DEFAULT_CAMERA, DEFAULT_CAMERA_SIZE, DEFAULT_MAVLINK, DEFAULT_MODEL
+from deepflight.onboard.frame_record import FrameRecorder  # --record-frames; numpy only, and shipped (deploy.sh)
 
 
 def _positive(text):
@@ -131,8 +132,6 @@ def main(args):
         return EXIT_REFUSED
     recorder = None
     if getattr(args, "record_frames", None):
-        from deepflight.onboard.frame_record import FrameRecorder
-
         try:
             recorder = FrameRecorder(args.record_frames, say)
         except (IOError, OSError) as e:

@@ -32,7 +32,8 @@ COPY deepflight/autopilot_bridge/__init__.py deepflight/autopilot_bridge/camera_
      deepflight/autopilot_bridge/px4_modes.py deepflight/autopilot_bridge/signing.py \
      /opt/deepflight/src/deepflight/autopilot_bridge/
 COPY deepflight/onboard/__init__.py deepflight/onboard/camera.py deepflight/onboard/check_cli.py \
-     deepflight/onboard/config.py deepflight/onboard/fly_cli.py deepflight/onboard/inference.py \
+     deepflight/onboard/config.py deepflight/onboard/fly_cli.py deepflight/onboard/frame_record.py \
+     deepflight/onboard/inference.py \
      deepflight/onboard/runner.py deepflight/onboard/safety.py deepflight/onboard/stacker.py \
      /opt/deepflight/src/deepflight/onboard/
 COPY deployment/jetson/setup.py /opt/deepflight/src/

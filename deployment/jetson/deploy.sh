@@ -68,6 +68,7 @@ SOURCES=(
     deepflight/onboard/check_cli.py
     deepflight/onboard/config.py
     deepflight/onboard/fly_cli.py
+    deepflight/onboard/frame_record.py
     deepflight/onboard/inference.py
     deepflight/onboard/runner.py
     deepflight/onboard/safety.py
