@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
 import os
 import sys
 
 from deepflight.cli import add_forest_option
+from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
 from deepflight.common.seeds import EVAL_SEED_BASE  # training draws its forests below it
 
 
@@ -26,7 +28,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     add_forest_option(p)
     p.add_argument("--density", type=float, default=None,
                    help="with --forest dense: override its density (cylinders per m²); default: the calibrated value")
-    p.add_argument("--workers", type=int, default=1, help="processes running episodes in parallel (default: 1)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes running episodes in parallel (default: 1); with --ray, episodes in flight at "
+                        "once (default: the cluster's CPUs)")
+    add_ray_option(p, "every episode as a Ray task (the same episodes, whatever the workers)")
     p.add_argument("--curves", metavar="RUN_DIR", nargs="+",
                    help="draw train/test return, episode length and avoidance against steps from a training run "
                         "directory (paper Fig. 5-7); several: stages of one model (fast, then finetune), drawn "
@@ -53,8 +58,8 @@ def main(args) -> int:
             raise ValueError(f"--episodes {args.episodes}: must be >= 1")
         if args.seed < 0:
             raise ValueError(f"--seed {args.seed}: must be >= 0")
-        if not 1 <= args.workers <= 64:
-            raise ValueError(f"--workers {args.workers}: must be in 1..64")
+        if args.workers is not None and not 1 <= args.workers <= (4096 if args.ray else 64):
+            raise ValueError(f"--workers {args.workers}: must be in 1..{4096 if args.ray else 64}")
         if args.trajectory_count < 1:
             raise ValueError(f"--trajectory-count {args.trajectory_count}: must be >= 1")
         for name in args.policy:
@@ -85,17 +90,30 @@ def main(args) -> int:
         if curves_only:
             return 0
     summaries, first_results = [], None
-    for i, (name, label) in enumerate(zip(args.policy, labels)):
-        keep = args.trajectory_count if (args.trajectories and i == 0) else 0
-        results = ev.evaluate(functools.partial(make_policy, name), args.episodes, args.seed, config,
-                              workers=args.workers, progress=not args.no_progress, keep_paths=keep, label=label)
-        summary = ev.summarize(label, results, args.seed, config)
-        if is_model_path(name):
-            summary["model_path"] = os.path.abspath(name)
-            summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
-        summaries.append(summary)
-        if i == 0:
-            first_results = results
+    with contextlib.ExitStack() as ray_up:
+        run, factory, workers = ev.evaluate, (lambda name: functools.partial(make_policy, name)), args.workers or 1
+        if args.ray is not None:
+            from deepflight.scale.cluster import RayError, ray_session
+
+            try:
+                ray_up.enter_context(ray_session(args.ray, command="deepflight eval"))
+            except RayError as e:
+                print(f"deepflight eval: error: {e}", file=sys.stderr)
+                return 2
+            from deepflight.scale.eval import ShippedPolicy, evaluate as run
+
+            factory, workers = ShippedPolicy, args.workers
+        for i, (name, label) in enumerate(zip(args.policy, labels)):
+            keep = args.trajectory_count if (args.trajectories and i == 0) else 0
+            results = run(factory(name), args.episodes, args.seed, config, workers=workers,
+                          progress=not args.no_progress, keep_paths=keep, label=label)
+            summary = ev.summarize(label, results, args.seed, config)
+            if is_model_path(name):
+                summary["model_path"] = os.path.abspath(name)
+                summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
+            summaries.append(summary)
+            if i == 0:
+                first_results = results
     print(ev.format_table(summaries))
     if args.json:
         ev.write_json(summaries[0] if len(summaries) == 1 else summaries, args.json)

@@ -129,7 +129,7 @@ def evaluate(policy_factory, episodes: int, seed: int, config: EnvConfig | None 
         raise ValueError(f"workers={workers} must be >= 1")
     config = config or EnvConfig()
     jobs = [(seed + i, i < keep_paths) for i in range(episodes)]
-    bar = _progress(episodes, label, progress)
+    bar = progress_bar(episodes, label, progress)
     results = []
     try:
         if workers == 1:
@@ -139,21 +139,22 @@ def evaluate(policy_factory, episodes: int, seed: int, config: EnvConfig | None 
             try:
                 for job in jobs:
                     results.append(run_episode(env, policy, *job))
-                    _advance(bar, results)
+                    advance_progress(bar, results)
             finally:
                 env.close()
         else:
             with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(policy_factory, config)) as pool:
                 for res in pool.map(_worker_run, jobs, chunksize=2):
                     results.append(res)
-                    _advance(bar, results)
+                    advance_progress(bar, results)
     finally:
         if bar is not None:
             bar.close()
     return results
 
 
-def _progress(total: int, label: str, enabled: bool):
+def progress_bar(total: int, label: str, enabled: bool):
+    """A progress bar counting episodes (None when disabled); shared with the Ray evaluation."""
     if not enabled:
         return None
     from tqdm import tqdm
@@ -161,7 +162,7 @@ def _progress(total: int, label: str, enabled: bool):
     return tqdm(total=total, desc=label or "episodes", unit="ep", dynamic_ncols=True)
 
 
-def _advance(bar, results) -> None:
+def advance_progress(bar, results) -> None:
     if bar is None:
         return
     crashes = sum(r.crashed for r in results)
