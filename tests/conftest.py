@@ -38,3 +38,16 @@ def shipped_model():
     path = Path(__file__).resolve().parents[1] / "models" / "dqn.ts"
     assert path.is_file(), "no shipped model at models/dqn.ts: main ships one (deepflight export writes it)"
     return path
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    """A real local Ray for one test module (about 6 s to start): 2 CPUs, no dashboard, a
+    small object store; the commands given ``--ray`` in this process use it as it is."""
+    import ray
+
+    from deepflight.scale.cluster import LOCAL, connect
+
+    connect(LOCAL, num_cpus=2, object_store_memory=120 * 1024 ** 2)
+    yield ray
+    ray.shutdown()

@@ -174,7 +174,10 @@ class Lane:
 
 class Trainer:
     def __init__(self, cfg: TrainConfig, out_dir: str, env_config: EnvConfig | None = None, progress: bool = True,
-                 env_workers: int = 0):
+                 env_workers: int = 0, env_pool=None):
+        """``env_pool``: a function of the lanes' EnvConfigs that returns their pool (``train --ray``:
+        :class:`deepflight.scale.envpool.RayPool`); None: :func:`~deepflight.policy.envpool.make_pool`
+        with ``env_workers``."""
         from deepflight.policy.envpool import make_pool
 
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
@@ -200,8 +203,8 @@ class Trainer:
         self.rng = np.random.default_rng(cfg.seed)
         # One EnvConfig per training forest; lane l flies forest l mod k.
         self.forest_configs = [replace(self.env_config, forest=forest_config(n)) for n in cfg.forest_names]
-        self.pool = make_pool([self.forest_configs[i % len(self.forest_configs)] for i in range(cfg.envs)],
-                              env_workers)
+        lane_configs = [self.forest_configs[i % len(self.forest_configs)] for i in range(cfg.envs)]
+        self.pool = env_pool(lane_configs) if env_pool is not None else make_pool(lane_configs, env_workers)
         self.lanes = [Lane() for _ in range(cfg.envs)]
         self.obs = [None] * cfg.envs
         self.step = 0  # environment steps, all lanes

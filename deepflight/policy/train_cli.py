@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import sys
 
 from deepflight.cli import add_forest_option
+from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -24,9 +26,11 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=1,
                    help="torch intra-op threads (default 1: on a shared 2-core machine more threads oversubscribe "
                         "the cores and a gradient step gets ten times slower)")
-    p.add_argument("--env-workers", type=int, default=0,
+    p.add_argument("--env-workers", type=int, default=None,
                    help="worker processes stepping the environments (default 0: in this process); on a "
-                        "many-core machine set it to --envs. Results are the same either way")
+                        "many-core machine set it to --envs. Results are the same either way. With --ray: "
+                        "Ray actors (default: one per lane)")
+    add_ray_option(p, "the environment lanes in Ray actors (the same results as --env-workers)")
     p.add_argument("--init-from", metavar="CHECKPOINT", default=None,
                    help="start from this checkpoint's network (fine-tuning); the warm-up flies it ε-greedily")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -81,6 +85,7 @@ def main(args) -> int:
 
     import torch
 
+    ray_up = contextlib.ExitStack()  # Ray, when --ray started it: shut down when the run ends
     try:
         if args.threads < 1:
             raise ValueError(f"--threads {args.threads}: must be >= 1")
@@ -100,24 +105,37 @@ def main(args) -> int:
             raise ValueError(f"--resume: no checkpoint in {args.out}")
         if not args.resume and os.path.exists(ckpt):
             raise ValueError(f"{args.out} already holds a run: pass --resume to continue it, or choose another --out")
-        if not 0 <= args.env_workers <= cfg.envs:
-            raise ValueError(f"--env-workers {args.env_workers}: must be in 0..{cfg.envs} (--envs)")
-        trainer = Trainer(cfg, args.out, progress=not args.no_progress, env_workers=args.env_workers)
+        low = 1 if args.ray else 0
+        if args.env_workers is not None and not low <= args.env_workers <= cfg.envs:
+            raise ValueError(f"--env-workers {args.env_workers}: must be in {low}..{cfg.envs} (--envs)")
+        env_pool = None
+        if args.ray is not None:
+            from deepflight.scale.cluster import ray_session
+
+            ray_up.enter_context(ray_session(args.ray, command="deepflight train"))
+            from deepflight.scale.envpool import RayPool
+
+            def env_pool(configs):
+                return RayPool(configs, args.env_workers)
+        trainer = Trainer(cfg, args.out, progress=not args.no_progress, env_workers=args.env_workers or 0,
+                          env_pool=env_pool)
         if args.resume:
             trainer.load()
-    except (ValueError, ModelFileError) as e:
+    except (ValueError, ModelFileError) as e:  # a RayError (a bad --ray address) is a ValueError
         print(f"deepflight train: error: {e}", file=sys.stderr)
+        ray_up.close()
         return 2
     # SIGTERM (systemctl stop, kill, a batch scheduler's end of time) saves like Ctrl-C does; a
     # run started in the background with & never sees Ctrl-C's SIGINT at all.
     signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        trainer.train()
-    except KeyboardInterrupt:
-        trainer.save()
-        print(f"\ninterrupted at step {trainer.step}; saved. Continue with --resume.", file=sys.stderr)
-        return 130
-    finally:
-        trainer.close()
+    with ray_up:
+        try:
+            trainer.train()
+        except KeyboardInterrupt:
+            trainer.save()
+            print(f"\ninterrupted at step {trainer.step}; saved. Continue with --resume.", file=sys.stderr)
+            return 130
+        finally:
+            trainer.close()
     print(f"done: {trainer.step} steps, {trainer.updates} gradient steps, {trainer.episodes} episodes -> {args.out}")
     return 0

@@ -75,8 +75,12 @@ def _quiet() -> dict:
     return dict(include_dashboard=False, log_to_driver=False, logging_level=logging.ERROR)
 
 
-def connect(address: str, num_cpus: int | None = None, command: str = "deepflight") -> bool:
+def connect(address: str, num_cpus: int | None = None, command: str = "deepflight",
+            object_store_memory: int | None = None) -> bool:
     """Start (``address`` LOCAL) or join Ray; True if this call did (and so should shut it down).
+
+    ``num_cpus`` and ``object_store_memory`` (bytes) size a local Ray (default: Ray's, all
+    cores and 30 % of memory).
 
     A Ray already initialised in this process (a test's, or the trial a sweep runs in) is used
     as it is. Raises RayError for a missing Ray or a bad address.
@@ -88,7 +92,7 @@ def connect(address: str, num_cpus: int | None = None, command: str = "deepfligh
     if ray.is_initialized():
         return False
     if address == LOCAL:
-        ray.init(address="local", num_cpus=num_cpus, **_quiet())
+        ray.init(address="local", num_cpus=num_cpus, object_store_memory=object_store_memory, **_quiet())
         return True
     check_reachable(address)
     joined = threading.Event()

@@ -58,10 +58,19 @@ def test_resume_continues_bit_for_bit(tmp_path):
     assert np.array_equal(straight.memory.frames, resumed.memory.frames)
 
 
-def test_worker_processes_give_the_same_run_as_in_process_envs(tmp_path):
+@pytest.mark.parametrize("pool", ["processes", "ray"])
+def test_worker_processes_give_the_same_run_as_in_process_envs(pool, tmp_path, request):
+    env_pool = None
+    if pool == "ray":  # the lanes in two Ray actors (train --ray) instead of two worker processes
+        request.getfixturevalue("ray_local")
+        from deepflight.scale.envpool import RayPool
+
+        def env_pool(configs):
+            return RayPool(configs, 2)
     runs = []
     for workers in (0, 2):
-        t = Trainer(tiny(total_steps=80), str(tmp_path / f"w{workers}"), progress=False, env_workers=workers)
+        t = Trainer(tiny(total_steps=80), str(tmp_path / f"w{workers}"), progress=False, env_workers=workers,
+                    env_pool=env_pool if workers else None)
         try:
             t.train()
         finally:
