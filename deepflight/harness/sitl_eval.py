@@ -76,6 +76,18 @@ def _stop(proc, sig=signal.SIGTERM, wait_s=10.0):
             proc.wait()
 
 
+def _die_with_parent():
+    """In a child between fork and exec: SIGTERM it when the process that started it dies (Linux's
+    PR_SET_PDEATHSIG), so a harness killed mid-episode (a Ray worker) leaves no vehicle or runner
+    flying on its own."""
+    import ctypes
+
+    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1: PR_SET_PDEATHSIG
+
+
+_CHILD_SETUP = _die_with_parent if sys.platform.startswith("linux") else None
+
+
 class EpisodeRun(object):
     """What one full-stack episode left: vehicle and runner logs, and how it ended."""
 
@@ -113,13 +125,15 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
                                      "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
                                      "--target", "127.0.0.1:%d" % watch_port,
                                      "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
-                               stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"))
+                               stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"),
+                               preexec_fn=_CHILD_SETUP)
     runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
                                     "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
                                     "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
                                     "--max-flight-time", "100000", "--geofence", "100000"]
                               + (["--record-frames", str(record_frames)] if record_frames else []),
-                              stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"))
+                              stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"),
+                              preexec_fn=_CHILD_SETUP)
     clock = MonotonicClock()
     watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, clock, source_system=254, source_component=190)
     # Speak first, so the vehicle knows this ground station's address from the start.
@@ -154,6 +168,38 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         _stop(vehicle)
         watch.close()
     return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall)
+
+
+class EpisodeOutcome(object):
+    """One episode as ``sitl-eval`` reports it: episode ``index`` (forest ``seed``), its
+    EpisodeResult (None, and ``error`` says why, if the runner never took control), how it ended,
+    its wall time, the runner's ``end`` summary, and where it flew (``host``, ``workdir``)."""
+
+    def __init__(self, index, seed, result, ended, wall_s, runner, error, workdir, host):
+        self.index, self.seed, self.result, self.ended, self.wall_s = index, seed, result, ended, wall_s
+        self.runner, self.error, self.workdir, self.host = runner, error, workdir, host
+
+
+def fly_seed(index, seed, model, env_config, workdir, speed=1.0, backend="auto", autopilot="px4", lockstep=False,
+             max_s=100.0):
+    """Fly episode ``index`` of an evaluation, the forest and start of ``ForestEnv.reset(seed=seed)``,
+    end to end (:func:`fly_episode`) and read it (:func:`episode_result`); an :class:`EpisodeOutcome`.
+    ``sitl-eval`` calls it once per episode, here or in a Ray task."""
+    from deepflight.sim.env import ForestEnv
+
+    env = ForestEnv(env_config)
+    try:
+        forest, start = scene_for_seed(env, seed)
+    finally:
+        env.close()
+    run = fly_episode(model, forest, start, workdir, speed=speed, max_s=max_s, backend=backend, autopilot=autopilot,
+                      lockstep=(seed, env_config.forest.name) if lockstep else None)
+    try:
+        result, error = episode_result(seed, run, forest, env_config, max_s=max_s), None
+    except RuntimeError as e:
+        result, error = None, str(e)
+    return EpisodeOutcome(index, seed, result, run.ended, run.wall_s, runner_summary(run), error, workdir,
+                          socket.gethostname())
 
 
 def episode_result(seed, run, forest, env_config, max_s=100.0):

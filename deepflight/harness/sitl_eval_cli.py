@@ -3,12 +3,14 @@
 Writes the same table and JSON as ``deepflight eval`` (episode i: the forest of seed S+i).
 """
 import argparse
+import contextlib
 import os
 import sys
 
 from deepflight.cli import add_forest_option
 
 from deepflight.common.seeds import EVAL_SEED_BASE
+from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
 
 
 def configure(parser):
@@ -30,6 +32,10 @@ def configure(parser):
     parser.add_argument("--compare", action="store_true",
                         help="also evaluate the model in process (`deepflight eval`) on the same forests and "
                              "test the two avoidance rates for equality (two-proportion z-test, 95 %%)")
+    add_ray_option(parser, "every episode as a Ray task: its vehicle and runner processes on one worker")
+    parser.add_argument("--parallel", type=int, default=None, metavar="N",
+                        help="with --ray: N episodes at once (default: 1; see the README for how many pairs a "
+                             "machine holds without lag)")
 
 
 def main(args):
@@ -45,48 +51,61 @@ def main(args):
     if args.episodes < 1 or args.seed < 0 or not 0.1 <= speed <= 20:
         print("deepflight sitl-eval: error: need --episodes >= 1, --seed >= 0, --speed in [0.1, 20]", file=sys.stderr)
         return 2
+    if args.parallel is not None and (args.ray is None or args.parallel < 1):
+        print("deepflight sitl-eval: error: --parallel %s: needs --ray and N >= 1" % args.parallel, file=sys.stderr)
+        return 2
     try:
         Policy(args.model, args.backend, warmup=1)  # refuse here, not in every episode
     except ModelRefused as e:
         print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
         return 2
-    from deepflight.harness.sitl_eval import (episode_identity, episode_result, fly_episode, format_identity,
-                                              runner_summary, scene_for_seed, two_proportion_test)
+    from deepflight.harness.sitl_eval import episode_identity, fly_seed, format_identity, two_proportion_test
     from deepflight.policy import evaluate as ev
     from deepflight.sim.config import EnvConfig, forest_config
-    from deepflight.sim.env import ForestEnv
 
     config = EnvConfig(forest=forest_config(args.forest))  # --forest was checked when it was parsed
-    env = ForestEnv(config)
-    workdir = args.workdir or tempfile.mkdtemp(prefix="sitl-eval-")
-    results, latencies, walls = [], [], []
-    for i in range(args.episodes):
-        seed = args.seed + i
-        forest, start = scene_for_seed(env, seed)
-        run = fly_episode(args.model, forest, start, os.path.join(workdir, "ep%04d" % i), speed=speed,
-                          backend=args.backend, autopilot=args.autopilot,
-                          lockstep=(seed, config.forest.name) if args.lockstep else None)
-        try:
-            r = episode_result(seed, run, forest, config)
-        except RuntimeError as e:
-            print("deepflight sitl-eval: episode %d (seed %d): %s" % (i, seed, e), file=sys.stderr)
-            env.close()
-            return 1
-        results.append(r)
-        walls.append(run.wall_s)
-        s = runner_summary(run)
-        if s and s.get("latency_ms_p50") is not None:
-            latencies.append((s["latency_ms_p50"], s["latency_ms_p99"], s["setpoint_rate_hz"]))
-        print("episode %d/%d seed %d: %.1f m, %d encountered, %s (%s, %.0f s wall)"
-              % (i + 1, args.episodes, seed, r.distance_m, r.obstacles_encountered,
-                 "crash" if r.crashed else "no crash", run.ended, run.wall_s), file=sys.stderr, flush=True)
-    env.close()
+    workdir = os.path.abspath(args.workdir or tempfile.mkdtemp(prefix="sitl-eval-"))
+    flight = dict(model=args.model, env_config=config, speed=speed, backend=args.backend, autopilot=args.autopilot,
+                  lockstep=args.lockstep)
+    with contextlib.ExitStack() as ray_up:
+        if args.ray is None:
+            outcomes = (fly_seed(i, args.seed + i, workdir=os.path.join(workdir, "ep%04d" % i), **flight)
+                        for i in range(args.episodes))
+        else:
+            from deepflight.scale.cluster import RayError, ray_session
+
+            try:
+                ray_up.enter_context(ray_session(args.ray, command="deepflight sitl-eval"))
+            except RayError as e:
+                print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
+                return 2
+            from deepflight.scale.sitl import fly_on_ray
+
+            outcomes = ray_up.enter_context(contextlib.closing(
+                fly_on_ray(args.episodes, args.seed, workdir, parallel=args.parallel or 1, **flight)))
+        done = {}
+        for o in outcomes:
+            if o.error is not None:
+                print("deepflight sitl-eval: episode %d (seed %d): %s" % (o.index, o.seed, o.error), file=sys.stderr)
+                return 1
+            done[o.index] = o
+            r = o.result
+            print("episode %d/%d seed %d: %.1f m, %d encountered, %s (%s, %.0f s wall%s)"
+                  % (o.index + 1, args.episodes, o.seed, r.distance_m, r.obstacles_encountered,
+                     "crash" if r.crashed else "no crash", o.ended, o.wall_s,
+                     "" if args.ray is None else ", on %s" % o.host), file=sys.stderr, flush=True)
+    ordered = [done[i] for i in range(args.episodes)]
+    results, walls = [o.result for o in ordered], [o.wall_s for o in ordered]
+    latencies = [(o.runner["latency_ms_p50"], o.runner["latency_ms_p99"], o.runner["setpoint_rate_hz"])
+                 for o in ordered if o.runner and o.runner.get("latency_ms_p50") is not None]
     summary = ev.summarize("dqn-sitl", results, args.seed, config)
     summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
     summary["model_path"] = os.path.abspath(args.model)
     summary["full_stack"] = {"speed": None if args.lockstep else speed, "lockstep": args.lockstep,
                              "autopilot": args.autopilot, "backend": args.backend, "workdir": workdir,
                              "wall_s": sum(w for w in walls)}
+    if args.ray is not None:
+        summary["full_stack"].update({"ray": args.ray, "parallel": args.parallel or 1})
     if latencies:
         lat = list(zip(*latencies))
         summary["full_stack"].update({"runner_latency_ms_p50_median": sorted(lat[0])[len(lat[0]) // 2],
