@@ -13,6 +13,8 @@ import sys
 COMMANDS = {
     "eval": ("deepflight.policy.eval_cli", "evaluate a policy in the forest (paper Table I, Fig. 8)"),
     "train": ("deepflight.policy.train_cli", "train the DQN (presets paper and fast), resumable"),
+    "sweep": ("deepflight.scale.sweep_cli", "a training sweep on Ray Tune: grid or random search over a preset's "
+              "settings and seeds, early stopping, ranked trials, resumable"),
     "average": ("deepflight.policy.average_cli", "average the weights of several snapshots of a training run"),
     "export": ("deepflight.policy.export_cli", "export a checkpoint to TorchScript, int8 TorchScript and ONNX"),
     "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),
