@@ -82,6 +82,30 @@ def test_worker_processes_give_the_same_run_as_in_process_envs(pool, tmp_path, r
     assert np.array_equal(a.memory.frames, b.memory.frames)
 
 
+def test_a_lane_actor_killed_mid_episode_is_restarted_and_the_run_stays_the_same(tmp_path, ray_local):
+    from deepflight.scale.envpool import RayPool
+
+    runs = []
+    for kill in (False, True):
+        pools = []
+        t = Trainer(tiny(total_steps=80), str(tmp_path / f"k{kill}"), progress=False,
+                    env_pool=lambda configs: pools.append(RayPool(configs, 2)) or pools[-1])
+        try:
+            t.train(until=30)
+            if kill:
+                assert any(lane.actions for lane in t.lanes)  # mid-episode
+                ray_local.kill(pools[0]._actors[0], no_restart=True)  # its process ends, as a crash would
+            t.train()
+        finally:
+            t.close()
+        runs.append((t, pools[0].restarts))
+    (a, _), (b, restarts) = runs
+    assert restarts == 1
+    assert a.updates == b.updates > 0 and a.episodes == b.episodes
+    assert all(torch.equal(x, y) for x, y in zip(a.q.state_dict().values(), b.q.state_dict().values()))
+    assert np.array_equal(a.memory.frames, b.memory.frames)
+
+
 def test_epsilon_schedule():
     cfg = preset("paper")
     assert epsilon(cfg, 0) == 1.0 and epsilon(cfg, 500_000) == pytest.approx(0.55)
