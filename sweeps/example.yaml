@@ -1,11 +1,11 @@
 # An example sweep (deepflight sweep sweeps/example.yaml): two learning rates x two training
-# seeds of the fast preset, four trials of 600 environment steps each, validated every 200 steps
+# seeds of the fast preset, four trials of 400 environment steps each, validated every 200 steps
 # on 3 held-out forests with episodes cut at 200 steps (20 s), two trials at a time. Tiny
 # budgets: it shows the machinery (run directories, early stopping, the ranking, resume) in
 # about a minute on a 2-core machine; it trains nothing worth flying.
 preset: fast
 forest: [paper]
-steps: 600
+steps: 400
 episode_steps: 200
 set:
   learning_starts: 200

@@ -88,6 +88,15 @@ class SweepSpec:
             options["forests"] = ",".join(self.forest)
         return preset(self.preset, **{**options, **self.fixed, **overrides})
 
+    @property
+    def trial_count(self) -> int:
+        """Trials the sweep runs: every grid point (random: ``samples`` draws) with every seed."""
+        points = self.samples
+        if self.search == "grid":
+            for dim in self.space.values():
+                points *= len(dim)
+        return points * len(self.seeds)
+
     def env_config(self):
         from deepflight.sim.config import EnvConfig
 
@@ -100,7 +109,7 @@ class SweepSpec:
         return json.loads(json.dumps(asdict(self)))
 
 
-def _typed(key: str, value) -> dict:
+def _typed(path: str, key: str, value) -> dict:
     """``{key: value}`` typed and checked as ``train --set key=value`` does."""
     from deepflight.policy.train_cli import parse_overrides
 
@@ -108,7 +117,7 @@ def _typed(key: str, value) -> dict:
     try:
         return parse_overrides([f"{key}={text}"])
     except ValueError as e:
-        raise SweepError(str(e).replace("--set ", "")) from None
+        raise SweepError(f"{path}: {str(e).replace('--set ', '')}") from None
 
 
 def load_spec(path: str) -> SweepSpec:
@@ -140,7 +149,7 @@ def load_spec(path: str) -> SweepSpec:
     for key, value in (raw.get("set") or {}).items():
         if key in ("seed", "total_steps", "forests"):
             raise SweepError(f"{path}: set: {key}: use {'seeds' if key == 'seed' else 'steps' if key == 'total_steps' else 'forest'}")
-        fixed.update(_typed(key, value))
+        fixed.update(_typed(path, key, value))
     search = raw.get("search", "grid")
     if search not in SEARCHES:
         raise SweepError(f"{path}: search: {search!r}; choose grid or random")
@@ -149,14 +158,14 @@ def load_spec(path: str) -> SweepSpec:
         if key == "seed":
             raise SweepError(f"{path}: space: seed: list the training seeds under seeds")
         if isinstance(dim, list) and dim:
-            space[key] = [next(iter(_typed(key, v).values())) for v in dim]
+            space[key] = [next(iter(_typed(path, key, v).values())) for v in dim]
         elif isinstance(dim, dict) and len(dim) == 1 and next(iter(dim)) in DISTRIBUTIONS:
             if search != "random":
                 raise SweepError(f"{path}: space: {key}: a distribution needs search: random (grid takes lists)")
             kind, bounds = next(iter(dim.items()))
             if not (isinstance(bounds, list) and len(bounds) == 2):
                 raise SweepError(f"{path}: space: {key}: {kind} takes [low, high]")
-            lo, hi = (next(iter(_typed(key, b).values())) for b in bounds)
+            lo, hi = (next(iter(_typed(path, key, b).values())) for b in bounds)
             if not lo < hi or (kind == "loguniform" and lo <= 0):
                 raise SweepError(f"{path}: space: {key}: {kind} [{lo}, {hi}] is empty")
             space[key] = {kind: [lo, hi]}
@@ -166,7 +175,7 @@ def load_spec(path: str) -> SweepSpec:
     seeds = raw.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds:
         raise SweepError(f"{path}: seeds: expected a list of training seeds")
-    seeds = tuple(next(iter(_typed("seed", s).values())) for s in seeds)
+    seeds = tuple(next(iter(_typed(path, "seed", s).values())) for s in seeds)
     stop = raw.get("early_stop") or {}
     if not isinstance(stop, dict) or any(k not in EARLY_STOP_KEYS for k in stop):
         raise SweepError(f"{path}: early_stop: takes {', '.join(EARLY_STOP_KEYS)}")
@@ -283,7 +292,43 @@ def _space(sweep: SweepSpec) -> dict:
     return dims
 
 
-def _avoidance_stopper(sweep: SweepSpec):
+STOPPED = "stopped.jsonl"  # in OUT: one line per trial an early-stopping rule stopped
+
+
+def _record_stop(out: str, trial_id: str, result: dict, rule: str) -> None:
+    with open(os.path.join(out, STOPPED), "a") as f:
+        f.write(json.dumps({"trial_id": trial_id, "step": result.get("step"), "rule": rule}) + "\n")
+
+
+def _stopped(out: str) -> dict:
+    path = os.path.join(out, STOPPED)
+    if not os.path.isfile(path):
+        return {}
+    with open(path) as f:
+        return {r["trial_id"]: r for r in map(json.loads, f) if r.get("trial_id")}
+
+
+def _scheduler(sweep: SweepSpec, out: str):
+    """ASHA on ``step`` and validation avoidance (or none), recording every trial it stops, so
+    the table tells a trial stopped early from one an interruption cut short."""
+    from ray.tune.schedulers import ASHAScheduler, FIFOScheduler, TrialScheduler
+
+    if sweep.scheduler == "none":
+        return FIFOScheduler()
+
+    class RecordingASHA(ASHAScheduler):
+        def on_trial_result(self, tune_controller, trial, result):
+            decision = super().on_trial_result(tune_controller, trial, result)
+            if decision == TrialScheduler.STOP and result.get("step", 0) < sweep.steps:
+                _record_stop(out, trial.trial_id, result, "asha")
+            return decision
+
+    grace = sweep.grace_steps or sweep.train_config({"seed": sweep.seeds[0]}).eval_every
+    return RecordingASHA(time_attr="step", max_t=sweep.steps, grace_period=grace,
+                         reduction_factor=sweep.reduction_factor)
+
+
+def _avoidance_stopper(sweep: SweepSpec, out: str):
     from ray import tune
 
     class AvoidanceStopper(tune.Stopper):
@@ -294,6 +339,8 @@ def _avoidance_stopper(sweep: SweepSpec):
                 return False
             low = sweep.min_avoidance is not None and result["avoidance"] < sweep.min_avoidance
             good = sweep.target_avoidance is not None and result["avoidance"] >= sweep.target_avoidance
+            if (low or good) and result.get("step", 0) < sweep.steps:
+                _record_stop(out, trial_id, result, "min_avoidance" if low else "target_avoidance")
             return low or good
 
         def stop_all(self):
@@ -307,7 +354,6 @@ def run(sweep: SweepSpec, out: str) -> tuple:
     not finished when it was interrupted (SIGINT, or SIGUSR1 as Tune takes it) before every
     trial ended, and running it again resumes it."""
     from ray import tune
-    from ray.tune.schedulers import ASHAScheduler, FIFOScheduler
     from ray.tune.search.basic_variant import BasicVariantGenerator
 
     from deepflight.scale.cluster import cluster_cpus
@@ -328,17 +374,16 @@ def run(sweep: SweepSpec, out: str) -> tuple:
     if tune.Tuner.can_restore(path):
         tuner = tune.Tuner.restore(path, trainable, resume_unfinished=True, resume_errored=True)
     else:
-        grace = sweep.grace_steps or sweep.train_config({"seed": sweep.seeds[0]}).eval_every
-        scheduler = ASHAScheduler(time_attr="step", max_t=sweep.steps, grace_period=grace,
-                                  reduction_factor=sweep.reduction_factor) if sweep.scheduler == "asha" \
-            else FIFOScheduler()
         concurrent = sweep.concurrent or max(1, int(cluster_cpus() // sweep.cpus_per_trial))
         tuner = tune.Tuner(
             trainable, param_space=_space(sweep),
-            tune_config=tune.TuneConfig(metric="avoidance", mode="max", scheduler=scheduler,
-                                        num_samples=sweep.samples, max_concurrent_trials=concurrent,
-                                        search_alg=BasicVariantGenerator(random_state=sweep.random_seed)),
-            run_config=tune.RunConfig(name=TUNE_DIR, storage_path=out, verbose=0, stop=_avoidance_stopper(sweep),
+            tune_config=tune.TuneConfig(
+                metric="avoidance", mode="max", scheduler=_scheduler(sweep, out), num_samples=sweep.samples,
+                reuse_actors=True,  # a trial builds its Trainer afresh; a new actor would only re-import torch
+                # (Tune ignores max_concurrent_trials beside a search algorithm of this kind)
+                search_alg=BasicVariantGenerator(max_concurrent=concurrent, random_state=sweep.random_seed)),
+            run_config=tune.RunConfig(name=TUNE_DIR, storage_path=out, verbose=0,
+                                      stop=_avoidance_stopper(sweep, out),
                                       failure_config=tune.FailureConfig(max_failures=2)))
     # Tune prints its own experiment banner and progress to stdout even at verbose=0; they go to
     # OUT/tune.log, so stdout carries the ranking alone.
@@ -349,13 +394,9 @@ def run(sweep: SweepSpec, out: str) -> tuple:
     finally:
         with open(os.path.join(out, "tune.log"), "a") as f:
             f.write(log.getvalue())
-    finished = grid.num_terminated + grid.num_errors == len(grid)
-    status = {}
-    for result in grid:
-        trial_id = (result.metrics or {}).get("trial_id")
-        if trial_id:
-            status[trial_id] = "error" if result.error else None if finished else "interrupted"
-    ranked = rank(out, sweep, status)
+    errors = {(r.metrics or {}).get("trial_id") for r in grid if r.error}
+    ranked = rank(out, sweep, errors)
+    finished = len(ranked) == sweep.trial_count and all(r["ended"] != "interrupted" for r in ranked)
     from deepflight.policy.evaluate import write_json
 
     write_json({"name": sweep.name, "spec": sweep.as_dict(), "finished": finished, "trials": ranked},
@@ -363,10 +404,12 @@ def run(sweep: SweepSpec, out: str) -> tuple:
     return ranked, finished
 
 
-def rank(out: str, sweep: SweepSpec, status: dict | None = None) -> list:
+def rank(out: str, sweep: SweepSpec, errors=()) -> list:
     """Every trial of the sweep in ``out``, best first: its best validation (avoidance, then
-    distance), settings, steps reached and how it ended (done, stopped early, error)."""
+    distance), settings, steps reached and how it ended: done, stopped early (by a rule),
+    error (``errors``: its trial ids), or interrupted (it resumes)."""
     trials_dir = os.path.join(out, "trials")
+    stopped = _stopped(out)
     rows = []
     for trial_id in sorted(os.listdir(trials_dir)) if os.path.isdir(trials_dir) else []:
         run_dir = os.path.join(trials_dir, trial_id)
@@ -375,7 +418,8 @@ def rank(out: str, sweep: SweepSpec, status: dict | None = None) -> list:
         vals = validation_rows(run_dir)
         best = max(vals, key=lambda v: (v["avoidance"], v["distance_m"]), default=None)
         reached = _steps_reached(run_dir)
-        ended = (status or {}).get(trial_id) or ("done" if reached >= info["total_steps"] else "stopped early")
+        ended = "done" if reached >= info["total_steps"] else "stopped early" if trial_id in stopped \
+            else "error" if trial_id in errors else "interrupted"
         rows.append({"trial_id": trial_id, "point": info["point"], "run_dir": run_dir, "steps": reached,
                      "total_steps": info["total_steps"], "ended": ended, "best": best, "validations": vals})
     rows.sort(key=lambda r: (-r["best"]["avoidance"], -r["best"]["distance_m"]) if r["best"] else (math.inf, 0))
