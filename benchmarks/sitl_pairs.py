@@ -13,7 +13,7 @@ Prints, per round: N, pairs that lagged, lag records, the lowest speed any vehic
 episodes that ended in a crash, wall time; and the load average before the round (other jobs
 on the machine count against the pairs).
 
-    python benchmarks/sitl_pairs.py [--speeds 1 3] [--max-pairs 8] [--seconds 30]
+    python benchmarks/sitl_pairs.py [--speeds 1 3] [--min-pairs 1] [--max-pairs 8] [--seconds 30]
 """
 from __future__ import annotations
 
@@ -31,6 +31,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speeds", type=float, nargs="+", default=[1.0, 3.0])
     ap.add_argument("--max-pairs", type=int, default=8)
+    ap.add_argument("--min-pairs", type=int, default=1, help="the first N tried")
     ap.add_argument("--seconds", type=float, default=30.0, help="vehicle seconds under the policy per episode")
     ap.add_argument("--model", default="models/dqn.ts")
     args = ap.parse_args()
@@ -46,7 +47,7 @@ def main() -> None:
             print(f"speed {speed:g}x, {args.seconds:g} s of vehicle time per episode, {os.cpu_count()} cores")
             print(f"{'pairs':>5} {'lagged':>6} {'lag records':>11} {'lowest held':>11} {'crashes':>7} "
                   f"{'wall s':>7} {'load before':>11}")
-            for n in range(1, args.max_pairs + 1):
+            for n in range(args.min_pairs, args.max_pairs + 1):
                 load = os.getloadavg()[0]
                 t0 = time.monotonic()
                 lagged = records = crashes = 0

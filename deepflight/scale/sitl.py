@@ -24,7 +24,10 @@ import ray
 from deepflight.scale.cluster import ShippedFile
 
 EPISODE_RETRIES = 3
-PAIR_CPUS_AT_1X = 0.5  # a pair's share of a core at 1x (benchmarks/sitl_pairs.py measures it; README)
+# Measured with benchmarks/sitl_pairs.py on the 2-core machine (README "Scaling out on Ray"): 5
+# real-time pairs held 1x without a lag record (6 once did, once not), 2 held 3x (3 did not). So a
+# pair reserves 0.4 of a CPU at 1x, five per two cores, and a whole one from 2.5x on: two at 3x.
+PAIR_CPUS_AT_1X = 0.4
 
 
 def pair_cpus(speed: float, lockstep: bool) -> float:
