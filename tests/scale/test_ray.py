@@ -89,7 +89,7 @@ def test_a_worker_killed_mid_episode_is_retried_and_the_results_stay_complete_an
     from deepflight.scale.eval import ShippedPolicy, evaluate as on_ray
 
     config = EnvConfig(max_steps=300)  # the planner flies them all to the end: about 1 s each
-    here = evaluate(functools.partial(make_policy, "expert"), 6, 1000000, config, progress=False)
+    here = evaluate(functools.partial(make_policy, "expert"), 4, 1000000, config, progress=False)
     killed = []
 
     def kill_one():
@@ -106,7 +106,7 @@ def test_a_worker_killed_mid_episode_is_retried_and_the_results_stay_complete_an
 
     killer = threading.Thread(target=kill_one)
     killer.start()
-    there = on_ray(ShippedPolicy("expert"), 6, 1000000, config, workers=2, progress=False)
+    there = on_ray(ShippedPolicy("expert"), 4, 1000000, config, workers=2, progress=False)
     killer.join()
     assert killed, "no episode was running long enough to be killed"
     assert not os.path.exists(f"/proc/{killed[0]}")

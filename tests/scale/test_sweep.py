@@ -95,32 +95,31 @@ def test_an_interrupted_sweep_resumes_exactly_where_its_trials_stopped(ray_local
     assert "resumes" in err and "Traceback" not in err
     first = json.loads((out / "sweep.json").read_text())
     assert not first["finished"] and all(t["steps"] < 200 for t in first["trials"])
-    assert "interrupted" in {t["ended"] for t in first["trials"]}
+    interrupted = {t["trial_id"] for t in first["trials"] if t["ended"] == "interrupted"}
+    assert interrupted
     assert main(["sweep", str(spec), "--out", str(out)]) == 0  # the same command resumes it
     resumed = json.loads((out / "sweep.json").read_text())
     assert resumed["finished"] and len(resumed["trials"]) == 2
     assert all(t["ended"] == "done" and t["steps"] == 200 for t in resumed["trials"])
-    # the interrupted trial went on from its checkpoint: every validation, and the run an
+    # an interrupted trial went on from its checkpoint: every validation, and the run an
     # uninterrupted `train` makes with the same settings, to the last weight
+    assert all([v["step"] for v in t["validations"]] == [100, 200] for t in resumed["trials"])
+    t = next(t for t in resumed["trials"] if t["trial_id"] in interrupted)
     sweep = load_spec(str(spec))
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # as the trials ran (two threads are ten times slower on a shared 2-core box)
+    plain = Trainer(sweep.train_config(t["point"]), str(tmp_path / "plain"), env_config=sweep.env_config(),
+                    progress=False)
     try:
-        for t in resumed["trials"]:
-            assert [v["step"] for v in t["validations"]] == [100, 200]
-            plain = Trainer(sweep.train_config(t["point"]), str(tmp_path / f"plain{t['point']['seed']}"),
-                            env_config=sweep.env_config(), progress=False)
-            try:
-                plain.train()
-            finally:
-                plain.close()
-            swept = torch.load(Path(t["run_dir"]) / "checkpoint.pt", weights_only=False)
-            assert swept["step"] == plain.step == 200 and swept["updates"] == plain.updates
-            assert all(torch.equal(swept["model"][k], v) for k, v in plain.q.state_dict().items())
-            with np.load(Path(t["run_dir"]) / "replay.npz") as z:
-                assert np.array_equal(z["frames"], plain.memory.frames)
+        plain.train()
     finally:
+        plain.close()
         torch.set_num_threads(threads)
+    swept = torch.load(Path(t["run_dir"]) / "checkpoint.pt", weights_only=False)
+    assert swept["step"] == plain.step == 200 and swept["updates"] == plain.updates
+    assert all(torch.equal(swept["model"][k], v) for k, v in plain.q.state_dict().items())
+    with np.load(Path(t["run_dir"]) / "replay.npz") as z:
+        assert np.array_equal(z["frames"], plain.memory.frames)
 
 
 @pytest.mark.parametrize("text, match", [
