@@ -15,7 +15,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", default=None,
                    help="the sweep's folder: OUT/trials/TRIAL_ID per trial, OUT/tune (Tune's state), "
                         "OUT/sweep.json (default: runs/sweeps/NAME); run again on the same OUT to resume")
-    add_ray_option(p, "the trials (default: a local Ray)")
+    add_ray_option(p, "the trials (they always run on Ray: without --ray, a local one)")
 
 
 def main(args) -> int:
