@@ -228,12 +228,14 @@ def test_offboard_refused_then_left_after_loss(vehicle_factory):
 def test_setpoints_clamped_and_rejected(vehicle_factory):
     v, c = vehicle_factory()
     arm_and_take_off(c)
-    c.setpoint(forward=40.0)
+    c.setpoint(forward=1.0)  # within the limits: the stream OFFBOARD needs, nothing to say
     assert c.command(M.MAV_CMD_DO_SET_MODE, 1, 6).result == ACCEPTED
     c.drain()
     texts, speeds = [], []
-    t_end = time.monotonic() + 6.0 / v.speed
-    while time.monotonic() < t_end:
+    t0 = t_sim = None
+    wall_end = time.monotonic() + 60.0
+    # 4 s of vehicle time (the clamp is said at most once in 5 s), however fast the machine runs it
+    while (t_sim is None or t_sim - t0 < 4.0) and time.monotonic() < wall_end:
         c.setpoint(forward=40.0)  # 8x the limit, at ~1 kHz wall
         m = c.conn.recv_match(type=["STATUSTEXT", "GLOBAL_POSITION_INT"], blocking=False)
         while m is not None:
@@ -241,6 +243,8 @@ def test_setpoints_clamped_and_rejected(vehicle_factory):
                 texts.append(m.text)
             else:
                 speeds.append(math.hypot(m.vx, m.vy) / 100)
+                t_sim = m.time_boot_ms / 1000
+                t0 = t_sim if t0 is None else t0
             m = c.conn.recv_match(type=["STATUSTEXT", "GLOBAL_POSITION_INT"], blocking=False)
         time.sleep(0.001)
     clamps = [t for t in texts if "clamped" in t]
