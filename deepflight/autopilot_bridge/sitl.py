@@ -156,7 +156,6 @@ class Sitl:
             if cfg.start is None and cfg.in_flight:
                 start = (0.0, 0.0, env_yaw)
         self.forest = forest
-        self.start = start
         self.rest_z_m = env.vehicle.size_m[2] / 2
         x, y, yaw = start
         if cfg.in_flight:  # where ForestEnv.reset starts: its altitude, already at its speed
@@ -256,8 +255,7 @@ class Sitl:
                 self._next_cam += 1.0 / self.cfg.camera_rate_hz
                 if self._next_cam <= t:
                     self._next_cam = t + 1.0 / self.cfg.camera_rate_hz
-                us = self.clock.now_us()
-                self.camera.send(us, us, world.render(s))
+                self._send_frame(s)
             if t + 1e-9 >= self._next_log:
                 self._next_log += 1.0 / self.cfg.log_rate_hz
                 self._log_state(s)
@@ -266,6 +264,7 @@ class Sitl:
 
     # -- lockstep -----------------------------------------------------------------------
     def _send_frame(self, s) -> None:
+        """Render and publish the frame of state ``s``; in lockstep, hold time at it if the runner flies."""
         us = self.clock.now_us()
         image = self.world.render(s)
         self._last_frame = (us, image)

@@ -103,7 +103,7 @@ def main(args):
     summary["model_path"] = os.path.abspath(args.model)
     summary["full_stack"] = {"speed": None if args.lockstep else speed, "lockstep": args.lockstep,
                              "autopilot": args.autopilot, "backend": args.backend, "workdir": workdir,
-                             "wall_s": sum(w for w in walls)}
+                             "wall_s": sum(walls)}
     if args.ray is not None:
         summary["full_stack"].update({"ray": args.ray, "parallel": args.parallel or 1})
     if latencies:
