@@ -127,3 +127,14 @@ def print_vehicle_story(log, err):
             rec = json.loads(line)
             if rec.get("type") in ("statustext", "lag", "collision"):
                 print("vehicle:", rec)
+
+
+def assert_px4_param_listing(every):
+    """MAVSDK's ``param.get_all_params()`` (either client's result): PX4's names in PX4's types,
+    each listed once, after MIS_TAKEOFF_ALT was set to 3.5 m."""
+    ints = {p.name: p.value for p in every.int_params}
+    floats = {p.name: p.value for p in every.float_params}
+    assert ints["RTL_CONE_ANG"] == 30 and ints["MAV_SYS_ID"] == 1 and ints["MAV_TYPE"] == 2
+    assert floats["MIS_TAKEOFF_ALT"] == pytest.approx(3.5)
+    assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
+    assert not set(ints) & set(floats)

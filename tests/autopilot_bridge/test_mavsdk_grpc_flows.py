@@ -25,7 +25,7 @@ from mavsdk_grpc.action import ActionError
 from mavsdk_grpc.offboard import OffboardError, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
 from mavsdk_grpc.telemetry import FixType, FlightMode, LandedState
 
-from sitl_helpers import Vehicle, print_vehicle_story, angle_off_deg
+from sitl_helpers import Vehicle, angle_off_deg, assert_px4_param_listing, print_vehicle_story
 
 pytestmark = [pytest.mark.slow,
               # mavsdk_grpc finds its mavsdk_server with importlib.resources.path
@@ -85,6 +85,16 @@ async def _eventually(check, timeout, what):
             return result
         await asyncio.sleep(0.05)
     raise AssertionError(f"timed out waiting for {what}")
+
+
+async def _arrives_nose_east_and_stays(drone, stream, there, mode, what):
+    """``there(item)`` becomes true on ``stream()`` (a telemetry stream factory), the nose turns
+    east, and a simulated second later the vehicle is still there, in ``mode``."""
+    await _first(stream(), there, 40, what)
+    await _first(drone.telemetry.heading(), lambda h: angle_off_deg(h.heading_deg, 90.0) < 10, 20, "the nose east")
+    await _sleep_sim(1.0)
+    assert await _first(drone.telemetry.flight_mode()) == mode
+    assert there(await _first(stream()))
 
 
 async def _sleep_sim(seconds):
@@ -233,12 +243,8 @@ def test_grpc_offboard_position_ned(empty_scene):
                 p = pv.position
                 return (math.hypot(p.north_m - target.north_m, p.east_m - target.east_m) < 0.5
                         and abs(p.down_m - target.down_m) < 0.3)
-            await _first(drone.telemetry.position_velocity_ned(), there, 40, "arrival at the position setpoint")
-            await _first(drone.telemetry.heading(), lambda h: angle_off_deg(h.heading_deg, 90.0) < 10, 20,
-                         "the nose east")
-            await _sleep_sim(1.0)
-            assert await _first(drone.telemetry.flight_mode()) == FlightMode.OFFBOARD
-            assert there(await _first(drone.telemetry.position_velocity_ned()))  # and stays
+            await _arrives_nose_east_and_stays(drone, drone.telemetry.position_velocity_ned, there,
+                                               FlightMode.OFFBOARD, "arrival at the position setpoint")
 
             await drone.offboard.stop()
             await _mode(drone, FlightMode.HOLD)
@@ -277,12 +283,8 @@ def test_grpc_goto_location(empty_scene):
             def there(p):
                 n, e = _metres(home.latitude_deg, home.longitude_deg, p.latitude_deg, p.longitude_deg)
                 return math.hypot(n + 5.0, e - 4.0) < 0.5 and abs(p.relative_altitude_m - 3.0) < 0.3
-            await _first(drone.telemetry.position(), there, 40, "arrival at the goto point")
-            await _first(drone.telemetry.heading(), lambda h: angle_off_deg(h.heading_deg, 90.0) < 10, 20,
-                         "the nose east")
-            await _sleep_sim(1.0)
-            assert await _first(drone.telemetry.flight_mode()) == FlightMode.HOLD
-            assert there(await _first(drone.telemetry.position()))  # holds there
+            await _arrives_nose_east_and_stays(drone, drone.telemetry.position, there, FlightMode.HOLD,
+                                               "arrival at the goto point")
             await _land(drone)
     asyncio.run(flow())
 
@@ -300,12 +302,7 @@ def test_grpc_parameters(empty_scene):
             assert await drone.action.get_takeoff_altitude() == pytest.approx(3.5)
 
             every = await drone.param.get_all_params()
-            ints = {p.name: p.value for p in every.int_params}
-            floats = {p.name: p.value for p in every.float_params}
-            assert ints["RTL_CONE_ANG"] == 30 and ints["MAV_SYS_ID"] == 1 and ints["MAV_TYPE"] == 2
-            assert floats["MIS_TAKEOFF_ALT"] == pytest.approx(3.5)
-            assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
-            assert not set(ints) & set(floats)
+            assert_px4_param_listing(every)
 
             # Unknown names and wrong types are refused, as PX4 refuses them.
             from mavsdk_grpc.param import ParamError

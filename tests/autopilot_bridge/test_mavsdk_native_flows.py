@@ -21,7 +21,7 @@ from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, Vel
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState, Telemetry
 
-from sitl_helpers import Vehicle, print_vehicle_story, angle_off_deg, wait_for
+from sitl_helpers import Vehicle, angle_off_deg, assert_px4_param_listing, print_vehicle_story, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -157,12 +157,7 @@ def test_native_parameters(empty_scene):
         assert d.action.get_takeoff_altitude() == pytest.approx(3.5)
 
         every = d.param.get_all_params()
-        ints = {p.name: p.value for p in every.int_params}
-        floats = {p.name: p.value for p in every.float_params}
-        assert ints["RTL_CONE_ANG"] == 30 and ints["MAV_SYS_ID"] == 1 and ints["MAV_TYPE"] == 2
-        assert floats["MIS_TAKEOFF_ALT"] == pytest.approx(3.5)
-        assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
-        assert not set(ints) & set(floats)
+        assert_px4_param_listing(every)
 
         with pytest.raises(ParamError):
             d.param.get_param_float("NO_SUCH_PARAM")
