@@ -17,8 +17,8 @@ within its episode (0 for the first frame).
 * n-step returns walk forward through ``has_next`` until n steps, a crash, or the end of
   the episode; a crash ends bootstrapping, a time-limit end does not.
 
-Memory: one 84x84 frame plus 9 bytes of bookkeeping per transition, 1.0013x the raw frames
-(1e6 transitions: 7.06 GB).
+Memory: one 84x84 frame plus 10 bytes of bookkeeping per transition, 1.0014x the raw frames
+(1e6 transitions: 7.07 GB).
 """
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ class ReplayMemory:
         self.terminal = np.zeros(shape, bool)
         self.has_next = np.zeros(shape, bool)
         self.demo = np.zeros(shape, bool)  # the action was a demonstrator's (train.py, expert_fraction)
+        self.label = np.full(shape, -1, np.int8)  # the planner's action at this state, -1: none (expert_label_weight)
         self.age = np.zeros(shape, np.uint16)
         self.head = np.zeros(lanes, np.int64)  # next slot to write
         self.size = np.zeros(lanes, np.int64)  # slots holding data
@@ -48,7 +49,7 @@ class ReplayMemory:
     @property
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.frames, self.action, self.reward, self.terminal, self.has_next,
-                                      self.demo, self.age))
+                                      self.demo, self.label, self.age))
 
     def __len__(self) -> int:
         return int(self.size.sum())
@@ -61,6 +62,7 @@ class ReplayMemory:
         self.has_next[lane, h] = False
         self.terminal[lane, h] = False
         self.demo[lane, h] = False
+        self.label[lane, h] = -1
         self.head[lane] = (h + 1) % self.lane_capacity
         self.size[lane] = min(self.size[lane] + 1, self.lane_capacity)
 
@@ -69,9 +71,10 @@ class ReplayMemory:
         self._write_frame(lane, first_frame, 0)
 
     def add(self, lane: int, action: int, reward: float, terminal: bool, next_frame: np.ndarray,
-            demo: bool = False) -> None:
+            demo: bool = False, label: int = -1) -> None:
         """Store one step from the lane's newest frame: its action, reward, crash flag and the frame
-        after; ``demo`` marks an action a demonstrator chose."""
+        after; ``demo`` marks an action a demonstrator chose, ``label`` is the action a planner
+        would have chosen there (-1: none)."""
         if self.size[lane] == 0:
             raise RuntimeError("start_episode() must come before add()")
         last = (self.head[lane] - 1) % self.lane_capacity
@@ -79,6 +82,7 @@ class ReplayMemory:
         self.reward[lane, last] = reward
         self.terminal[lane, last] = terminal
         self.demo[lane, last] = demo
+        self.label[lane, last] = label
         age = int(self.age[lane, last]) + 1
         self._write_frame(lane, next_frame, age)
         self.has_next[lane, last] = True
@@ -102,7 +106,7 @@ class ReplayMemory:
         return self.frames[lane[:, None], idx]
 
     def sample(self, batch: int, rng: np.random.Generator):
-        """A batch: (obs, action, n-step return, next_obs, done, discount, demo) as numpy arrays."""
+        """A batch: (obs, action, n-step return, next_obs, done, discount, demo, label) as numpy arrays."""
         if len(self) == 0:
             raise RuntimeError("replay memory is empty")
         lanes, slots = [], []
@@ -139,16 +143,19 @@ class ReplayMemory:
         boot = (slot + steps) % cap
         discount = np.where(done, 0.0, self.gamma ** steps).astype(np.float32)
         return (self._stacks(lane, slot), self.action[lane, slot].astype(np.int64), ret,
-                self._stacks(lane, boot), done, discount, self.demo[lane, slot])
+                self._stacks(lane, boot), done, discount, self.demo[lane, slot],
+                self.label[lane, slot].astype(np.int64))
 
     # -- persistence --------------------------------------------------------------------
     def state_dict(self) -> dict:
         return {k: getattr(self, k) for k in ("frames", "action", "reward", "terminal", "has_next", "demo",
-                                             "age", "head", "size")}
+                                             "label", "age", "head", "size")}
 
     def load_state_dict(self, state: dict) -> None:
         if "demo" not in state:  # saved before demonstrations existed: none are
             self.demo[...] = False
+        if "label" not in state:  # saved before planner labels existed: none has one
+            self.label[...] = -1
         for k, v in state.items():
             cur = getattr(self, k)
             if cur.shape != v.shape or cur.dtype != v.dtype:

@@ -100,6 +100,10 @@ class TrainConfig:
     expert_margin: float = 0.8
     expert_weight: float = 1.0
     expert_seen_frames: int = 0  # 0: the planner reads the whole map; k: only what the camera saw in k frames
+    # Planner labels (DAgger's relabelling, in DQfD's loss): every state the lanes fly, whoever
+    # chose the action, is stored with the planner's action there, and the large-margin loss
+    # with this weight makes the network rank that action first, on top of the TD loss.
+    expert_label_weight: float = 0.0
     # Start from this checkpoint's network instead of random weights; the warm-up then flies
     # the ε-greedy policy instead of uniform random actions.
     init_from: str = ""
@@ -119,6 +123,7 @@ class TrainConfig:
             "expert_fraction": 0 <= self.expert_fraction <= 1, "expert_until": self.expert_until >= 0,
             "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
             "expert_seen_frames": 0 <= self.expert_seen_frames <= 100,
+            "expert_label_weight": 0 <= self.expert_label_weight <= 100,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -140,6 +145,9 @@ PRESETS = {
 PRESETS["finetune"] = replace(
     PRESETS["fast"], preset="finetune", total_steps=250_000, learning_starts=5_000, eps_start=0.1, eps_end=0.02,
     progress_bonus=1.0, expert_fraction=0.5, expert_until=150_000)
+PRESETS["label"] = replace(
+    PRESETS["finetune"], preset="label", expert_fraction=0.0, expert_until=0, expert_label_weight=1.0,
+    expert_seen_frames=4)
 
 
 def preset(name: str, **overrides) -> TrainConfig:
@@ -237,7 +245,8 @@ class Trainer:
         self.obs[i] = self.pool.refly(i, lane.seed, lane.actions)
 
     def _act(self) -> tuple:
-        """(action per lane, whether each is a demonstration) for this round."""
+        """(action per lane, whether each is a demonstration, the planner's label per lane or -1)
+        for this round."""
         warm_up = self.step < self.cfg.learning_starts and not self.cfg.init_from
         eps = 1.0 if warm_up else epsilon(self.cfg, self.step)
         explore = self.rng.random(self.cfg.envs) < eps
@@ -248,16 +257,20 @@ class Trainer:
             with torch.no_grad():
                 x = self._frames(np.stack(self.obs))
                 actions = np.where(learner, self.q(x).argmax(1).cpu().numpy(), actions)
-        if demo.any():
+        labels = np.full(self.cfg.envs, -1, np.int64)
+        if self.cfg.expert_label_weight:
+            labels[:] = self.pool.expert_actions(list(range(self.cfg.envs)), self.cfg.expert_seen_frames)
+            actions[demo] = labels[demo]
+        elif demo.any():
             actions[demo] = self.pool.expert_actions(np.flatnonzero(demo).tolist(), self.cfg.expert_seen_frames)
-        return actions.tolist(), demo.tolist()
+        return actions.tolist(), demo.tolist(), labels.tolist()
 
     # -- learning -------------------------------------------------------------------------
     def _frames(self, x: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(x, device=self.device).contiguous(memory_format=self._fmt)
 
     def _update(self) -> float:
-        obs, act, ret, nxt, done, disc, demo = self.memory.sample(self.cfg.batch_size, self.rng)
+        obs, act, ret, nxt, done, disc, demo, label = self.memory.sample(self.cfg.batch_size, self.rng)
         dev = self.device
         obs, nxt = self._frames(obs), self._frames(nxt)
         act = torch.as_tensor(act, device=dev)
@@ -273,16 +286,24 @@ class Trainer:
         q = q_all.gather(1, act[:, None]).squeeze(1)
         loss = F.smooth_l1_loss(q, y)  # Huber
         if self.cfg.expert_weight and demo.any():
-            # DQfD's large-margin loss: the demonstrated action must beat every other by the margin.
-            margin = torch.full_like(q_all, self.cfg.expert_margin).scatter_(1, act[:, None], 0.0)
-            shortfall = (q_all + margin).max(1).values - q
-            loss = loss + self.cfg.expert_weight * (shortfall * torch.as_tensor(demo, device=dev)).mean()
+            loss = loss + self.cfg.expert_weight * (self._shortfall(q_all, act) * torch.as_tensor(demo, device=dev)).mean()
+        labelled = label >= 0
+        if self.cfg.expert_label_weight and labelled.any():
+            target = torch.as_tensor(np.where(labelled, label, 0), device=dev)
+            loss = loss + self.cfg.expert_label_weight * (
+                self._shortfall(q_all, target) * torch.as_tensor(labelled, device=dev)).mean()
         self.opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
         self.opt.step()
         self.updates += 1
         return loss.item()
+
+    def _shortfall(self, q_all: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """DQfD's large-margin loss per sample: how far ``action`` falls short of beating every
+        other action by the margin."""
+        margin = torch.full_like(q_all, self.cfg.expert_margin).scatter_(1, action[:, None], 0.0)
+        return (q_all + margin).max(1).values - q_all.gather(1, action[:, None]).squeeze(1)
 
     def _bonus(self, lane: Lane, info: dict) -> float:
         """The learning-only reward added to a step that did not crash."""
@@ -305,12 +326,13 @@ class Trainer:
         try:
             while self.step < until:
                 before = self.step
-                actions, demo = self._act()
+                actions, demo, labels = self._act()
                 for i, (a, (obs, r, term, trunc, info)) in enumerate(zip(actions, self.pool.step(actions))):
                     lane = self.lanes[i]
                     lane.actions.append(a)
                     lane.ret += r
-                    self.memory.add(i, a, r if term else r + self._bonus(lane, info), term, obs[-1], demo[i])
+                    self.memory.add(i, a, r if term else r + self._bonus(lane, info), term, obs[-1], demo[i],
+                                    labels[i])
                     lane.displacement_m = info["displacement_m"]
                     self.obs[i] = obs
                     self.step += 1

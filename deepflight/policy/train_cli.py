@@ -22,7 +22,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", type=int, default=None, help="environments flown side by side (default: the preset's)")
     p.add_argument("--seed", type=int, default=None, help="training seed (default 0); forests stay below 1 000 000")
     p.add_argument("--buffer", type=int, default=None, help="replay capacity in transitions (default: the preset's; "
-                   "7.06 kB each)")
+                   "7.07 kB each)")
     p.add_argument("--threads", type=int, default=1,
                    help="torch intra-op threads (default 1: on a shared 2-core machine more threads oversubscribe "
                         "the cores and a gradient step gets ten times slower)")
