@@ -24,7 +24,7 @@ def test_stacks_never_cross_an_episode_boundary_and_start_repeats_the_first_fram
     mem = ReplayMemory(1000, lanes=1)
     fill(mem, 0, [2, 5])  # frames 0,1,2 | 3,4,5,6,7,8
     lane = np.zeros(2, np.int64)
-    obs, act, ret, nxt, done, disc, _ = mem._gather(lane, np.array([3, 4]))
+    obs, act, ret, nxt, done, disc, *_ = mem._gather(lane, np.array([3, 4]))
     # slot 3 is the first frame of episode 2: its stack repeats it, never frame 2 of episode 1
     assert [int(f[0, 0]) for f in obs[0]] == [3, 3, 3, 3]
     assert [int(f[0, 0]) for f in obs[1]] == [3, 3, 3, 4]
@@ -43,13 +43,13 @@ def test_crash_ends_bootstrapping_and_n_step_stops_at_episode_end():
     mem = ReplayMemory(1000, lanes=1, n_step=3, gamma=0.5)
     fill(mem, 0, [4])  # rewards 0,1,2,3; crash on the last step
     lane = np.zeros(3, np.int64)
-    obs, act, ret, nxt, done, disc, _ = mem._gather(lane, np.array([0, 1, 2]))
+    obs, act, ret, nxt, done, disc, *_ = mem._gather(lane, np.array([0, 1, 2]))
     assert ret[0] == pytest.approx(0 + 0.5 * 1 + 0.25 * 2) and not done[0] and disc[0] == pytest.approx(0.125)
     assert int(nxt[0][-1][0, 0]) == 3
     assert ret[2] == pytest.approx(2 + 0.5 * 3) and done[2] and disc[2] == 0.0  # crash inside the window
     mem2 = ReplayMemory(1000, lanes=1, n_step=3, gamma=0.5)
     fill(mem2, 0, [2], crash_last=False)  # time-limit end: bootstrap from the final frame
-    _, _, ret, nxt, done, disc, _ = mem2._gather(np.zeros(1, np.int64), np.array([0]))
+    _, _, ret, nxt, done, disc, *_ = mem2._gather(np.zeros(1, np.int64), np.array([0]))
     assert ret[0] == pytest.approx(0 + 0.5 * 1) and not done[0] and disc[0] == pytest.approx(0.25)
     assert int(nxt[0][-1][0, 0]) == 2
 
@@ -61,7 +61,7 @@ def test_ring_wrap_never_serves_overwritten_frames():
     oldest = np.arange(20)[(np.arange(20) - head) % 20 < 3]
     assert not mem.valid(np.zeros(3, np.int64), oldest).any()
     for _ in range(20):
-        o, _, _, n, _, _, _ = mem.sample(8, np.random.default_rng())
+        o, _, _, n, *_ = mem.sample(8, np.random.default_rng())
         for stack in np.concatenate([o, n]):
             vals = [int(f[0, 0]) for f in stack]
             assert vals == list(range(vals[0], vals[0] + 4))  # four consecutive frames, none stale
@@ -88,9 +88,24 @@ def test_demonstration_flags_travel_with_their_transitions_and_old_saves_have_no
     mem.start_episode(0, np.full((84, 84), 0, np.uint8))
     for t in range(1, 9):
         mem.add(0, t % 9, 0.25, False, np.full((84, 84), t, np.uint8), demo=t % 2 == 0)
-    obs, act, *_, demo = mem._gather(np.zeros(8, np.int64), np.arange(8))
+    obs, act, *_, demo, _ = mem._gather(np.zeros(8, np.int64), np.arange(8))
     assert demo.tolist() == [t % 2 == 0 for t in range(1, 9)]
     old = {k: v for k, v in mem.state_dict().items() if k != "demo"}  # a replay.npz saved before demo flags
     again = ReplayMemory(100, lanes=1)
     again.load_state_dict(old)
     assert not again.demo.any() and np.array_equal(again.frames, mem.frames)
+
+
+def test_planner_labels_travel_with_their_transitions_and_old_saves_have_none():
+    mem = ReplayMemory(100, lanes=1)
+    mem.start_episode(0, np.full((84, 84), 0, np.uint8))
+    for t in range(1, 9):
+        mem.add(0, t % 9, 0.25, False, np.full((84, 84), t, np.uint8), label=(t * 5) % 9)
+    *_, label = mem._gather(np.zeros(8, np.int64), np.arange(8))
+    assert label.tolist() == [(t * 5) % 9 for t in range(1, 9)]
+    assert mem.label[0, 8] == -1  # the episode's last frame: no step, no label
+    old = {k: v for k, v in mem.state_dict().items() if k != "label"}  # a replay.npz saved before labels
+    again = ReplayMemory(100, lanes=1)
+    again.label[...] = 3
+    again.load_state_dict(old)
+    assert (again.label == -1).all() and np.array_equal(again.action, mem.action)

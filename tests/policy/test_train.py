@@ -10,10 +10,13 @@ from deepflight.cli import main
 from deepflight.policy.train import Trainer, epsilon, preset
 
 
-def tiny(**kw):
-    base = dict(total_steps=120, learning_starts=40, buffer_size=1000, batch_size=8, train_freq=4,
+def tiny_fields() -> dict:
+    return dict(total_steps=120, learning_starts=40, buffer_size=1000, batch_size=8, train_freq=4,
                 target_update=50, eval_every=10_000, eval_episodes=0, checkpoint_every=60, log_every=20, envs=2)
-    base.update(kw)
+
+
+def tiny(**kw):
+    base = {**tiny_fields(), **kw}
     return preset("fast", **base)
 
 
@@ -266,13 +269,13 @@ def test_demonstration_episodes_fly_the_planner_and_are_marked(tmp_path):
         t.train(until=42)
         env = t.pool._lanes.envs[0]
         want = planner.act_in(env)
-        actions, demo = t._act()
-        assert demo == [True, True] and actions[0] == want
+        actions, demo, labels = t._act()
+        assert demo == [True, True] and actions[0] == want and labels == [-1, -1]
         t.train()
         marked = t.memory.demo & t.memory.has_next
         assert marked.sum() >= 30 and t.demonstrations + t.episodes > 0
         batch = t.memory.sample(32, np.random.default_rng(1))
-        assert batch[-1].any()
+        assert batch[-2].any() and (batch[-1] == -1).all()
     finally:
         t.close()
 
@@ -282,15 +285,57 @@ def test_margin_loss_raises_the_demonstrated_action(tmp_path):
                 progress=False)
     try:
         t.train(until=60)
-        obs, act, ret, nxt, done, disc, demo = t.memory.sample(16, np.random.default_rng(0))
+        obs, act, ret, nxt, done, disc, demo, label = t.memory.sample(16, np.random.default_rng(0))
         demo[:] = True
         t.cfg = replace(t.cfg, expert_weight=5.0)
-        t.memory.sample = lambda *a, **k: (obs, act, ret, nxt, done, disc, demo)
+        t.memory.sample = lambda *a, **k: (obs, act, ret, nxt, done, disc, demo, label)
         for _ in range(60):
             t._update()
         with torch.no_grad():
             chosen = t.q(t._frames(obs)).argmax(1).numpy()
         assert (chosen == act).mean() >= 0.9
+    finally:
+        t.close()
+
+
+def test_planner_labels_every_state_the_lanes_fly_whoever_chose_the_action(tmp_path):
+    from deepflight.sim.expert import PrivilegedPlanner
+
+    planner = PrivilegedPlanner(seen_frames=4)
+    # ε = 1: every action is random, and still each state gets the camera-limited planner's action
+    t = Trainer(preset("label", **{**tiny_fields(), "total_steps": 80, "learning_starts": 40, "eps_start": 1.0,
+                                   "eps_end": 1.0, "forests": "dense"}), str(tmp_path), progress=False)
+    try:
+        t.train(until=40)
+        envs = t.pool._lanes.envs
+        want = [planner.act_in(envs[0]), planner.act_in(envs[1])]
+        actions, demo, labels = t._act()
+        assert labels == want and demo == [False, False]
+        t.train()
+        stepped = t.memory.has_next
+        assert (t.memory.label[stepped] >= 0).all() and (t.memory.label[~stepped] == -1).all()
+        assert (t.memory.label[stepped] != t.memory.action[stepped]).any()  # labels are not the random actions
+        batch = t.memory.sample(32, np.random.default_rng(1))
+        assert (batch[-1] >= 0).all() and not batch[-2].any()
+    finally:
+        t.close()
+
+
+def test_label_loss_raises_the_planners_action_not_the_flown_one(tmp_path):
+    t = Trainer(tiny(eps_start=1.0, eps_end=1.0, learning_rate=1e-3), str(tmp_path), progress=False)
+    try:
+        t.train(until=60)
+        obs, act, ret, nxt, done, disc, demo, _ = t.memory.sample(16, np.random.default_rng(0))
+        label = (act + 1 + np.arange(16) % 7) % 9  # never the flown action
+        t.memory.sample = lambda *a, **k: (obs, act, ret, nxt, done, disc, demo, label)
+        with torch.no_grad():
+            before = (t.q(t._frames(obs)).argmax(1).numpy() == label).mean()
+        t.cfg = replace(t.cfg, expert_label_weight=5.0)
+        for _ in range(60):
+            t._update()
+        with torch.no_grad():
+            chosen = t.q(t._frames(obs)).argmax(1).numpy()
+        assert (chosen == label).mean() >= 0.9 > before
     finally:
         t.close()
 
