@@ -32,6 +32,14 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
     either. (``alive_bonus``, a flat +1 per step, fixes the first and not the second; 50 k
     steps of it did not move the avoidance rate.)
 
+  Off in every preset: *planner labels* (``expert_label_weight``, DAgger's relabelling):
+  every state any lane flies is stored with the planner's action there, and the margin loss
+  ranks that action first. 100 k steps of it from the shipped network, in both forests, with
+  the camera-limited planner's labels (``expert_seen_frames=4``) or the map-reading one's,
+  validated at 70–92 % in the paper forest (every 25 k steps, 20 episodes each), where the
+  network it started from scores 95–97 % on the same forests: a network that sees no depth cannot follow a planner that does, and the
+  imitation pulls it off the TD solution it had.
+
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
 (:mod:`deepflight.policy.envpool`, same results); their observations go through the
@@ -145,9 +153,6 @@ PRESETS = {
 PRESETS["finetune"] = replace(
     PRESETS["fast"], preset="finetune", total_steps=250_000, learning_starts=5_000, eps_start=0.1, eps_end=0.02,
     progress_bonus=1.0, expert_fraction=0.5, expert_until=150_000)
-PRESETS["label"] = replace(
-    PRESETS["finetune"], preset="label", expert_fraction=0.0, expert_until=0, expert_label_weight=1.0,
-    expert_seen_frames=4)
 
 
 def preset(name: str, **overrides) -> TrainConfig:

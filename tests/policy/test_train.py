@@ -10,13 +10,10 @@ from deepflight.cli import main
 from deepflight.policy.train import Trainer, epsilon, preset
 
 
-def tiny_fields() -> dict:
-    return dict(total_steps=120, learning_starts=40, buffer_size=1000, batch_size=8, train_freq=4,
-                target_update=50, eval_every=10_000, eval_episodes=0, checkpoint_every=60, log_every=20, envs=2)
-
-
 def tiny(**kw):
-    base = {**tiny_fields(), **kw}
+    base = dict(total_steps=120, learning_starts=40, buffer_size=1000, batch_size=8, train_freq=4,
+                target_update=50, eval_every=10_000, eval_episodes=0, checkpoint_every=60, log_every=20, envs=2)
+    base.update(kw)
     return preset("fast", **base)
 
 
@@ -303,8 +300,8 @@ def test_planner_labels_every_state_the_lanes_fly_whoever_chose_the_action(tmp_p
 
     planner = PrivilegedPlanner(seen_frames=4)
     # ε = 1: every action is random, and still each state gets the camera-limited planner's action
-    t = Trainer(preset("label", **{**tiny_fields(), "total_steps": 80, "learning_starts": 40, "eps_start": 1.0,
-                                   "eps_end": 1.0, "forests": "dense"}), str(tmp_path), progress=False)
+    t = Trainer(tiny(total_steps=80, learning_starts=40, eps_start=1.0, eps_end=1.0, forests="dense",
+                     expert_label_weight=1.0, expert_seen_frames=4), str(tmp_path), progress=False)
     try:
         t.train(until=40)
         envs = t.pool._lanes.envs
