@@ -37,8 +37,8 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   ranks that action first. 100 k steps of it from the shipped network, in both forests, with
   the camera-limited planner's labels (``expert_seen_frames=4``) or the map-reading one's,
   validated at 70–92 % in the paper forest (every 25 k steps, 20 episodes each), where the
-  network it started from scores 95–97 % on the same forests: a network that sees no depth cannot follow a planner that does, and the
-  imitation pulls it off the TD solution it had.
+  network it started from scores 95–97 % on the same forests: a network that sees no depth
+  cannot follow a planner that does, and the imitation pulls it off the TD solution it had.
 
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes

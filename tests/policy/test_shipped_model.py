@@ -5,9 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from deepflight.policy.baselines import make_policy
-from deepflight.policy.evaluate import evaluate
-from deepflight.sim.config import FORESTS, EnvConfig
+from deepflight.sim.config import FORESTS
+from records import assert_flies_its_record
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 RECORDS = {"paper": "eval.json", "dense": "eval_dense.json"}
@@ -22,14 +21,7 @@ def _row(forest, policy):
 @pytest.mark.slow
 @pytest.mark.parametrize("forest", sorted(RECORDS))
 def test_shipped_model_flies_its_recorded_evaluation_episode_by_episode(forest):
-    row = _row(forest, "dqn.ts")
-    assert row["forest"] == forest and row["episodes"] == 200 and row["seed"] == 1_000_000
-    results = evaluate(lambda: make_policy(str(MODELS / "dqn.ts")), EPISODES, row["seed"],
-                       EnvConfig(forest=FORESTS[forest]), progress=False)
-    for r, rec in zip(results, row["episodes_detail"]):
-        assert (r.seed, r.crashed, r.obstacles_encountered, r.steps) == \
-            (rec["seed"], rec["crashed"], rec["obstacles_encountered"], rec["steps"])
-        assert r.distance_m == pytest.approx(rec["distance_m"], abs=1e-6)
+    assert_flies_its_record(str(MODELS / "dqn.ts"), _row(forest, "dqn.ts"), forest, EPISODES)
 
 
 def test_shipped_model_record_in_the_papers_forest_and_in_dense():

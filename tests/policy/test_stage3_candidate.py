@@ -5,9 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from deepflight.policy.baselines import make_policy
-from deepflight.policy.evaluate import evaluate
-from deepflight.sim.config import FORESTS, EnvConfig
+from records import assert_flies_its_record
 
 STAGE3 = Path(__file__).resolve().parents[2] / "models" / "stage3"
 RECORDS = {"paper": "eval.json", "dense": "eval_dense.json"}
@@ -18,13 +16,7 @@ EPISODES = 4
 @pytest.mark.parametrize("forest", sorted(RECORDS))
 def test_candidate_flies_its_recorded_evaluation_episode_by_episode(forest):
     row = json.loads((STAGE3 / RECORDS[forest]).read_text())
-    assert row["forest"] == forest and row["episodes"] == 200 and row["seed"] == 1_000_000
-    results = evaluate(lambda: make_policy(str(STAGE3 / "candidate.pt")), EPISODES, row["seed"],
-                       EnvConfig(forest=FORESTS[forest]), progress=False)
-    for r, rec in zip(results, row["episodes_detail"]):
-        assert (r.seed, r.crashed, r.obstacles_encountered, r.steps) == \
-            (rec["seed"], rec["crashed"], rec["obstacles_encountered"], rec["steps"])
-        assert r.distance_m == pytest.approx(rec["distance_m"], abs=1e-6)
+    assert_flies_its_record(str(STAGE3 / "candidate.pt"), row, forest, EPISODES)
 
 
 def test_candidate_record_matches_its_evaluations_and_counts_every_stage():
