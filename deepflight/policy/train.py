@@ -40,6 +40,13 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   network it started from scores 95–97 % on the same forests: a network that sees no depth
   cannot follow a planner that does, and the imitation pulls it off the TD solution it had.
 
+  Also a setting, off in every preset: *Polyak averaging* (``ema_decay``): the run's
+  network is an exponential moving average of the online weights. DQN's greedy policy swings
+  by several points between snapshots 25 k steps apart (85–96 % on the same 100 validation
+  forests); the mean of two good snapshots' weights flew as well as the better one, and an
+  average along the whole trajectory (weight averaging, Nikishin et al. 2018) needs no
+  choosing of snapshots.
+
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
 (:mod:`deepflight.policy.envpool`, same results); their observations go through the
@@ -112,6 +119,11 @@ class TrainConfig:
     # chose the action, is stored with the planner's action there, and the large-margin loss
     # with this weight makes the network rank that action first, on top of the TD loss.
     expert_label_weight: float = 0.0
+    # Polyak averaging of the weights (0: off): after every gradient step the averaged network
+    # moves this close to where it was, ema <- d * ema + (1 - d) * online, so it averages the
+    # last ~1 / (1 - d) updates. Validation, snapshots and the run's network (a checkpoint's
+    # "model") are then the averaged one; the online network still acts and learns.
+    ema_decay: float = 0.0
     # Start from this checkpoint's network instead of random weights; the warm-up then flies
     # the ε-greedy policy instead of uniform random actions.
     init_from: str = ""
@@ -132,6 +144,7 @@ class TrainConfig:
             "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
             "expert_seen_frames": 0 <= self.expert_seen_frames <= 100,
             "expert_label_weight": 0 <= self.expert_label_weight <= 100,
+            "ema_decay": 0 <= self.ema_decay < 1,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -206,6 +219,10 @@ class Trainer:
 
             self.q.load_state_dict(load_qnetwork(cfg.init_from).state_dict())
         self.target.load_state_dict(self.q.state_dict())
+        self.ema = None  # the Polyak-averaged network, with ema_decay
+        if cfg.ema_decay:
+            self.ema = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
+            self.ema.load_state_dict(self.q.state_dict())
         # channels-last convolutions: a batch-32 Double-DQN update takes 38 ms instead of 50 ms
         # on one CPU thread (measured on the 2-core machine).
         self._fmt = torch.channels_last
@@ -301,8 +318,17 @@ class Trainer:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.q.parameters(), self.cfg.max_grad_norm)
         self.opt.step()
+        if self.ema is not None:
+            with torch.no_grad():
+                for avg, new in zip(self.ema.parameters(), self.q.parameters()):
+                    avg.lerp_(new, 1.0 - self.cfg.ema_decay)
         self.updates += 1
         return loss.item()
+
+    @property
+    def network(self) -> QNetwork:
+        """The run's network: the averaged one with ``ema_decay``, else the online one."""
+        return self.q if self.ema is None else self.ema
 
     def _shortfall(self, q_all: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """DQfD's large-margin loss per sample: how far ``action`` falls short of beating every
@@ -381,7 +407,7 @@ class Trainer:
 
         rows = []
         for env_config in self.forest_configs:
-            res = evaluate(_GreedyFactory(self.q.state_dict(), env_config), self.cfg.eval_episodes,
+            res = evaluate(_GreedyFactory(self.network.state_dict(), env_config), self.cfg.eval_episodes,
                            VALIDATION_SEED_BASE, env_config, progress=False)
             s = summarize("dqn", res, VALIDATION_SEED_BASE, env_config)
             rows.append({"step": self.step, "kind": "validation", "forest": env_config.forest.name,
@@ -453,8 +479,9 @@ class Trainer:
                     dynamic_ncols=True, smoothing=0.05)
 
     def state(self) -> dict:
+        online = {} if self.ema is None else {"online": self.q.state_dict()}
         return {
-            "model": self.q.state_dict(), "target": self.target.state_dict(), "optimizer": self.opt.state_dict(),
+            "model": self.network.state_dict(), **online, "target": self.target.state_dict(), "optimizer": self.opt.state_dict(),
             "n_actions": self.env_config.n_actions, "in_channels": self.env_config.stack,
             "config": asdict(self.cfg), "step": self.step, "updates": self.updates, "episodes": self.episodes,
             "demonstrations": self.demonstrations,
@@ -479,7 +506,9 @@ class Trainer:
             diff = [k for k in asdict(saved) if k not in ("total_steps", "device")
                     and getattr(saved, k) != getattr(self.cfg, k)]
             raise ValueError(f"--resume: the run in {self.out_dir} was started with other settings ({', '.join(diff)})")
-        self.q.load_state_dict(st["model"])
+        self.q.load_state_dict(st.get("online", st["model"]))
+        if self.ema is not None:
+            self.ema.load_state_dict(st["model"])
         self.target.load_state_dict(st["target"])
         self.opt.load_state_dict(st["optimizer"])
         self.step, self.updates, self.episodes = st["step"], st["updates"], st["episodes"]

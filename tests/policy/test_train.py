@@ -454,3 +454,63 @@ def test_sigterm_saves_the_run_like_ctrl_c_and_it_resumes(tmp_path):
                          timeout=120)
     assert res.returncode == 0, res.stderr
     assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] >= step + 10
+
+
+def test_polyak_averaging_moves_the_run_network_after_each_update_and_resumes(tmp_path):
+    from deepflight.policy.checkpoint import load_qnetwork
+
+    d = 0.75
+    t = Trainer(tiny(ema_decay=d), str(tmp_path / "a"), progress=False)
+    t.train(until=38)  # fills the replay; the first update comes at learning_starts (40)
+    assert all(torch.equal(a, b) for a, b in zip(t.ema.parameters(), t.q.parameters()))
+    before = [p.detach().clone() for p in t.ema.parameters()]
+    t._update()
+    for avg, old, new in zip(t.ema.parameters(), before, t.q.parameters()):
+        assert not torch.equal(old, new)  # the online network moved...
+        assert torch.allclose(avg, d * old + (1 - d) * new, atol=1e-7)  # ...and the average a quarter of the way
+    # a checkpoint's network is the averaged one; the online one travels beside it
+    t.train(until=60)
+    t.close()
+    net = load_qnetwork(str(tmp_path / "a" / "checkpoint.pt"))
+    assert all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), t.ema.state_dict().values()))
+    assert not all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), t.q.state_dict().values()))
+    # and a resumed run goes on bit for bit, both networks
+    straight = Trainer(tiny(ema_decay=d), str(tmp_path / "b"), progress=False)
+    straight.train()
+    straight.close()
+    first = Trainer(tiny(ema_decay=d), str(tmp_path / "c"), progress=False)
+    first.train(until=60)  # checkpoint at 60
+    first.close()
+    resumed = Trainer(tiny(ema_decay=d), str(tmp_path / "c"), progress=False)
+    resumed.load()
+    resumed.train()
+    resumed.close()
+    for x, y in ((straight.q, resumed.q), (straight.ema, resumed.ema)):
+        assert all(torch.equal(a, b) for a, b in zip(x.state_dict().values(), y.state_dict().values()))
+
+
+def test_validation_flies_the_averaged_network(tmp_path, monkeypatch):
+    import deepflight.policy.train as tr
+
+    class Flown(Exception):
+        pass
+
+    flown = []
+
+    def factory(state, env_config):
+        flown.append(state)
+        raise Flown
+
+    monkeypatch.setattr(tr, "_GreedyFactory", factory)
+    t = Trainer(tiny(ema_decay=0.5), str(tmp_path), progress=False)
+    t.train(until=48)
+    with pytest.raises(Flown):
+        t.validate()
+    t.close()
+    assert flown and all(torch.equal(flown[0][k], v) for k, v in t.ema.state_dict().items())
+    assert not all(torch.equal(flown[0][k], v) for k, v in t.q.state_dict().items())
+
+
+def test_ema_decay_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="ema_decay"):
+        tiny(ema_decay=1.0)
