@@ -142,6 +142,32 @@ def test_export_refuses_an_int8_model_that_disagrees(tmp_path, monkeypatch):
     assert os.listdir(out) == []
 
 
+def test_fbgemm_agreement_is_reported_and_only_qnnpack_gates(tmp_path, monkeypatch):
+    """The file is made for qnnpack; a poor figure under fbgemm is recorded, not refused."""
+    import deepflight.policy.model_policy as mp
+
+    if "fbgemm" not in torch.backends.quantized.supported_engines:
+        pytest.skip("this torch has no fbgemm engine")
+    real = mp.load_model
+
+    def load_model(path, engine=None):
+        run = real(path, engine)
+        if engine != "fbgemm":
+            return run
+        return lambda frames: np.roll(run(frames), 1, axis=1)  # every argmax moves by one action
+
+    monkeypatch.setattr(mp, "load_model", load_model)
+    ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
+    lines = []
+    report = ex.export(ckpt, str(tmp_path / "models"), calibration_frames=16, heldout_frames=64,
+                       min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, log=lines.append)
+    int8 = report["dqn_int8.ts"]
+    assert int8["argmax_agreement_fbgemm"] < 0.2
+    assert int8["argmax_agreement"] == int8["argmax_agreement_qnnpack"] >= COLUMN_NET_MIN_AGREEMENT
+    assert int8["qconfig"] == "qnnpack"
+    assert any("(fbgemm)" in line and "reported; the file is made for qnnpack" in line for line in lines)
+
+
 def test_cli_export_with_default_threshold_and_failed_export_keeps_old_files(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt")
     out = tmp_path / "models"
@@ -196,3 +222,40 @@ def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
     assert main(["export", ckpt, "--out", str(tmp_path / "afile" / "models")]) == 2
     assert "cannot create output folder" in capsys.readouterr().err
     assert (tmp_path / "afile").read_text() == "x"
+
+
+def _peaks(net, frames):
+    """Per-channel largest ReLU outputs of the three equalized layers on ``frames``."""
+    with torch.no_grad():
+        x = torch.from_numpy(frames).float() / 255
+        c1 = torch.relu(net.features[0](x))
+        c2 = torch.relu(net.features[2](c1))
+        hidden = torch.relu(net.head[0](net.features(x)))
+    return [c1.amax(dim=(0, 2, 3)), c2.amax(dim=(0, 2, 3)), hidden.amax(dim=0)]
+
+
+def test_equalization_keeps_the_q_values_and_evens_the_activation_ranges(heldout_frames):
+    net = ex.load_exportable("models/checkpoint.pt")
+    frames = heldout_frames[:64]
+    eq = ex.equalize_activations(net, frames)
+    assert np.abs(_run_q(eq, frames) - _run_q(net, frames)).max() < 1e-3  # the same function
+    assert eq is not net and all(torch.equal(a, b) for a, b in zip(
+        net.state_dict().values(), ex.load_exportable("models/checkpoint.pt").state_dict().values()))  # untouched
+    for before, after in zip(_peaks(net, frames), _peaks(eq, frames)):
+        live = before > 1e-3 * before.max()
+        spread_before = float(before.max() / before[live].min())
+        spread_after = float(after.max() / after[live].min())
+        assert spread_before > 2
+        # alpha 0.5: the spread of the calibration frames' peaks falls to its square root
+        assert spread_after == pytest.approx(max(spread_before ** 0.5, spread_before / ex.EQUALIZE_MAX_SCALE), rel=1e-3)
+        scale = after[live] / before[live]
+        assert float(scale.min()) >= 1 - 1e-5 and float(scale.max()) <= ex.EQUALIZE_MAX_SCALE * (1 + 1e-5)
+
+
+def test_int8_input_holds_every_frame_value_exactly(exported):
+    out = exported[0]
+    model = torch.jit.load(str(out / "dqn_int8.ts"))
+    assert float(model.quant.scale) == pytest.approx(1 / 255, rel=1e-6) and int(model.quant.zero_point) == 0
+    ramp = torch.arange(256, dtype=torch.float32) / 255
+    q = torch.quantize_per_tensor(ramp, float(model.quant.scale), int(model.quant.zero_point), torch.quint8)
+    assert torch.equal(q.int_repr().long(), torch.arange(256))
