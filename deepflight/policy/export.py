@@ -12,6 +12,9 @@
   the same function, computed by other weights). The last layer (512 -> 9) stays float:
   Q-values share a large common part and differ by small action gaps, and 8 bits over the
   whole Q range would round those gaps away; it costs 4.6 k multiply-adds of 3.3 M.
+  ``--int8-float-hidden`` keeps the hidden layer (3136 -> 512, 1.6 M of the 1.7 M weights)
+  float as well: only the convolutions are int8, the file is about 4x larger, and its argmax
+  misses the float32 one less often (the misses are near-ties of two Q-values).
   Verified under qnnpack, the engine the file is made for and the one deepflight loads it
   with on every machine (x86 torch has it too): the argmax agrees with the float32 network
   on at least ``INT8_MIN_AGREEMENT`` of held-out frames. The fbgemm (x86) figure is
@@ -160,19 +163,23 @@ def heldout_frames(net: nn.Module, count: int) -> dict:
 # -- int8 --------------------------------------------------------------------------------------
 class Int8QNetwork(nn.Module):
     """The QNetwork laid out for eager-mode static quantization: quant stub after the 1/255
-    scaling, the int8 trunk, dequant stub, then the float output layer."""
+    scaling, the int8 trunk, dequant stub, then the float output layer. With
+    ``float_hidden`` the hidden layer (Linear 3136 -> 512 and its ReLU) sits after the dequant
+    stub and stays float too."""
 
-    def __init__(self, net: QNetwork):
+    def __init__(self, net: QNetwork, float_hidden: bool = False):
         super().__init__()
         self.quant = torch.ao.quantization.QuantStub()
         self.features = copy.deepcopy(net.features)
-        self.hidden = copy.deepcopy(net.head[:2])  # Linear(3136, 512), ReLU
+        hidden = copy.deepcopy(net.head[:2])  # Linear(3136, 512), ReLU
+        self.hidden = nn.Identity() if float_hidden else hidden
         self.dequant = torch.ao.quantization.DeQuantStub()
+        self.float_hidden = hidden if float_hidden else nn.Identity()
         self.out = copy.deepcopy(net.head[2])  # Linear(512, n_actions), float
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         x = self.quant(frames.float() * (1.0 / 255.0))
-        return self.out(self.dequant(self.hidden(self.features(x))))
+        return self.out(self.float_hidden(self.dequant(self.hidden(self.features(x)))))
 
 
 # ReLU layers whose output channels are rescaled before quantization, each with the layer
@@ -219,14 +226,15 @@ def equalize_activations(net: QNetwork, calibration: np.ndarray, alpha: float = 
     return net
 
 
-def quantize_int8(net: QNetwork, calibration: np.ndarray) -> nn.Module:
-    """A static int8 copy of ``net`` calibrated on ``calibration`` frames, scripted."""
+def quantize_int8(net: QNetwork, calibration: np.ndarray, float_hidden: bool = False) -> nn.Module:
+    """A static int8 copy of ``net`` calibrated on ``calibration`` frames, scripted; with
+    ``float_hidden`` only the convolutions are int8."""
     import warnings
 
     tq = torch.ao.quantization
-    model = Int8QNetwork(equalize_activations(net, calibration)).eval()
-    tq.fuse_modules(model, [["features.0", "features.1"], ["features.2", "features.3"],
-                            ["features.4", "features.5"], ["hidden.0", "hidden.1"]], inplace=True)
+    model = Int8QNetwork(equalize_activations(net, calibration), float_hidden).eval()
+    fused = [["features.0", "features.1"], ["features.2", "features.3"], ["features.4", "features.5"]]
+    tq.fuse_modules(model, fused if float_hidden else fused + [["hidden.0", "hidden.1"]], inplace=True)
     # qnnpack-compatible qconfig: 8-bit activations with min/max ranges (ReLU outputs are
     # mostly zeros, which pulls a histogram observer's range in and clips the large
     # activations that decide Q) and per-channel symmetric weights, which qnnpack runs since
@@ -241,6 +249,7 @@ def quantize_int8(net: QNetwork, calibration: np.ndarray) -> nn.Module:
                                                      quant_min=0, quant_max=255),
         weight=tq.default_per_channel_weight_observer)
     model.out.qconfig = None
+    model.float_hidden.qconfig = None
     with warnings.catch_warnings(), quantized_engine(INT8_ENGINE):
         warnings.filterwarnings("ignore", message=".*(migrate|torchao|deprecat).*")
         tq.prepare(model, inplace=True)
@@ -284,7 +293,7 @@ def load_exportable(checkpoint: str) -> QNetwork:
 
 
 def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, heldout_frames: int = 500,
-           min_int8_agreement: float = INT8_MIN_AGREEMENT, log=print) -> dict:
+           min_int8_agreement: float = INT8_MIN_AGREEMENT, int8_float_hidden: bool = False, log=print) -> dict:
     """Write and verify ``dqn.ts``, ``dqn_int8.ts``, ``dqn.onnx`` and ``export.json`` into ``out_dir``.
 
     Returns the report written to ``export.json``. Raises ModelFileError for a bad checkpoint
@@ -300,7 +309,8 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
     except OSError as e:
         raise ExportError(f"cannot write to {out_dir}: {e.strerror}") from None
     try:
-        report = _export_into(net, tmp, calibration_frames, heldout_frames, min_int8_agreement, log)
+        report = _export_into(net, tmp, calibration_frames, heldout_frames, min_int8_agreement, int8_float_hidden,
+                              log)
         report["checkpoint"] = os.path.abspath(checkpoint)
         with open(os.path.join(tmp, "export.json"), "w") as f:
             json.dump(report, f, indent=1)
@@ -315,7 +325,8 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agreement: float, log) -> dict:
+def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agreement: float, float_hidden: bool,
+                 log) -> dict:
     import onnx
     import onnxruntime
 
@@ -347,9 +358,9 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
 
     # int8 TorchScript, checked as a loaded file under both engines
     int8_path = os.path.join(tmp, "dqn_int8.ts")
-    quantize_int8(net, calib).save(int8_path)
+    quantize_int8(net, calib, float_hidden=float_hidden).save(int8_path)
     entry = {"file_version": check_torchscript_version(int8_path), "qconfig": INT8_ENGINE,
-             "min_agreement": min_agreement}
+             "float_layers": ["hidden", "out"] if float_hidden else ["out"], "min_agreement": min_agreement}
     float_actions = q_float.argmax(1)
     for engine in ("qnnpack", "fbgemm"):
         if engine not in torch.backends.quantized.supported_engines:

@@ -15,6 +15,9 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="other frames the exports are verified on (default: 500)")
     p.add_argument("--int8-min-agreement", type=float, default=None, metavar="FRACTION",
                    help="share of held-out frames whose int8 argmax must match float32 (default: 0.99)")
+    p.add_argument("--int8-float-hidden", action="store_true",
+                   help="keep the hidden layer (3136 -> 512) float in dqn_int8.ts as well as the output layer: "
+                        "only the convolutions are int8; the file is 4x larger and agrees with float32 more often")
 
 
 def main(args) -> int:
@@ -26,7 +29,8 @@ def main(args) -> int:
         if not 0.0 <= agreement <= 1.0:
             raise ExportError(f"--int8-min-agreement {agreement}: must be in [0, 1]")
         export(args.checkpoint, args.out, calibration_frames=args.calibration_frames,
-               heldout_frames=args.heldout_frames, min_int8_agreement=agreement)
+               heldout_frames=args.heldout_frames, min_int8_agreement=agreement,
+               int8_float_hidden=args.int8_float_hidden)
     except (ModelFileError, ExportError) as e:
         print(f"deepflight export: error: {e}", file=sys.stderr)
         return 2

@@ -133,7 +133,7 @@ def test_export_refuses_an_int8_model_that_disagrees(tmp_path, monkeypatch):
     """Calibrated on black frames, every activation range collapses: the check must catch it."""
     ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
     quantize = ex.quantize_int8
-    monkeypatch.setattr(ex, "quantize_int8", lambda net, frames: quantize(net, np.zeros_like(frames)))
+    monkeypatch.setattr(ex, "quantize_int8", lambda net, frames, **kw: quantize(net, np.zeros_like(frames), **kw))
     out = tmp_path / "models"
     out.mkdir()
     with pytest.raises(ex.ExportError, match=r"argmax agrees with float32 on only"):
@@ -166,6 +166,27 @@ def test_fbgemm_agreement_is_reported_and_only_qnnpack_gates(tmp_path, monkeypat
     assert int8["argmax_agreement"] == int8["argmax_agreement_qnnpack"] >= COLUMN_NET_MIN_AGREEMENT
     assert int8["qconfig"] == "qnnpack"
     assert any("(fbgemm)" in line and "reported; the file is made for qnnpack" in line for line in lines)
+
+
+def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
+    ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
+    out = tmp_path / "models"
+    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), "--int8-float-hidden"]) == 0
+    capsys.readouterr()
+    report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
+    assert report["float_layers"] == ["hidden", "out"]
+    mods = {n: m.original_name for n, m in torch.jit.load(str(out / "dqn_int8.ts")).named_modules()}
+    assert mods["features.0"] == mods["features.2"] == mods["features.4"] == "ConvReLU2d"  # int8, fused
+    assert mods["hidden"] == "Identity" and mods["float_hidden.0"] == "Linear"  # a plain Linear(3136, 512)
+    assert "float_hidden.0._packed_params" not in mods
+    full = tmp_path / "full"
+    assert main(["export", ckpt, "--out", str(full), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT)]) == 0
+    assert json.loads((full / "export.json").read_text())["dqn_int8.ts"]["float_layers"] == ["out"]
+    mods = {n: m.original_name for n, m in torch.jit.load(str(full / "dqn_int8.ts")).named_modules()}
+    assert mods["hidden.0"] == "LinearReLU" and "hidden.0._packed_params" in mods
+    assert (out / "dqn_int8.ts").stat().st_size > 3 * (full / "dqn_int8.ts").stat().st_size
 
 
 def test_cli_export_with_default_threshold_and_failed_export_keeps_old_files(tmp_path, capsys):
