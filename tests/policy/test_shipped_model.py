@@ -37,10 +37,11 @@ def test_shipped_model_record_in_the_papers_forest_and_in_dense():
 def test_shipped_exports_passed_their_checks_in_both_forests():
     report = json.loads((MODELS / "export.json").read_text())
     int8 = report["dqn_int8.ts"]
-    assert int8["min_agreement"] >= 0.98 and int8["argmax_agreement"] >= 0.98  # 99 % not reached (README)
+    assert int8["min_agreement"] >= 0.99 and int8["argmax_agreement"] >= 0.99  # the export's default gate
     assert int8["qconfig"] == "qnnpack" and int8["argmax_agreement"] == int8["argmax_agreement_qnnpack"]
+    assert int8["float_layers"] == ["hidden", "out"]  # --int8-float-hidden (README)
     for forest in FORESTS:
-        assert int8[f"argmax_agreement_qnnpack_{forest}"] >= 0.98
+        assert int8[f"argmax_agreement_qnnpack_{forest}"] >= 0.99
         assert 0 <= int8[f"argmax_agreement_fbgemm_{forest}"] <= 1  # reported, not required (README)
     assert report["heldout_forests"] == {"paper": 1000, "dense": 1000}
     assert report["dqn.onnx"]["max_abs_diff_vs_torchscript"] <= 1e-4
