@@ -40,20 +40,22 @@ def test_target_network_is_copied_on_schedule(tmp_path):
         t.close()
 
 
-def test_resume_continues_bit_for_bit(tmp_path):
-    straight = Trainer(tiny(), str(tmp_path / "a"), progress=False)
+@pytest.mark.parametrize("ema_decay", [0.0, 0.75])  # with Polyak averaging, both networks resume
+def test_resume_continues_bit_for_bit(tmp_path, ema_decay):
+    straight = Trainer(tiny(ema_decay=ema_decay), str(tmp_path / "a"), progress=False)
     straight.train()
     straight.close()
-    first = Trainer(tiny(), str(tmp_path / "b"), progress=False)
+    first = Trainer(tiny(ema_decay=ema_decay), str(tmp_path / "b"), progress=False)
     first.train(until=60)  # checkpoint at 60
     first.close()
-    resumed = Trainer(tiny(), str(tmp_path / "b"), progress=False)
+    resumed = Trainer(tiny(ema_decay=ema_decay), str(tmp_path / "b"), progress=False)
     resumed.load()
     assert resumed.step == 60
     resumed.train()
     resumed.close()
-    for a, b in zip(straight.q.state_dict().values(), resumed.q.state_dict().values()):
-        assert torch.equal(a, b)
+    for x, y in ((straight.q, resumed.q), (straight.network, resumed.network)):
+        for a, b in zip(x.state_dict().values(), y.state_dict().values()):
+            assert torch.equal(a, b)
     assert straight.updates == resumed.updates and straight.episodes == resumed.episodes
     assert np.array_equal(straight.memory.frames, resumed.memory.frames)
 
@@ -456,7 +458,7 @@ def test_sigterm_saves_the_run_like_ctrl_c_and_it_resumes(tmp_path):
     assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] >= step + 10
 
 
-def test_polyak_averaging_moves_the_run_network_after_each_update_and_resumes(tmp_path):
+def test_polyak_averaging_moves_the_run_network_after_each_update(tmp_path):
     from deepflight.policy.checkpoint import load_qnetwork
 
     d = 0.75
@@ -474,19 +476,6 @@ def test_polyak_averaging_moves_the_run_network_after_each_update_and_resumes(tm
     net = load_qnetwork(str(tmp_path / "a" / "checkpoint.pt"))
     assert all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), t.ema.state_dict().values()))
     assert not all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), t.q.state_dict().values()))
-    # and a resumed run goes on bit for bit, both networks
-    straight = Trainer(tiny(ema_decay=d), str(tmp_path / "b"), progress=False)
-    straight.train()
-    straight.close()
-    first = Trainer(tiny(ema_decay=d), str(tmp_path / "c"), progress=False)
-    first.train(until=60)  # checkpoint at 60
-    first.close()
-    resumed = Trainer(tiny(ema_decay=d), str(tmp_path / "c"), progress=False)
-    resumed.load()
-    resumed.train()
-    resumed.close()
-    for x, y in ((straight.q, resumed.q), (straight.ema, resumed.ema)):
-        assert all(torch.equal(a, b) for a, b in zip(x.state_dict().values(), y.state_dict().values()))
 
 
 def test_validation_flies_the_averaged_network(tmp_path, monkeypatch):
