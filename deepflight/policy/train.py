@@ -124,6 +124,12 @@ class TrainConfig:
     # last ~1 / (1 - d) updates. Validation, snapshots and the run's network (a checkpoint's
     # "model") are then the averaged one; the online network still acts and learns.
     ema_decay: float = 0.0
+    # Training episodes end after this many steps (truncated, not a crash: their last step still
+    # bootstraps; 0: the env's 1000). Flights begin where crashes cluster: the first obstacle
+    # of an episode, met with a cylinder 3-4 m ahead and no history in the frame stack, is hit
+    # about three times as often as the later ones, and shorter episodes begin more often.
+    # Validation always flies whole episodes.
+    episode_steps: int = 0
     # Start from this checkpoint's network instead of random weights; the warm-up then flies
     # the ε-greedy policy instead of uniform random actions.
     init_from: str = ""
@@ -144,7 +150,7 @@ class TrainConfig:
             "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
             "expert_seen_frames": 0 <= self.expert_seen_frames <= 100,
             "expert_label_weight": 0 <= self.expert_label_weight <= 100,
-            "ema_decay": 0 <= self.ema_decay < 1,
+            "ema_decay": 0 <= self.ema_decay < 1, "episode_steps": self.episode_steps >= 0,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -234,6 +240,8 @@ class Trainer:
         # One EnvConfig per training forest; lane l flies forest l mod k.
         self.forest_configs = [replace(self.env_config, forest=forest_config(n)) for n in cfg.forest_names]
         lane_configs = [self.forest_configs[i % len(self.forest_configs)] for i in range(cfg.envs)]
+        if cfg.episode_steps:
+            lane_configs = [replace(c, max_steps=cfg.episode_steps) for c in lane_configs]
         self.pool = env_pool(lane_configs) if env_pool is not None else make_pool(lane_configs, env_workers)
         self.lanes = [Lane() for _ in range(cfg.envs)]
         self.obs = [None] * cfg.envs

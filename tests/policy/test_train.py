@@ -503,3 +503,34 @@ def test_validation_flies_the_averaged_network(tmp_path, monkeypatch):
 def test_ema_decay_out_of_range_is_refused():
     with pytest.raises(ValueError, match="ema_decay"):
         tiny(ema_decay=1.0)
+
+
+def test_episode_steps_truncates_training_episodes_but_not_validation(tmp_path, monkeypatch):
+    import deepflight.policy.train as tr
+
+    flown = []
+
+    class Flown(Exception):
+        pass
+
+    def factory(state, env_config):
+        flown.append(env_config.max_steps)
+        raise Flown
+
+    monkeypatch.setattr(tr, "_GreedyFactory", factory)
+    t = Trainer(tiny(total_steps=200, learning_starts=1000, episode_steps=15), str(tmp_path), progress=False)
+    try:
+        t.train()
+        lengths = [(length, crashed) for _, length, crashed, _ in t.recent]
+        assert len(lengths) >= 10 and all(n <= 15 for n, _ in lengths)
+        truncated = [n for n, crashed in lengths if not crashed]
+        assert truncated and set(truncated) == {15}
+        # a truncated end is no crash in the replay: its last step still bootstraps
+        assert t.memory.terminal[t.memory.has_next].sum() == sum(c for _, c in lengths)
+        with pytest.raises(Flown):
+            t.validate()
+        assert flown == [1000]  # whole episodes
+    finally:
+        t.close()
+    with pytest.raises(ValueError, match="episode_steps"):
+        tiny(episode_steps=-1)
