@@ -208,21 +208,30 @@ def test_offboard_refused_then_left_after_loss(vehicle_factory):
     while time.monotonic() < t_end:
         stream()
         c.conn.recv_match(blocking=True, timeout=0.01)
-    c.setpoint(forward=0.5)  # the last one
-    pt = c.recv("POSITION_TARGET_LOCAL_NED", cond=lambda m: m.vx == pytest.approx(0.5))
+    # The last one, with a value of its own: the first POSITION_TARGET_LOCAL_NED that carries it
+    # is its reflection, stamped at the first tick after it arrived (the stream that follows,
+    # and the reflections of the earlier ones, carry 0.5 or come later).
+    c.setpoint(forward=0.6)
+    pt = c.recv("POSITION_TARGET_LOCAL_NED", cond=lambda m: m.vx == pytest.approx(0.6))
     t_last = pt.time_boot_ms / 1000
-    t_now = None
+    # The switch lies between the ATTITUDE before the heartbeat that shows it and the one after.
+    t_before = t_after = switched = None
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and t_after is None:
         m = c.conn.recv_match(type=["ATTITUDE", "HEARTBEAT"], blocking=True, timeout=0.5)
         if m is None:
             continue
         if m.get_type() == "ATTITUDE":
-            t_now = m.time_boot_ms / 1000
-        elif m.custom_mode != OFFBOARD:
-            break
-    assert m.custom_mode == LOITER
-    assert 1.0 <= t_now - t_last <= 1.5
+            if switched is None:
+                t_before = m.time_boot_ms / 1000
+            else:
+                t_after = m.time_boot_ms / 1000
+        elif switched is None and m.custom_mode != OFFBOARD:
+            switched = m.custom_mode
+    assert switched == LOITER and t_after is not None
+    tick = 1 / 240  # the reflection may be stamped one physics tick after the setpoint arrived
+    assert t_after - t_last >= 1.0 - tick  # COM_OF_LOSS_T: not before 1 s without a setpoint
+    assert t_before - t_last <= 1.5
 
 
 def test_setpoints_clamped_and_rejected(vehicle_factory):
