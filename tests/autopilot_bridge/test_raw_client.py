@@ -8,6 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from deepflight.autopilot_bridge.px4_modes import px4_custom_mode
+from deepflight.sim.config import VehicleConfig
 
 LOITER = px4_custom_mode(4, 3)
 TAKEOFF = px4_custom_mode(4, 2)
@@ -229,7 +230,7 @@ def test_offboard_refused_then_left_after_loss(vehicle_factory):
         elif switched is None and m.custom_mode != OFFBOARD:
             switched = m.custom_mode
     assert switched == LOITER and t_after is not None
-    tick = 1 / 240  # the reflection may be stamped one physics tick after the setpoint arrived
+    tick = 1 / VehicleConfig().physics_hz  # the reflection may be stamped one tick after the setpoint arrived
     assert t_after - t_last >= 1.0 - tick  # COM_OF_LOSS_T: not before 1 s without a setpoint
     assert t_before - t_last <= 1.5
 
