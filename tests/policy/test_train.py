@@ -478,24 +478,32 @@ def test_polyak_averaging_moves_the_run_network_after_each_update(tmp_path):
     assert not all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), t.q.state_dict().values()))
 
 
-def test_validation_flies_the_averaged_network(tmp_path, monkeypatch):
-    import deepflight.policy.train as tr
+class Flown(Exception):
+    """Raised by :func:`validation_spy`'s stand-in for the validation policy."""
 
-    class Flown(Exception):
-        pass
+
+@pytest.fixture
+def validation_spy(monkeypatch):
+    """What validation would fly: (state dict, EnvConfig) per forest; it stops with Flown."""
+    import deepflight.policy.train as tr
 
     flown = []
 
     def factory(state, env_config):
-        flown.append(state)
+        flown.append((state, env_config))
         raise Flown
 
     monkeypatch.setattr(tr, "_GreedyFactory", factory)
+    return flown
+
+
+def test_validation_flies_the_averaged_network(tmp_path, validation_spy):
     t = Trainer(tiny(ema_decay=0.5), str(tmp_path), progress=False)
     t.train(until=48)
     with pytest.raises(Flown):
         t.validate()
     t.close()
+    flown = [state for state, _ in validation_spy]
     assert flown and all(torch.equal(flown[0][k], v) for k, v in t.ema.state_dict().items())
     assert not all(torch.equal(flown[0][k], v) for k, v in t.q.state_dict().items())
 
@@ -505,19 +513,7 @@ def test_ema_decay_out_of_range_is_refused():
         tiny(ema_decay=1.0)
 
 
-def test_episode_steps_truncates_training_episodes_but_not_validation(tmp_path, monkeypatch):
-    import deepflight.policy.train as tr
-
-    flown = []
-
-    class Flown(Exception):
-        pass
-
-    def factory(state, env_config):
-        flown.append(env_config.max_steps)
-        raise Flown
-
-    monkeypatch.setattr(tr, "_GreedyFactory", factory)
+def test_episode_steps_truncates_training_episodes_but_not_validation(tmp_path, validation_spy):
     t = Trainer(tiny(total_steps=200, learning_starts=1000, episode_steps=15), str(tmp_path), progress=False)
     try:
         t.train()
@@ -529,7 +525,7 @@ def test_episode_steps_truncates_training_episodes_but_not_validation(tmp_path, 
         assert t.memory.terminal[t.memory.has_next].sum() == sum(c for _, c in lengths)
         with pytest.raises(Flown):
             t.validate()
-        assert flown == [1000]  # whole episodes
+        assert [env_config.max_steps for _, env_config in validation_spy] == [1000]  # whole episodes
     finally:
         t.close()
     with pytest.raises(ValueError, match="episode_steps"):
