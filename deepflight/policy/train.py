@@ -127,7 +127,8 @@ class TrainConfig:
     # Training episodes end after this many steps (truncated, not a crash: their last step still
     # bootstraps; 0: the env's 1000). Flights begin where crashes cluster: the first obstacle
     # of an episode, met with a cylinder 3-4 m ahead and no history in the frame stack, is hit
-    # about three times as often as the later ones, and shorter episodes begin more often.
+    # more often than the later ones (6-16 % against 3-7 % for the stage-3 networks), and
+    # shorter episodes begin more often.
     # Validation always flies whole episodes.
     episode_steps: int = 0
     # Start from this checkpoint's network instead of random weights; the warm-up then flies
