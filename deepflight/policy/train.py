@@ -47,6 +47,15 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   average along the whole trajectory (weight averaging, Nikishin et al. 2018) needs no
   choosing of snapshots.
 
+  And off in every preset: a *turn-change penalty* (``turn_change_penalty``, for learning
+  only): each change of the yaw-rate command costs its share of the whole range (a reversal
+  from 0.8 to -0.8 rad/s costs the full penalty). The networks trained without it dither:
+  they swap left for right turns about 7 times in 20 steps, in quiet flight as in the two
+  seconds before a crash, and fly straight in 3 % of steps — a command a real airframe and
+  its camera would rather not follow, and a heading that wanders by the size of the
+  margins the forest leaves. Action-smoothness terms of this kind are common in learned
+  quadrotor control (CAPS, Mysore et al. 2021).
+
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
 (:mod:`deepflight.policy.envpool`, same results); their observations go through the
@@ -107,6 +116,10 @@ class TrainConfig:
     # logged returns and the evaluation stay the paper's reward). See the module docstring.
     alive_bonus: float = 0.0
     progress_bonus: float = 0.0  # per step, times the metres gained away from the start / step length
+    # Subtracted from every transition that is not a crash, times the change of the yaw-rate
+    # command from the step before over its whole range (0.8 to -0.8 rad/s: the full penalty;
+    # an episode's first command is compared with straight flight). See the module docstring.
+    turn_change_penalty: float = 0.0
     # Demonstrations: this share of episodes (falling linearly to 0 at expert_until; 0 there:
     # never falls) is flown by the privileged planner, ε-greedily; its actions get DQfD's
     # large-margin loss, weighted expert_weight, on top of the TD loss.
@@ -147,6 +160,7 @@ class TrainConfig:
             "eval_every": self.eval_every >= 1, "eval_episodes": self.eval_episodes >= 0,
             "device": self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
             "alive_bonus": 0 <= self.alive_bonus <= 10, "progress_bonus": 0 <= self.progress_bonus <= 10,
+            "turn_change_penalty": 0 <= self.turn_change_penalty <= 10,
             "expert_fraction": 0 <= self.expert_fraction <= 1, "expert_until": self.expert_until >= 0,
             "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
             "expert_seen_frames": 0 <= self.expert_seen_frames <= 100,
@@ -348,7 +362,10 @@ class Trainer:
     def _bonus(self, lane: Lane, info: dict) -> float:
         """The learning-only reward added to a step that did not crash."""
         gained = (info["displacement_m"] - lane.displacement_m) / self._step_m
-        return self.cfg.alive_bonus + self.cfg.progress_bonus * gained
+        n = self.env_config.n_actions
+        before = lane.actions[-2] if len(lane.actions) > 1 else n // 2  # episodes start flying straight
+        change = abs(lane.actions[-1] - before) / (n - 1)  # yaw rates are linear in the action index
+        return self.cfg.alive_bonus + self.cfg.progress_bonus * gained - self.cfg.turn_change_penalty * change
 
     # -- the loop -------------------------------------------------------------------------
     def train(self, until: int | None = None) -> None:

@@ -530,3 +530,33 @@ def test_episode_steps_truncates_training_episodes_but_not_validation(tmp_path, 
         t.close()
     with pytest.raises(ValueError, match="episode_steps"):
         tiny(episode_steps=-1)
+
+
+def test_turn_change_penalty_charges_each_change_of_the_yaw_rate_command(tmp_path):
+    # All steps are warm-up (uniform random, same seed), so both runs fly the same episodes.
+    runs = {}
+    for penalty in (0.0, 0.8):
+        t = Trainer(tiny(total_steps=300, learning_starts=1000, envs=1, forests="dense", turn_change_penalty=penalty),
+                    str(tmp_path / str(penalty)), progress=False)
+        flown, step = [], t.pool.step
+        t.pool.step = lambda actions: [flown.append((actions[0], res[2] or res[3])) or res for res in step(actions)]
+        try:
+            t.train()
+            runs[penalty] = (t.memory, flown)
+        finally:
+            t.close()
+    (plain, flown), (shaped, _) = runs[0.0], runs[0.8]
+    stored = np.flatnonzero(plain.has_next[0])
+    assert len(stored) == len(flown) and plain.terminal[0, stored].any()  # crashes happened
+    before, changes = 4, 0
+    for slot, (action, ended) in zip(stored, flown):
+        charge = 0.0 if plain.terminal[0, slot] else 0.8 * abs(action - before) / 8
+        assert shaped.reward[0, slot] == pytest.approx(plain.reward[0, slot] - charge, abs=1e-4)
+        changes += charge > 0
+        before = 4 if ended else action  # a new episode starts flying straight
+    assert changes > 200
+
+
+def test_turn_change_penalty_out_of_range_is_refused():
+    with pytest.raises(ValueError, match="turn_change_penalty"):
+        preset("finetune", turn_change_penalty=-0.1)
