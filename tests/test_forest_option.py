@@ -7,7 +7,7 @@ import pytest
 
 from deepflight.cli import main
 
-COMMANDS = ["eval", "train", "sitl", "sitl-eval", "demo"]
+COMMANDS = ["eval", "train", "sitl", "sitl-eval", "demo", "crashes"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

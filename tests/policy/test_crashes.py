@@ -1,0 +1,61 @@
+import json
+
+import pytest
+
+from deepflight.cli import main
+from deepflight.policy.baselines import make_policy
+from deepflight.policy.crashes import anatomy, fly
+from deepflight.sim.env import ForestEnv
+
+AHEAD = {"obstacles": [(6.0, 0.0, 0.5)], "start": (0.0, 0.0, 0.0)}  # one cylinder on the flight line
+
+
+def test_a_straight_flight_into_a_cylinder_is_avoidable_until_shortly_before_it():
+    env = ForestEnv()
+    try:
+        actions, info = fly(env, make_policy("straight"), seed=0, options=AHEAD)
+        assert info["crashed"] and set(actions) == {4}
+        crash = anatomy(env, 0, actions, info["obstacles_encountered"], options=AHEAD, lookbacks=(3, 30))
+    finally:
+        env.close()
+    assert crash.step == len(actions) and abs(crash.bearing_deg) < 5  # hit head on
+    assert crash.last_seen_steps_ago == 0  # in view to the end
+    # 3 m out a turn still clears it; 0.3 m short of the crash distance no turn does.
+    assert crash.rescued == {"map": {3: False, 30: True}, "camera": {3: False, 30: True}}
+
+
+def test_a_cylinder_passed_too_close_is_hit_abeam_after_it_left_the_view():
+    # Flying straight past a cylinder on the left, 1.2 m from its axis: within the crash distance.
+    scene = {"obstacles": [(5.0, 1.2, 0.5)], "start": (0.0, 0.0, 0.0)}
+    env = ForestEnv()
+    try:
+        actions, info = fly(env, make_policy("straight"), seed=0, options=scene)
+        assert info["crashed"]
+        crash = anatomy(env, 0, actions, info["obstacles_encountered"], options=scene, lookbacks=(3, 30))
+    finally:
+        env.close()
+    assert 60 < crash.bearing_deg < 85  # ahead on the left (+: left, FLU)
+    assert crash.last_seen_steps_ago > 3  # gone from the 4-frame observation before the crash
+    assert crash.rescued["camera"] == {3: False, 30: True}
+
+
+def test_crashes_command_summarizes_every_crash(tmp_path, capsys):
+    out = tmp_path / "crashes.json"
+    assert main(["crashes", "--policy", "straight", "--episodes", "2", "--lookback", "30", "3",
+                 "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "2 crashes in 2 episodes" in text and "planner (camera)" in text
+    summary = json.loads(out.read_text())
+    assert summary["forest"] == "paper" and summary["crashes"] == len(summary["detail"]) == 2
+    assert set(summary["rescued_share"]["map"]) == {"3", "30"}
+    assert [c["seed"] for c in summary["detail"]] == [1_000_000, 1_000_001]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--policy", "straight", "--lookback", "0"], "--lookback 0"),
+    (["--policy", "no-such-policy"], "unknown policy"),
+    (["--policy", "straight", "--episodes", "0"], "--episodes 0"),
+])
+def test_crashes_command_refuses_bad_arguments(argv, match, capsys):
+    assert main(["crashes", *argv]) == 2
+    assert match in capsys.readouterr().err
