@@ -24,6 +24,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="hand the planner control K policy steps (0.1 s each) before each crash "
                         f"(default: {' '.join(map(str, LOOKBACK_STEPS))})")
     p.add_argument("--json", metavar="OUT.json", help="write the summary and every crash")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
 
 
 def main(args) -> int:
@@ -55,9 +56,11 @@ def main(args) -> int:
             actions, info = fly(env, policy, seed)
             if info["crashed"]:
                 crashes.append(anatomy(env, seed, actions, info["obstacles_encountered"], lookbacks=lookbacks))
-            print(f"\repisode {i + 1}/{args.episodes}: {len(crashes)} crashes", end="", file=sys.stderr, flush=True)
+            if not args.no_progress:
+                print(f"\repisode {i + 1}/{args.episodes}: {len(crashes)} crashes", end="", file=sys.stderr, flush=True)
     finally:
-        print(file=sys.stderr)
+        if not args.no_progress:
+            print(file=sys.stderr)
         env.close()
     summary = summarize(crashes, args.episodes, lookbacks)
     summary.update(policy=args.policy, seed=args.seed, forest=env.config.forest.name)

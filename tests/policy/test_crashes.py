@@ -42,9 +42,10 @@ def test_a_cylinder_passed_too_close_is_hit_abeam_after_it_left_the_view():
 def test_crashes_command_summarizes_every_crash(tmp_path, capsys):
     out = tmp_path / "crashes.json"
     assert main(["crashes", "--policy", "straight", "--episodes", "2", "--lookback", "30", "3",
-                 "--json", str(out)]) == 0
-    text = capsys.readouterr().out
-    assert "2 crashes in 2 episodes" in text and "planner (camera)" in text
+                 "--json", str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr()
+    assert "2 crashes in 2 episodes" in printed.out and "planner (camera)" in printed.out
+    assert "episode" not in printed.err  # --no-progress
     summary = json.loads(out.read_text())
     assert summary["forest"] == "paper" and summary["crashes"] == len(summary["detail"]) == 2
     assert set(summary["rescued_share"]["map"]) == {"3", "30"}
