@@ -16,7 +16,8 @@ COMMANDS = {
     "sweep": ("deepflight.scale.sweep_cli", "a training sweep on Ray Tune: grid or random search over a preset's "
               "settings and seeds, early stopping, ranked trials, resumable"),
     "crashes": ("deepflight.policy.crashes_cli", "take a policy's crashes apart: where the cylinder lay, when the "
-                "camera last showed it, from how long before the planner still avoids it"),
+                "camera last showed it, from how long before the planner still avoids it; how it moves the "
+                "yaw-rate command"),
     "average": ("deepflight.policy.average_cli", "average the weights of several snapshots of a training run"),
     "export": ("deepflight.policy.export_cli", "export a checkpoint to TorchScript, int8 TorchScript and ONNX"),
     "sitl": ("deepflight.autopilot_bridge.sitl_cli", "the simulated MAVLink vehicle (PX4 SITL-like) in the forest"),

@@ -92,9 +92,31 @@ def anatomy(env, seed: int, actions: list, obstacles_encountered: int, options: 
     return Crash(seed, len(actions), obstacles_encountered, round(bearing, 1), last_seen, actions[-20:], rescued)
 
 
-def summarize(crashes: list, episodes: int, lookbacks=LOOKBACK_STEPS) -> dict:
-    """Shares over the crashes: rescued per planner and look-back, where the cylinders lay."""
+def command_stats(flights: list, config) -> dict:
+    """How the policy moves the yaw-rate command over ``flights`` (each a list of actions; every
+    episode starts flying straight): the mean change from one step to the next, the share of
+    straight-flight commands, and reversals (a left turn after a right one, or the reverse,
+    straight flight in between not counted) per second."""
+    straight = config.n_actions // 2
+    changes, reversals, steps, straights = [], 0, 0, 0
+    for actions in flights:
+        rates = [config.yaw_rate_of(a) for a in [straight, *actions]]
+        changes += [abs(b - a) for a, b in zip(rates, rates[1:])]
+        sides = [a > straight for a in actions if a != straight]
+        reversals += sum(a != b for a, b in zip(sides, sides[1:]))
+        steps += len(actions)
+        straights += sum(a == straight for a in actions)
+    steps = max(steps, 1)
+    return {"mean_yaw_rate_change_rad_s": float(np.mean(changes)) if changes else 0.0,
+            "straight_share": straights / steps, "reversals_per_s": reversals * config.policy_hz / steps}
+
+
+def summarize(crashes: list, episodes: int, lookbacks=LOOKBACK_STEPS, commands: dict | None = None) -> dict:
+    """Shares over the crashes: rescued per planner and look-back, where the cylinders lay;
+    ``commands``: :func:`command_stats` of all the episodes."""
     out = {"episodes": episodes, "crashes": len(crashes), "rescued_share": {}}
+    if commands is not None:
+        out["commands"] = commands
     for name in (crashes[0].rescued if crashes else {}):
         out["rescued_share"][name] = {
             k: float(np.mean([c.rescued[name][k] for c in crashes if k in c.rescued[name]]))
@@ -110,6 +132,11 @@ def summarize(crashes: list, episodes: int, lookbacks=LOOKBACK_STEPS) -> dict:
 
 def format_summary(summary: dict) -> str:
     lines = [f"{summary['crashes']} crashes in {summary['episodes']} episodes"]
+    if "commands" in summary:
+        c = summary["commands"]
+        lines.append(f"  yaw-rate command: changes by {c['mean_yaw_rate_change_rad_s']:.2f} rad/s a step on average, "
+                     f"straight in {100 * c['straight_share']:.0f} % of steps, "
+                     f"{c['reversals_per_s']:.1f} left/right reversals a second")
     for name, shares in summary["rescued_share"].items():
         row = "  ".join(f"{k / 10:.1f} s: {100 * v:3.0f} %" for k, v in shares.items())
         lines.append(f"  planner ({name}) takes over before the crash and avoids it:  {row}")

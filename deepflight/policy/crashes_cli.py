@@ -29,7 +29,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     from deepflight.policy.baselines import make_policy
-    from deepflight.policy.crashes import anatomy, fly, format_summary, summarize
+    from deepflight.policy.crashes import anatomy, command_stats, fly, format_summary, summarize
     from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
@@ -49,11 +49,12 @@ def main(args) -> int:
         return 2
     lookbacks = tuple(sorted(set(args.lookback)))
     env = ForestEnv(EnvConfig(forest=forest_config(args.forest)))
-    crashes = []
+    crashes, flights = [], []
     try:
         for i in range(args.episodes):
             seed = args.seed + i
             actions, info = fly(env, policy, seed)
+            flights.append(actions)
             if info["crashed"]:
                 crashes.append(anatomy(env, seed, actions, info["obstacles_encountered"], lookbacks=lookbacks))
             if not args.no_progress:
@@ -62,7 +63,7 @@ def main(args) -> int:
         if not args.no_progress:
             print(file=sys.stderr)
         env.close()
-    summary = summarize(crashes, args.episodes, lookbacks)
+    summary = summarize(crashes, args.episodes, lookbacks, command_stats(flights, env.config))
     summary.update(policy=args.policy, seed=args.seed, forest=env.config.forest.name)
     print(format_summary(summary))
     if args.json:

@@ -4,7 +4,8 @@ import pytest
 
 from deepflight.cli import main
 from deepflight.policy.baselines import make_policy
-from deepflight.policy.crashes import anatomy, fly
+from deepflight.policy.crashes import anatomy, command_stats, fly
+from deepflight.sim.config import EnvConfig
 from deepflight.sim.env import ForestEnv
 
 AHEAD = {"obstacles": [(6.0, 0.0, 0.5)], "start": (0.0, 0.0, 0.0)}  # one cylinder on the flight line
@@ -50,6 +51,15 @@ def test_crashes_command_summarizes_every_crash(tmp_path, capsys):
     assert summary["forest"] == "paper" and summary["crashes"] == len(summary["detail"]) == 2
     assert set(summary["rescued_share"]["map"]) == {"3", "30"}
     assert [c["seed"] for c in summary["detail"]] == [1_000_000, 1_000_001]
+    assert summary["commands"] == {"mean_yaw_rate_change_rad_s": 0.0, "straight_share": 1.0, "reversals_per_s": 0.0}
+
+
+def test_command_stats_measure_how_the_yaw_rate_command_moves():
+    # Commands 0, +0.8, -0.8, 0, +0.8 rad/s (the episode starts straight): changes 0.8, 1.6, 0.8, 0.8.
+    stats = command_stats([[8, 0, 4, 8], [4]], EnvConfig())
+    assert stats["mean_yaw_rate_change_rad_s"] == pytest.approx(4.0 / 5)  # the second episode's 0 too
+    assert stats["straight_share"] == pytest.approx(2 / 5)
+    assert stats["reversals_per_s"] == pytest.approx(2 * 10 / 5)  # left-right-left, straight not counted
 
 
 @pytest.mark.parametrize("argv, match", [
