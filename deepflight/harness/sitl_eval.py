@@ -167,6 +167,12 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         _stop(runner)
         _stop(vehicle)
         watch.close()
+    if lockstep is None and ended == "collision" and os.path.exists(vlog):
+        # Real time flies on 0.5 s past max_s so that the logs reach it; a collision in that
+        # margin comes after the episode's end.
+        _, start, collisions = _control_window(_read_jsonl(vlog), max_s)
+        if start is not None and not collisions:
+            ended = "time limit"
     return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall)
 
 
@@ -202,6 +208,17 @@ def fly_seed(index, seed, model, env_config, workdir, speed=1.0, backend="auto",
                           socket.gethostname())
 
 
+def _control_window(log, max_s):
+    """(state records, index of the first in control or None, collisions in the ``max_s``
+    after it) of a vehicle log: the episode as the env would have flown it."""
+    states = [r for r in log if r["type"] == "state"]
+    start = next((i for i, r in enumerate(states) if r["mode"] in IN_CONTROL_MODES), None)
+    if start is None:
+        return states, None, []
+    t0 = states[start]["t_s"]
+    return states, start, [r for r in log if r["type"] == "collision" and t0 <= r["t_s"] <= t0 + max_s + 1e-6]
+
+
 def episode_result(seed, run, forest, env_config, max_s=100.0):
     """The :class:`~deepflight.policy.evaluate.EpisodeResult` of a full-stack episode, from its logs."""
     from deepflight.policy.evaluate import EpisodeResult
@@ -209,13 +226,10 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     from deepflight.sim.metrics import EncounterTracker
     from deepflight.sim.reward import reward
 
-    log = _read_jsonl(run.vehicle_log)
-    states = [r for r in log if r["type"] == "state"]
-    start = next((i for i, r in enumerate(states) if r["mode"] in IN_CONTROL_MODES), None)
+    states, start, collisions = _control_window(_read_jsonl(run.vehicle_log), max_s)
     if start is None:
         raise RuntimeError("the runner never took control (%s); see %s" % (run.ended, run.vehicle_log))
     t0 = states[start]["t_s"]
-    collisions = [r for r in log if r["type"] == "collision" and t0 <= r["t_s"] <= t0 + max_s + 1e-6]
     t_end = collisions[0]["t_s"] if collisions else t0 + max_s
     # up to the crash (whose own record, at the crash's tick in lockstep, the collision stands for)
     window = [r for r in states[start:] if (r["t_s"] < t_end - 1e-9 if collisions else r["t_s"] <= t_end + 1e-6)]

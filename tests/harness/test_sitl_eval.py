@@ -114,6 +114,20 @@ def test_a_real_time_flight_keeps_the_policy_rate_the_setpoint_stream_and_latenc
     assert verdicts and verdicts[0]["action"] == "fly"
 
 
+def test_a_collision_in_the_margin_after_the_time_limit_is_not_the_episodes():
+    from deepflight.harness.sitl_eval import _control_window
+
+    def log(collision_t):
+        states = [{"type": "state", "t_s": t, "mode": "POSCTL" if t < 1.0 else "OFFBOARD"} for t in (0.5, 1.0, 5.0)]
+        return states + [{"type": "collision", "t_s": collision_t}]
+
+    # In control from 1.0 s: a 10 s episode ends at 11.0 s; real time flies on 0.5 s after it.
+    assert _control_window(log(10.9), 10.0)[1:] == (1, [{"type": "collision", "t_s": 10.9}])
+    assert _control_window(log(11.3), 10.0)[1:] == (1, [])
+    assert _control_window(log(0.7), 10.0)[1:] == (1, [])  # before the runner took over
+    assert _control_window([{"type": "state", "t_s": 0.5, "mode": "POSCTL"}], 10.0)[1] is None
+
+
 def test_two_proportion_test_of_avoidance_rates():
     from deepflight.harness.sitl_eval import two_proportion_test
 
