@@ -54,7 +54,10 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   seconds before a crash, and fly straight in 3 % of steps — a command a real airframe and
   its camera would rather not follow, and a heading that wanders by the size of the
   margins the forest leaves. Action-smoothness terms of this kind are common in learned
-  quadrotor control (CAPS, Mysore et al. 2021).
+  quadrotor control (CAPS, Mysore et al. 2021). From a stage-3 network (``finetune``, both
+  forests), 0.5 barely calmed the command and validated 2 points lower; 2 made the network
+  fly straight in about 40 % of steps and its 50 k snapshot the best of both forests on the
+  200 evaluation forests (95.5 % in ``paper``, 84.0 % in ``dense``; README, stage 3).
 
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
