@@ -86,11 +86,13 @@ def test_the_live_page_follows_a_sitl_flight_in_chromium(shipped_model, tmp_path
     try:
         browser = Chromium(url, str(tmp_path / "profile"))
         # Before the runner: the vehicle as it boots, in Hold on the ground.
-        _until(browser, lambda s: s["mode"] != "-" and s["cameraLoads"] > 0, 30, "the vehicle")
+        # cameraLoads counts failed loads too, and an image not yet decoded reads 0 px: wait for the 420 px frame.
+        _until(browser, lambda s: s["mode"] != "-" and s["cameraLoads"] > 0 and s["camera"] == 420, 30,
+               "the vehicle and its camera")
         before = _mode(gcs)
         s = browser.evaluate(PAGE)
         assert before == s["mode"] == _mode(gcs) == "AUTO.LOITER" and s["armed"] == "disarmed", s
-        assert float(s["altitude"].split()[0]) < 0.2 and s["camera"] == 420
+        assert float(s["altitude"].split()[0]) < 0.2
         # The runner arms, takes off and flies; the page follows.
         f.start_runner(shipped_model, "--arm", "--takeoff", "--duration", "60")
         f.wait_in_control(90)
