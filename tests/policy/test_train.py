@@ -17,6 +17,19 @@ def tiny(**kw):
     return preset("fast", **base)
 
 
+def warm_up_run(out_dir, record, **settings):
+    """(replay memory, [record(actions, result) per step]) of a one-lane run of warm-up steps
+    only (uniform random actions: the same episodes whatever the learning-only settings)."""
+    t = Trainer(tiny(learning_starts=1000, envs=1, **settings), str(out_dir), progress=False)
+    recorded, step = [], t.pool.step
+    t.pool.step = lambda actions: [recorded.append(record(actions, res)) or res for res in step(actions)]
+    try:
+        t.train()
+        return t.memory, recorded
+    finally:
+        t.close()
+
+
 def test_loss_decreases_on_a_fixed_batch(tmp_path):
     t = Trainer(tiny(), str(tmp_path), progress=False)
     try:
@@ -233,17 +246,8 @@ def test_init_from_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
 
 
 def test_progress_bonus_pays_the_metres_gained_away_from_the_start(tmp_path):
-    runs = {}
-    for bonus in (0.0, 1.5):
-        t = Trainer(tiny(total_steps=150, learning_starts=1000, envs=1, progress_bonus=bonus),
-                    str(tmp_path / str(bonus)), progress=False)
-        seen, step = [], t.pool.step
-        t.pool.step = lambda actions: [seen.append(res[4]["displacement_m"]) or res for res in step(actions)]
-        try:
-            t.train()
-            runs[bonus] = (t.memory, seen)
-        finally:
-            t.close()
+    runs = {bonus: warm_up_run(tmp_path / str(bonus), lambda actions, res: res[4]["displacement_m"],
+                               total_steps=150, progress_bonus=bonus) for bonus in (0.0, 1.5)}
     (plain, disp), (shaped, _) = runs[0.0], runs[1.5]
     stored = np.flatnonzero(plain.has_next[0])
     assert len(stored) == len(disp)
@@ -534,17 +538,9 @@ def test_episode_steps_truncates_training_episodes_but_not_validation(tmp_path, 
 
 def test_turn_change_penalty_charges_each_change_of_the_yaw_rate_command(tmp_path):
     # All steps are warm-up (uniform random, same seed), so both runs fly the same episodes.
-    runs = {}
-    for penalty in (0.0, 0.8):
-        t = Trainer(tiny(total_steps=300, learning_starts=1000, envs=1, forests="dense", turn_change_penalty=penalty),
-                    str(tmp_path / str(penalty)), progress=False)
-        flown, step = [], t.pool.step
-        t.pool.step = lambda actions: [flown.append((actions[0], res[2] or res[3])) or res for res in step(actions)]
-        try:
-            t.train()
-            runs[penalty] = (t.memory, flown)
-        finally:
-            t.close()
+    runs = {penalty: warm_up_run(tmp_path / str(penalty), lambda actions, res: (actions[0], res[2] or res[3]),
+                                 total_steps=300, forests="dense", turn_change_penalty=penalty)
+            for penalty in (0.0, 0.8)}
     (plain, flown), (shaped, _) = runs[0.0], runs[0.8]
     stored = np.flatnonzero(plain.has_next[0])
     assert len(stored) == len(flown) and plain.terminal[0, stored].any()  # crashes happened
