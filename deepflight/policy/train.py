@@ -59,6 +59,13 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   fly straight in about 40 % of steps and its 50 k snapshot the best of both forests on the
   200 evaluation forests (95.5 % in ``paper``, 84.0 % in ``dense``; README, stage 3).
 
+  And off in every preset: *advantage learning* (``advantage_learning``, Bellemare et al.
+  2016): each TD target is lowered by a times the target network's gap between the best
+  action and the one taken. The greedy action keeps its value and the others fall further
+  behind it, by up to 1 / (1 - a) of their gap. The stage-3 networks have small gaps between
+  their best two actions, so 8-bit rounding changes the argmax on 1-1.5 % of held-out frames
+  (the export asks for at most 1 %), and their greedy policy swings between snapshots.
+
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
 (:mod:`deepflight.policy.envpool`, same results); their observations go through the
@@ -123,6 +130,10 @@ class TrainConfig:
     # command from the step before over its whole range (0.8 to -0.8 rad/s: the full penalty;
     # an episode's first command is compared with straight flight). See the module docstring.
     turn_change_penalty: float = 0.0
+    # Advantage learning (0: off; Bellemare et al. 2016): every TD target is lowered by this
+    # times the target network's gap between the best action and the one taken, which leaves
+    # the greedy action's value alone and widens each gap to the others by up to 1 / (1 - a).
+    advantage_learning: float = 0.0
     # Demonstrations: this share of episodes (falling linearly to 0 at expert_until; 0 there:
     # never falls) is flown by the privileged planner, ε-greedily; its actions get DQfD's
     # large-margin loss, weighted expert_weight, on top of the TD loss.
@@ -164,6 +175,7 @@ class TrainConfig:
             "device": self.device in ("cpu", "cuda") or self.device.startswith("cuda:"),
             "alive_bonus": 0 <= self.alive_bonus <= 10, "progress_bonus": 0 <= self.progress_bonus <= 10,
             "turn_change_penalty": 0 <= self.turn_change_penalty <= 10,
+            "advantage_learning": 0 <= self.advantage_learning < 1,
             "expert_fraction": 0 <= self.expert_fraction <= 1, "expert_until": self.expert_until >= 0,
             "expert_margin": self.expert_margin >= 0, "expert_weight": self.expert_weight >= 0,
             "expert_seen_frames": 0 <= self.expert_seen_frames <= 100,
@@ -323,13 +335,7 @@ class Trainer:
         obs, nxt = self._frames(obs), self._frames(nxt)
         act = torch.as_tensor(act, device=dev)
         ret, disc = torch.as_tensor(ret, device=dev), torch.as_tensor(disc, device=dev)
-        with torch.no_grad():
-            if self.cfg.double_dqn:
-                best = self.q(nxt).argmax(1, keepdim=True)
-                boot = self.target(nxt).gather(1, best).squeeze(1)
-            else:
-                boot = self.target(nxt).max(1).values
-            y = ret + disc * boot
+        y = self._td_targets(obs, act, ret, nxt, disc)
         q_all = self.q(obs)
         q = q_all.gather(1, act[:, None]).squeeze(1)
         loss = F.smooth_l1_loss(q, y)  # Huber
@@ -350,6 +356,22 @@ class Trainer:
                     avg.lerp_(new, 1.0 - self.cfg.ema_decay)
         self.updates += 1
         return loss.item()
+
+    @torch.no_grad()
+    def _td_targets(self, obs, act, ret, nxt, disc) -> torch.Tensor:
+        """The TD targets of a sampled batch: the n-step return plus the discounted bootstrap,
+        less ``advantage_learning`` times the target network's gap between the best action at
+        the first state and the one taken (zero for the greedy action)."""
+        if self.cfg.double_dqn:
+            best = self.q(nxt).argmax(1, keepdim=True)
+            boot = self.target(nxt).gather(1, best).squeeze(1)
+        else:
+            boot = self.target(nxt).max(1).values
+        y = ret + disc * boot
+        if self.cfg.advantage_learning:
+            q_here = self.target(obs)
+            y = y - self.cfg.advantage_learning * (q_here.max(1).values - q_here.gather(1, act[:, None]).squeeze(1))
+        return y
 
     @property
     def network(self) -> QNetwork:

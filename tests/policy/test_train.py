@@ -556,3 +556,32 @@ def test_turn_change_penalty_charges_each_change_of_the_yaw_rate_command(tmp_pat
 def test_turn_change_penalty_out_of_range_is_refused():
     with pytest.raises(ValueError, match="turn_change_penalty"):
         preset("finetune", turn_change_penalty=-0.1)
+
+
+def test_advantage_learning_lowers_each_target_by_the_gap_to_the_best_action(tmp_path):
+    t = Trainer(tiny(advantage_learning=0.5, double_dqn=False), str(tmp_path), progress=False)
+    try:
+        t.train(until=60)
+        obs, act, ret, nxt, done, disc, _, _ = t.memory.sample(32, np.random.default_rng(0))
+        x, x_next = t._frames(obs), t._frames(nxt)
+        act_t, ret_t, disc_t = torch.as_tensor(act), torch.as_tensor(ret), torch.as_tensor(disc)
+        with torch.no_grad():
+            q_target = t.target(x)
+            expected_plain = ret_t + disc_t * t.target(x_next).max(1).values
+        gap = q_target.max(1).values - q_target.gather(1, act_t[:, None]).squeeze(1)
+        shaped = t._td_targets(x, act_t, ret_t, x_next, disc_t)
+        t.cfg = replace(t.cfg, advantage_learning=0.0)
+        plain = t._td_targets(x, act_t, ret_t, x_next, disc_t)
+        assert torch.allclose(plain, expected_plain, atol=1e-5)
+        assert torch.allclose(shaped, plain - 0.5 * gap, atol=1e-5)
+        greedy = act_t == q_target.argmax(1)
+        assert greedy.any() and (~greedy).any()  # both kinds of sample are in the batch
+        assert torch.equal(shaped[greedy], plain[greedy]) and (shaped[~greedy] < plain[~greedy]).all()
+    finally:
+        t.close()
+
+
+def test_advantage_learning_out_of_range_is_refused():
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="advantage_learning"):
+            preset("finetune", advantage_learning=bad)
