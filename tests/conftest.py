@@ -27,7 +27,8 @@ def models(tmp_path_factory):
     ckpt = str(root / "net.pt")
     save_checkpoint(ckpt, {"model": net.state_dict(), "n_actions": 9, "in_channels": 4})
     out = root / "models"
-    export(ckpt, str(out), calibration_frames=16, heldout_frames=16, min_int8_agreement=0.0, log=lambda *_: None)
+    export(ckpt, str(out), calibration_frames=16, heldout_frames=16, min_int8_agreement=0.0, adaround_iterations=20,
+           log=lambda *_: None)
     return out
 
 

@@ -18,19 +18,23 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--int8-float-hidden", action="store_true",
                    help="keep the hidden layer (3136 -> 512) float in dqn_int8.ts as well as the output layer: "
                         "only the convolutions are int8; the file is 4x larger and agrees with float32 more often")
+    p.add_argument("--int8-adaround-iterations", type=int, default=None, metavar="N",
+                   help="optimizer steps per int8 layer for AdaRound's choice of rounding each weight down or up "
+                        "(default: 1000; 0: round every weight to its nearest step)")
 
 
 def main(args) -> int:
     from deepflight.policy.checkpoint import ModelFileError
-    from deepflight.policy.export import INT8_MIN_AGREEMENT, ExportError, export
+    from deepflight.policy.export import ADAROUND_ITERATIONS, INT8_MIN_AGREEMENT, ExportError, export
 
     agreement = INT8_MIN_AGREEMENT if args.int8_min_agreement is None else args.int8_min_agreement
+    adaround = ADAROUND_ITERATIONS if args.int8_adaround_iterations is None else args.int8_adaround_iterations
     try:
         if not 0.0 <= agreement <= 1.0:
             raise ExportError(f"--int8-min-agreement {agreement}: must be in [0, 1]")
         export(args.checkpoint, args.out, calibration_frames=args.calibration_frames,
                heldout_frames=args.heldout_frames, min_int8_agreement=agreement,
-               int8_float_hidden=args.int8_float_hidden)
+               int8_float_hidden=args.int8_float_hidden, adaround_iterations=adaround)
     except (ModelFileError, ExportError) as e:
         print(f"deepflight export: error: {e}", file=sys.stderr)
         return 2

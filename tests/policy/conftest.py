@@ -16,7 +16,7 @@ def exported(tmp_path_factory):
     ckpt = write_checkpoint(root / "column.pt", net)
     out = root / "models"
     report = export(ckpt, str(out), calibration_frames=CALIBRATION_FRAMES, heldout_frames=HELDOUT_FRAMES,
-                    min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, log=lambda *_: None)
+                    min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, adaround_iterations=100, log=lambda *_: None)
     return out, report, net, ckpt
 
 

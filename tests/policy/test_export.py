@@ -16,6 +16,7 @@ from deepflight.policy.network import QNetwork
 from modelfiles import COLUMN_NET_MIN_AGREEMENT, column_network, write_checkpoint
 
 MODEL_FILES = ["dqn.ts", "dqn_int8.ts", "dqn.onnx", "export.json"]
+ADAROUND = 20  # AdaRound steps per layer in exports that test other things (the export uses 1000)
 
 
 def _run_q(module, frames):
@@ -34,6 +35,7 @@ def test_export_writes_verified_files_and_report(exported):
     assert report["dqn.onnx"]["opset"] == 13
     assert report["dqn.onnx"]["max_abs_diff_vs_torchscript"] <= 1e-4
     assert report["dqn_int8.ts"]["argmax_agreement"] >= COLUMN_NET_MIN_AGREEMENT
+    assert report["dqn_int8.ts"]["weight_rounding"] == "adaround, 100 steps per layer"  # the fixture's
     assert report["torch"] == torch.__version__
 
 
@@ -125,7 +127,7 @@ def test_export_fails_and_writes_nothing_when_the_archive_is_too_new(tmp_path, m
     monkeypatch.setattr(ex, "torchscript_file_version", lambda path: 7)
     out = tmp_path / "models"
     with pytest.raises(ex.ExportError, match="version 7"):
-        ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=16, log=lambda *_: None)
+        ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=16, adaround_iterations=ADAROUND, log=lambda *_: None)
     assert not out.exists()
 
 
@@ -137,7 +139,7 @@ def test_export_refuses_an_int8_model_that_disagrees(tmp_path, monkeypatch):
     out = tmp_path / "models"
     out.mkdir()
     with pytest.raises(ex.ExportError, match=r"argmax agrees with float32 on only"):
-        ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=64,
+        ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=64, adaround_iterations=ADAROUND,
                   min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, log=lambda *_: None)
     assert os.listdir(out) == []
 
@@ -160,6 +162,7 @@ def test_fbgemm_agreement_is_reported_and_only_qnnpack_gates(tmp_path, monkeypat
     ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
     lines = []
     report = ex.export(ckpt, str(tmp_path / "models"), calibration_frames=16, heldout_frames=64,
+                       adaround_iterations=ADAROUND,
                        min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, log=lines.append)
     int8 = report["dqn_int8.ts"]
     assert int8["argmax_agreement_fbgemm"] < 0.2
@@ -172,6 +175,7 @@ def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
     out = tmp_path / "models"
     assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-adaround-iterations", str(ADAROUND),
                  "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), "--int8-float-hidden"]) == 0
     capsys.readouterr()
     report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
@@ -182,6 +186,7 @@ def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
     assert "float_hidden.0._packed_params" not in mods
     full = tmp_path / "full"
     assert main(["export", ckpt, "--out", str(full), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-adaround-iterations", str(ADAROUND),
                  "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT)]) == 0
     assert json.loads((full / "export.json").read_text())["dqn_int8.ts"]["float_layers"] == ["out"]
     mods = {n: m.original_name for n, m in torch.jit.load(str(full / "dqn_int8.ts")).named_modules()}
@@ -192,7 +197,8 @@ def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
 def test_cli_export_with_default_threshold_and_failed_export_keeps_old_files(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt")
     out = tmp_path / "models"
-    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64"]) == 0
+    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-adaround-iterations", str(ADAROUND)]) == 0
     assert "wrote" in capsys.readouterr().out
     assert sorted(os.listdir(out)) == sorted(MODEL_FILES)
     assert json.loads((out / "export.json").read_text())["dqn_int8.ts"]["min_agreement"] == 0.99
@@ -280,3 +286,51 @@ def test_int8_input_holds_every_frame_value_exactly(exported):
     ramp = torch.arange(256, dtype=torch.float32) / 255
     q = torch.quantize_per_tensor(ramp, float(model.quant.scale), int(model.quant.zero_point), torch.quint8)
     assert torch.equal(q.int_repr().long(), torch.arange(256))
+
+
+def _nearest(weight):
+    step = ex._int8_step(weight)
+    return torch.clamp(torch.round(weight / step), -128, 127) * step
+
+
+def test_adaround_keeps_each_weight_on_its_int8_grid_and_lowers_each_layers_error(heldout_frames):
+    frames = heldout_frames[:64]
+    even = ex.equalize_activations(ex.load_exportable("models/checkpoint.pt"), frames)
+    rounded = ex.adaround_weights(even, frames, float_hidden=True, iterations=300)
+    x = torch.from_numpy(frames).float() / 255
+    moved = 0
+    for i in (0, 2, 4):
+        w, r = even.features[i].weight.detach(), rounded.features[i].weight.detach()
+        step = ex._int8_step(w)
+        assert torch.equal(ex._int8_step(r), step)  # the observer finds the same grid
+        assert ((r - w).abs() < step).all()  # down or up, never further
+        units = (r / step).flatten(1)
+        peak = w.flatten(1).abs().argmax(1)
+        off_grid = (units - units.round()).abs() > 1e-3
+        off_grid[torch.arange(len(peak)), peak] = False  # each channel's largest weight keeps its value
+        assert not off_grid.any()
+        moved += int((r != _nearest(w)).sum())
+        with torch.no_grad():
+            inputs = even.features[:i](x)
+            exact = even.features[i](inputs)
+            err = {name: float(((torch.nn.functional.conv2d(inputs, v, even.features[i].bias, even.features[i].stride)
+                                 - exact) ** 2).mean()) for name, v in (("nearest", _nearest(w)), ("adaround", r))}
+        assert err["adaround"] < 0.8 * err["nearest"], (i, err)
+    assert moved > 0
+    assert torch.equal(rounded.head[0].weight, even.head[0].weight)  # float_hidden: the hidden layer stays float
+    # the int8 file holds exactly those weights
+    with ex.quantized_engine(ex.INT8_ENGINE):
+        model = ex.quantize_int8(ex.load_exportable("models/checkpoint.pt"), frames, float_hidden=True,
+                                 adaround_iterations=300)
+    for i in (0, 2, 4):
+        held, chosen = model.features[i].weight().dequantize().flatten(1), rounded.features[i].weight.detach().flatten(1)
+        peak = chosen.abs().argmax(1)
+        held[torch.arange(len(peak)), peak] = chosen[torch.arange(len(peak)), peak]  # quantized to +127 / -128 steps
+        assert torch.allclose(held, chosen, rtol=0, atol=1e-6 * float(chosen.abs().max()))
+
+
+def test_adaround_iterations_out_of_range_are_refused(tmp_path, capsys):
+    ckpt = write_checkpoint(tmp_path / "column.pt", column_network())
+    out = tmp_path / "models"
+    assert main(["export", ckpt, "--out", str(out), "--int8-adaround-iterations", "-1"]) == 2
+    assert "AdaRound iterations -1" in capsys.readouterr().err and not out.exists()
