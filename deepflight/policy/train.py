@@ -64,7 +64,10 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   action and the one taken. The greedy action keeps its value and the others fall further
   behind it, by up to 1 / (1 - a) of their gap. The stage-3 networks have small gaps between
   their best two actions, so 8-bit rounding changes the argmax on 1-1.5 % of held-out frames
-  (the export asks for at most 1 %), and their greedy policy swings between snapshots.
+  (the export asks for at most 1 %), and their greedy policy swings between snapshots. From
+  the turn-penalty network, a = 0.5 made the network shipped now: its 75 k snapshot validated
+  at 97.8 % in ``paper`` (every run before stayed within 85-96.6 %), 80.6 % in ``dense``, and
+  its int8 copy agrees on 99.2 % (README, "The shipped model").
 
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
