@@ -19,7 +19,7 @@ from deepflight.onboard.frame_record import read_frames
 from deepflight.sim.config import FORESTS, EnvConfig
 from runner_helpers import ROOT, read_jsonl
 
-SEED = 1000000  # the evaluation's first forest: 19.9 s to its crash, so 3 s fly clear
+SEED = 1000000  # the evaluation's first forest: 20.2 s to its crash, so 3 s fly clear
 FLIGHT_S = 3.0
 
 

@@ -21,7 +21,7 @@ from deepflight.sim.config import EnvConfig
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 
-SHORT_PAIR = 1000131  # evaluation forests 1 000 131 and 1 000 132: the shipped model crashes after 57 and 43 steps
+SHORT_PAIR = 1000010  # evaluation forests 1 000 010 and 1 000 011: the shipped model crashes after 214 and 150 steps
 
 
 def _fields(r):
