@@ -26,10 +26,10 @@ def test_shipped_model_flies_its_recorded_evaluation_episode_by_episode(forest):
 
 def test_shipped_model_record_in_the_papers_forest_and_in_dense():
     paper, dense = _row("paper", "dqn.ts"), _row("dense", "dqn.ts")
-    # Fig. 8's bar is met (about 0.6 at 50 m); Table I's 96 % is not yet (94.5 %, README)
-    assert paper["avoidance_rate"] >= 0.94 and paper["collision_free"]["50"] >= 0.6
-    assert dense["avoidance_rate"] >= 0.80  # the model before it: 83.6 % (README)
-    assert _row("paper", "dqn_int8.ts")["avoidance_rate"] >= 0.94
+    # Table I's 96 % and Fig. 8's bar (about 0.6 at 50 m) are met (97.3 %, 0.82; README)
+    assert paper["avoidance_rate"] >= 0.96 and paper["collision_free"]["50"] >= 0.6
+    assert dense["avoidance_rate"] >= 0.82  # the stage-2 network: 81.9 %; the one before it: 83.6 % (README)
+    assert _row("paper", "dqn_int8.ts")["avoidance_rate"] >= 0.96
     straight = _row("paper", "straight")
     assert straight["avoidance_rate"] < 0.6  # the forest is the authors': straight about 51 %
 
@@ -40,6 +40,7 @@ def test_shipped_exports_passed_their_checks_in_both_forests():
     assert int8["min_agreement"] >= 0.99 and int8["argmax_agreement"] >= 0.99  # the export's default gate
     assert int8["qconfig"] == "qnnpack" and int8["argmax_agreement"] == int8["argmax_agreement_qnnpack"]
     assert int8["float_layers"] == ["hidden", "out"]  # --int8-float-hidden (README)
+    assert int8["weight_rounding"] == "adaround, 1000 steps per layer"  # the export's default
     for forest in FORESTS:
         assert int8[f"argmax_agreement_qnnpack_{forest}"] >= 0.99
         assert 0 <= int8[f"argmax_agreement_fbgemm_{forest}"] <= 1  # reported, not required (README)
