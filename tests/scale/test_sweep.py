@@ -94,9 +94,10 @@ def test_an_interrupted_sweep_resumes_exactly_where_its_trials_stopped(ray_local
     assert proc.returncode == 130, err
     assert "resumes" in err and "Traceback" not in err
     first = json.loads((out / "sweep.json").read_text())
-    assert not first["finished"] and all(t["steps"] < 200 for t in first["trials"])
+    # a trial may reach its 200 steps ("done") while the interrupt is on its way on a loaded
+    # machine; the interrupted ones stopped short of them and are resumed below
     interrupted = {t["trial_id"] for t in first["trials"] if t["ended"] == "interrupted"}
-    assert interrupted
+    assert not first["finished"] and interrupted
     assert main(["sweep", str(spec), "--out", str(out)]) == 0  # the same command resumes it
     resumed = json.loads((out / "sweep.json").read_text())
     assert resumed["finished"] and len(resumed["trials"]) == 2
