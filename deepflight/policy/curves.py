@@ -51,9 +51,10 @@ def plot_curves(run_dirs, path: str) -> None:
         for forest, mine in validation_by_forest(val).items():
             ax.plot([r["step"] for r in mine], [r[key] for r in mine], "o-", ms=3,
                     label=f"test, {forest} forest (held out)")
-        for start, name in stages[1:]:
+        for k, (start, name) in enumerate(stages[1:]):
             ax.axvline(start, color="grey", ls="--", lw=0.8)
-            ax.annotate(name, (start, 1), xycoords=("data", "axes fraction"), xytext=(3, -12),
+            # one line lower per stage, so the names of stages that start close together do not overlap
+            ax.annotate(name, (start, 1), xycoords=("data", "axes fraction"), xytext=(3, -12 - 9 * k),
                         textcoords="offset points", fontsize=7, color="grey")
         ax.set_xlabel("environment steps")
         ax.set_ylabel(label)
