@@ -56,8 +56,8 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
   margins the forest leaves. Action-smoothness terms of this kind are common in learned
   quadrotor control (CAPS, Mysore et al. 2021). From a stage-3 network (``finetune``, both
   forests), 0.5 barely calmed the command and validated 2 points lower; 2 made the network
-  fly straight in about 40 % of steps and its 50 k snapshot the best of both forests on the
-  200 evaluation forests (95.5 % in ``paper``, 84.0 % in ``dense``; README, stage 3).
+  fly straight in about 40 % of steps, and its 50 k snapshot flew 95.5 % in ``paper`` and
+  84.0 % in ``dense`` on the 200 evaluation forests (the best ``dense`` figure; README).
 
   And off in every preset: *advantage learning* (``advantage_learning``, Bellemare et al.
   2016): each TD target is lowered by a times the target network's gap between the best
