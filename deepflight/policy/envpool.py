@@ -11,6 +11,7 @@ box has 16) the environments stop being the bottleneck.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 
 
 def _small(info: dict) -> dict:
@@ -82,6 +83,9 @@ class LocalPool:
 def _worker(conn, configs: dict) -> None:
     import torch
 
+    # Ctrl-C reaches the whole process group; the trainer finishes its round and closes the
+    # pool, so a worker must not die first. It still ends when the trainer's end of the pipe does.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
     envs = _Lanes(configs)
     try:
@@ -90,7 +94,7 @@ def _worker(conn, configs: dict) -> None:
             if cmd == "close":
                 break
             conn.send(getattr(envs, cmd)(*args))
-    except (EOFError, KeyboardInterrupt):
+    except EOFError:
         pass
     finally:
         envs.close()

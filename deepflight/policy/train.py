@@ -276,6 +276,7 @@ class Trainer:
         if cfg.episode_steps:
             lane_configs = [replace(c, max_steps=cfg.episode_steps) for c in lane_configs]
         self.pool = env_pool(lane_configs) if env_pool is not None else make_pool(lane_configs, env_workers)
+        self.stop_requested = False  # set by request_stop(); train() then ends at a round's end
         self.lanes = [Lane() for _ in range(cfg.envs)]
         self.obs = [None] * cfg.envs
         self.step = 0  # environment steps, all lanes
@@ -396,8 +397,14 @@ class Trainer:
         return self.cfg.alive_bonus + self.cfg.progress_bonus * gained - self.cfg.turn_change_penalty * change
 
     # -- the loop -------------------------------------------------------------------------
+    def request_stop(self) -> None:
+        """Ask a running :meth:`train` to stop and save at the end of the round in flight (safe
+        from a signal handler): the run resumes exactly as if it had never stopped."""
+        self.stop_requested = True
+
     def train(self, until: int | None = None) -> None:
-        """Run until ``until`` (default: ``total_steps``) environment steps."""
+        """Run until ``until`` (default: ``total_steps``) environment steps, or until
+        :meth:`request_stop`; either way the run is saved."""
         cfg = self.cfg
         until = cfg.total_steps if until is None else min(until, cfg.total_steps)
         for i in range(cfg.envs):
@@ -447,6 +454,8 @@ class Trainer:
                 if bar is not None:
                     bar.set_postfix(self._postfix(), refresh=False)
                     bar.update(self.step - before)
+                if self.stop_requested:
+                    break
         finally:
             if bar is not None:
                 bar.close()

@@ -75,8 +75,23 @@ def parse_overrides(items: list) -> dict:
     return out
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+def _stop_handler(trainer):
+    """The handler of SIGINT and SIGTERM during a run: the first asks the trainer to stop at the
+    end of the round in flight (after a validation that is under way), so the saved run resumes
+    exactly; a second stops now, as Ctrl-C always did.
+
+    The first signal raises nothing on purpose: a KeyboardInterrupt raised at an arbitrary
+    bytecode can land inside a string ``exec`` (a dataclass made by a module that training
+    imports lazily), and CPython then ends ``python -m`` by SIGINT even after the exception was
+    caught and the run saved (seen as exit status -2 instead of 130 under load)."""
+    def handler(signum, frame):
+        if trainer.stop_requested:
+            raise KeyboardInterrupt
+        trainer.request_stop()
+        # os.write, not print: a print here could re-enter the progress bar's write to stderr
+        os.write(2, f"\n{signal.Signals(signum).name}: stopping at the end of this round and saving "
+                    "(again to stop now)\n".encode())
+    return handler
 
 
 def main(args) -> int:
@@ -127,15 +142,18 @@ def main(args) -> int:
         return 2
     # SIGTERM (systemctl stop, kill, a batch scheduler's end of time) saves like Ctrl-C does; a
     # run started in the background with & never sees Ctrl-C's SIGINT at all.
-    signal.signal(signal.SIGTERM, _interrupt)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _stop_handler(trainer))
     with ray_up:
         try:
             trainer.train()
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # the second signal: mid-round, saved as it stands
             trainer.save()
-            print(f"\ninterrupted at step {trainer.step}; saved. Continue with --resume.", file=sys.stderr)
-            return 130
+            trainer.stop_requested = True
         finally:
             trainer.close()
+        if trainer.stop_requested and trainer.step < trainer.cfg.total_steps:
+            print(f"interrupted at step {trainer.step}; saved. Continue with --resume.", file=sys.stderr)
+            return 130
     print(f"done: {trainer.step} steps, {trainer.updates} gradient steps, {trainer.episodes} episodes -> {args.out}")
     return 0

@@ -73,6 +73,39 @@ def test_resume_continues_bit_for_bit(tmp_path, ema_decay):
     assert np.array_equal(straight.memory.frames, resumed.memory.frames)
 
 
+def test_a_stop_request_mid_round_ends_the_round_saves_and_resumes_bit_for_bit(tmp_path):
+    import signal
+
+    from deepflight.policy.train_cli import _stop_handler
+
+    straight = Trainer(tiny(), str(tmp_path / "a"), progress=False)
+    straight.train()
+    straight.close()
+    stopped = Trainer(tiny(), str(tmp_path / "b"), progress=False)
+    step, calls = stopped.pool.step, []
+
+    def step_and_signal(actions):  # the signal lands while the round's lanes are being stepped
+        calls.append(1)
+        if len(calls) == 37:
+            _stop_handler(stopped)(signal.SIGTERM, None)
+        return step(actions)
+    stopped.pool.step = step_and_signal
+    stopped.train()
+    stopped.close()
+    assert stopped.step == 74  # the round in flight was finished: 37 rounds of 2 lanes
+    resumed = Trainer(tiny(), str(tmp_path / "b"), progress=False)
+    resumed.load()
+    assert resumed.step == 74
+    resumed.train()
+    resumed.close()
+    for a, b in zip(straight.network.state_dict().values(), resumed.network.state_dict().values()):
+        assert torch.equal(a, b)
+    assert straight.updates == resumed.updates and straight.episodes == resumed.episodes
+    # a second signal does not wait for the round: it interrupts at once
+    with pytest.raises(KeyboardInterrupt):
+        _stop_handler(stopped)(signal.SIGINT, None)
+
+
 @pytest.mark.parametrize("pool", ["processes", "ray"])
 def test_worker_processes_give_the_same_run_as_in_process_envs(pool, tmp_path, request):
     env_pool = None
@@ -431,6 +464,8 @@ def test_average_writes_the_mean_network_and_refuses_mismatched_or_bad_files(tmp
 
 
 def test_sigterm_saves_the_run_like_ctrl_c_and_it_resumes(tmp_path):
+    # run as python -m, as a KeyboardInterrupt raised by the signal would once end it by SIGINT
+    # (exit -2) after saving: see train_cli._stop_handler
     import signal
     import subprocess
     import sys
