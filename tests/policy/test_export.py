@@ -1,3 +1,4 @@
+import copy
 import json
 import os
 import shutil
@@ -293,10 +294,23 @@ def _nearest(weight):
     return torch.clamp(torch.round(weight / step), -128, 127) * step
 
 
-def test_adaround_keeps_each_weight_on_its_int8_grid_and_lowers_each_layers_error(heldout_frames):
+def test_adaround_keeps_each_weight_on_its_int8_grid_and_lowers_each_layers_error(heldout_frames, monkeypatch):
     frames = heldout_frames[:64]
-    even = ex.equalize_activations(ex.load_exportable("models/checkpoint.pt"), frames)
-    rounded = ex.adaround_weights(even, frames, float_hidden=True, iterations=300)
+    seen = []  # the int8 export's own AdaRound call: what it was given and what it chose
+
+    def spy(net, *args, **kwargs):
+        seen.append((copy.deepcopy(net), ex_adaround(net, *args, **kwargs)))
+        return seen[-1][1]
+
+    ex_adaround = ex.adaround_weights
+    monkeypatch.setattr(ex, "adaround_weights", spy)
+    with ex.quantized_engine(ex.INT8_ENGINE):
+        model = ex.quantize_int8(ex.load_exportable("models/checkpoint.pt"), frames, float_hidden=True,
+                                 adaround_iterations=300)
+    (even, rounded), = seen
+    expected = ex.equalize_activations(ex.load_exportable("models/checkpoint.pt"), frames)
+    for a, b in zip(even.parameters(), expected.parameters()):
+        assert torch.equal(a, b)  # AdaRound rounds the equalized network
     x = torch.from_numpy(frames).float() / 255
     moved = 0
     for i in (0, 2, 4):
@@ -319,9 +333,6 @@ def test_adaround_keeps_each_weight_on_its_int8_grid_and_lowers_each_layers_erro
     assert moved > 0
     assert torch.equal(rounded.head[0].weight, even.head[0].weight)  # float_hidden: the hidden layer stays float
     # the int8 file holds exactly those weights
-    with ex.quantized_engine(ex.INT8_ENGINE):
-        model = ex.quantize_int8(ex.load_exportable("models/checkpoint.pt"), frames, float_hidden=True,
-                                 adaround_iterations=300)
     for i in (0, 2, 4):
         held, chosen = model.features[i].weight().dequantize().flatten(1), rounded.features[i].weight.detach().flatten(1)
         peak = chosen.abs().argmax(1)
