@@ -40,6 +40,28 @@ def free_udp_port():
     return port
 
 
+def free_udp_ports(n):
+    """``n`` distinct loopback UDP ports that were free a moment ago."""
+    ports = set()
+    while len(ports) < n:
+        ports.add(free_udp_port())
+    return list(ports)
+
+
+PORT_ATTEMPTS = 3  # starts of one episode on fresh ports when a process finds its port taken
+
+
+def _port_was_taken(workdir):
+    for name in ("vehicle.err", "runner.err"):
+        try:
+            with open(os.path.join(workdir, name)) as f:
+                if "Address already in use" in f.read():
+                    return True
+        except OSError:
+            pass
+    return False
+
+
 def scene_for_seed(env, seed):
     """(forest, (x, y, yaw)) of ``env.reset(seed=seed)``: the in-process evaluation's episode."""
     env.reset(seed=seed)
@@ -112,61 +134,69 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     scene = os.path.join(workdir, "scene.json")
     write_scene(scene, forest, start)
     vlog, rlog = os.path.join(workdir, "vehicle.jsonl"), os.path.join(workdir, "runner.jsonl")
-    listen, runner_port, watch_port, cam_port = (free_udp_port() for _ in range(4))
-    py = [sys.executable, "-m", "deepflight.cli"]
-    if lockstep is None:
-        world = ["--obstacles", scene, "--speed", str(speed)]
-        takeoff = ["--arm", "--takeoff"]
-    else:
-        world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
-                 "--exit-on-collision", "--duration", repr(float(max_s))]
-        takeoff = []  # already flying: the runner takes over as from a pilot
-    vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
-                                     "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
-                                     "--target", "127.0.0.1:%d" % watch_port,
-                                     "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
-                               stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"),
-                               preexec_fn=_CHILD_SETUP)
-    runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
-                                    "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
-                                    "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
-                                    "--max-flight-time", "100000", "--geofence", "100000"]
-                              + (["--record-frames", str(record_frames)] if record_frames else []),
-                              stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"),
-                              preexec_fn=_CHILD_SETUP)
-    clock = MonotonicClock()
-    watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, clock, source_system=254, source_component=190)
-    # Speak first, so the vehicle knows this ground station's address from the start.
-    watch.conn.last_address = ("127.0.0.1", listen)
-    t0_wall = time.monotonic()
-    t_control = None
-    ended = "timeout"
-    limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
-    try:
-        while time.monotonic() - t0_wall < limit_wall:
-            watch.wait_readable(0.05)
-            watch.poll()
-            if vehicle.poll() is not None:
-                ended = "vehicle exited (%s)" % vehicle.returncode
-                if lockstep is not None and vehicle.returncode == 0:  # it ends the episode itself
-                    ended = "collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"
-                break
-            if runner.poll() is not None:
-                ended = "runner exited (%s)" % runner.returncode
-                break
-            if lockstep is None and any("collision" in text for _, _, text in watch.statustexts):
-                ended = "collision"
-                break
-            now_v = watch.vehicle_time_s
-            if t_control is None and watch.in_command_mode and now_v is not None:
-                t_control = now_v
-            if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
-                ended = "time limit"
-                break
-    finally:
-        _stop(runner)
-        _stop(vehicle)
-        watch.close()
+    for attempt in range(PORT_ATTEMPTS):
+        listen, runner_port, watch_port, cam_port = free_udp_ports(4)
+        py = [sys.executable, "-m", "deepflight.cli"]
+        if lockstep is None:
+            world = ["--obstacles", scene, "--speed", str(speed)]
+            takeoff = ["--arm", "--takeoff"]
+        else:
+            world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
+                     "--exit-on-collision", "--duration", repr(float(max_s))]
+            takeoff = []  # already flying: the runner takes over as from a pilot
+        vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
+                                         "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
+                                         "--target", "127.0.0.1:%d" % watch_port,
+                                         "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
+                                   stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"),
+                                   preexec_fn=_CHILD_SETUP)
+        runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
+                                        "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
+                                        "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
+                                        "--max-flight-time", "100000", "--geofence", "100000"]
+                                  + (["--record-frames", str(record_frames)] if record_frames else []),
+                                  stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"),
+                                  preexec_fn=_CHILD_SETUP)
+        clock = MonotonicClock()
+        watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, clock, source_system=254, source_component=190)
+        # Speak first, so the vehicle knows this ground station's address from the start.
+        watch.conn.last_address = ("127.0.0.1", listen)
+        t0_wall = time.monotonic()
+        t_control = None
+        ended = "timeout"
+        limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
+        try:
+            while time.monotonic() - t0_wall < limit_wall:
+                watch.wait_readable(0.05)
+                watch.poll()
+                if vehicle.poll() is not None:
+                    ended = "vehicle exited (%s)" % vehicle.returncode
+                    if lockstep is not None and vehicle.returncode == 0:  # it ends the episode itself
+                        ended = "collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"
+                    break
+                if runner.poll() is not None:
+                    ended = "runner exited (%s)" % runner.returncode
+                    break
+                if lockstep is None and any("collision" in text for _, _, text in watch.statustexts):
+                    ended = "collision"
+                    break
+                now_v = watch.vehicle_time_s
+                if t_control is None and watch.in_command_mode and now_v is not None:
+                    t_control = now_v
+                if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
+                    ended = "time limit"
+                    break
+        finally:
+            _stop(runner)
+            _stop(vehicle)
+            watch.close()
+        # A port picked free can be taken before its process binds it (another socket's
+        # ephemeral port): a process that could not bind exits before the runner takes control,
+        # and the episode starts again on other ports.
+        if t_control is not None or attempt + 1 == PORT_ATTEMPTS or not _port_was_taken(workdir):
+            break
+        if say:
+            say("a port was taken before the vehicle or runner bound it (%s); starting again on other ports" % ended)
     if lockstep is None and ended == "collision" and os.path.exists(vlog):
         # Real time flies on 0.5 s past max_s so that the logs reach it; a collision in that
         # margin comes after the episode's end.

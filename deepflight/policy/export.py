@@ -16,6 +16,9 @@
   ``--int8-float-hidden`` keeps the hidden layer (3136 -> 512, 1.6 M of the 1.7 M weights)
   float as well: only the convolutions are int8, the file is about 4x larger, and its argmax
   misses the float32 one less often (the misses are near-ties of two Q-values).
+  ``--int8-float-conv3`` keeps the third convolution (64 -> 64, 3x3) float too: only the first
+  two convolutions are int8, 6.0 M of the 9.3 M multiply-adds. Its output is the last int8
+  activation before the Q-values, and 8 bits there are what flips the remaining near-ties.
   Verified under qnnpack, the engine the file is made for and the one deepflight loads it
   with on every machine (x86 torch has it too): the argmax agrees with the float32 network
   on at least ``INT8_MIN_AGREEMENT`` of held-out frames. The fbgemm (x86) figure is
@@ -167,12 +170,15 @@ class Int8QNetwork(nn.Module):
     """The QNetwork laid out for eager-mode static quantization: quant stub after the 1/255
     scaling, the int8 trunk, dequant stub, then the float output layer. With
     ``float_hidden`` the hidden layer (Linear 3136 -> 512 and its ReLU) sits after the dequant
-    stub and stays float too."""
+    stub and stays float too; with ``float_conv3`` (which implies ``float_hidden``) so does the
+    third convolution (and its ReLU and the flattening)."""
 
-    def __init__(self, net: QNetwork, float_hidden: bool = False):
+    def __init__(self, net: QNetwork, float_hidden: bool = False, float_conv3: bool = False):
         super().__init__()
+        float_hidden = float_hidden or float_conv3
         self.quant = torch.ao.quantization.QuantStub()
-        self.features = copy.deepcopy(net.features)
+        self.features = copy.deepcopy(net.features[:FLOAT_CONV3_FROM] if float_conv3 else net.features)
+        self.float_features = copy.deepcopy(net.features[FLOAT_CONV3_FROM:]) if float_conv3 else nn.Identity()
         hidden = copy.deepcopy(net.head[:2])  # Linear(3136, 512), ReLU
         self.hidden = nn.Identity() if float_hidden else hidden
         self.dequant = torch.ao.quantization.DeQuantStub()
@@ -181,7 +187,7 @@ class Int8QNetwork(nn.Module):
 
     def forward(self, frames: torch.Tensor) -> torch.Tensor:
         x = self.quant(frames.float() * (1.0 / 255.0))
-        return self.out(self.float_hidden(self.dequant(self.hidden(self.features(x)))))
+        return self.out(self.float_hidden(self.float_features(self.dequant(self.hidden(self.features(x))))))
 
 
 # ReLU layers whose output channels are rescaled before quantization, each with the layer
@@ -190,6 +196,7 @@ class Int8QNetwork(nn.Module):
 EQUALIZED_PAIRS = (("features", 0, "features", 2), ("features", 2, "features", 4), ("head", 0, "head", 2))
 EQUALIZE_ALPHA = 0.5
 EQUALIZE_MAX_SCALE = 32.0
+FLOAT_CONV3_FROM = 4  # QNetwork.features[4:]: the third convolution, its ReLU and the flattening
 ADAROUND_ITERATIONS = 1000  # optimizer steps per layer (0: round to nearest)
 ADAROUND_BATCH = 32
 
@@ -282,7 +289,7 @@ def _adaround_layer(layer: nn.Module, inputs: torch.Tensor, iterations: int, see
 
 
 def adaround_weights(net: QNetwork, calibration: np.ndarray, float_hidden: bool = False,
-                     iterations: int = ADAROUND_ITERATIONS) -> QNetwork:
+                     iterations: int = ADAROUND_ITERATIONS, float_conv3: bool = False) -> QNetwork:
     """A copy of ``net`` whose int8 layers' weights (the convolutions, and the hidden layer
     unless ``float_hidden``) lie on their int8 grids as AdaRound chose, layer by layer on the
     calibration frames. Rounding each weight to its nearest step is the best choice for each
@@ -292,7 +299,8 @@ def adaround_weights(net: QNetwork, calibration: np.ndarray, float_hidden: bool 
     net = copy.deepcopy(net).eval()
     if iterations <= 0:
         return net
-    layers = [(net.features, i) for i in (0, 2, 4)] + ([] if float_hidden else [(net.head, 0)])
+    convs = (0, 2) if float_conv3 else (0, 2, 4)
+    layers = [(net.features, i) for i in convs] + ([] if float_hidden or float_conv3 else [(net.head, 0)])
     x = torch.from_numpy(calibration).float() * (1.0 / 255.0)
     for seq, i in layers:
         with torch.no_grad():  # the inputs come through the layers before, already rounded
@@ -304,15 +312,17 @@ def adaround_weights(net: QNetwork, calibration: np.ndarray, float_hidden: bool 
 
 
 def quantize_int8(net: QNetwork, calibration: np.ndarray, float_hidden: bool = False,
-                  adaround_iterations: int = ADAROUND_ITERATIONS) -> nn.Module:
+                  adaround_iterations: int = ADAROUND_ITERATIONS, float_conv3: bool = False) -> nn.Module:
     """A static int8 copy of ``net`` calibrated on ``calibration`` frames, scripted; with
-    ``float_hidden`` only the convolutions are int8."""
+    ``float_hidden`` only the convolutions are int8, with ``float_conv3`` only the first two."""
     import warnings
 
     tq = torch.ao.quantization
     even = equalize_activations(net, calibration)
-    model = Int8QNetwork(adaround_weights(even, calibration, float_hidden, adaround_iterations), float_hidden).eval()
-    fused = [["features.0", "features.1"], ["features.2", "features.3"], ["features.4", "features.5"]]
+    float_hidden = float_hidden or float_conv3
+    model = Int8QNetwork(adaround_weights(even, calibration, float_hidden, adaround_iterations, float_conv3),
+                         float_hidden, float_conv3).eval()
+    fused = [["features.0", "features.1"], ["features.2", "features.3"]] + ([] if float_conv3 else [["features.4", "features.5"]])
     tq.fuse_modules(model, fused if float_hidden else fused + [["hidden.0", "hidden.1"]], inplace=True)
     # qnnpack-compatible qconfig: 8-bit activations with min/max ranges (ReLU outputs are
     # mostly zeros, which pulls a histogram observer's range in and clips the large
@@ -329,6 +339,7 @@ def quantize_int8(net: QNetwork, calibration: np.ndarray, float_hidden: bool = F
         weight=tq.default_per_channel_weight_observer)
     model.out.qconfig = None
     model.float_hidden.qconfig = None
+    model.float_features.qconfig = None
     with warnings.catch_warnings(), quantized_engine(INT8_ENGINE):
         warnings.filterwarnings("ignore", message=".*(migrate|torchao|deprecat).*")
         tq.prepare(model, inplace=True)
@@ -373,7 +384,7 @@ def load_exportable(checkpoint: str) -> QNetwork:
 
 def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, heldout_frames: int = 500,
            min_int8_agreement: float = INT8_MIN_AGREEMENT, int8_float_hidden: bool = False,
-           adaround_iterations: int = ADAROUND_ITERATIONS, log=print) -> dict:
+           adaround_iterations: int = ADAROUND_ITERATIONS, int8_float_conv3: bool = False, log=print) -> dict:
     """Write and verify ``dqn.ts``, ``dqn_int8.ts``, ``dqn.onnx`` and ``export.json`` into ``out_dir``.
 
     Returns the report written to ``export.json``. Raises ModelFileError for a bad checkpoint
@@ -391,7 +402,8 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
     except OSError as e:
         raise ExportError(f"cannot write to {out_dir}: {e.strerror}") from None
     try:
-        report = _export_into(net, tmp, calibration_frames, heldout_frames, min_int8_agreement, int8_float_hidden,
+        report = _export_into(net, tmp, calibration_frames, heldout_frames, min_int8_agreement,
+                              int8_float_hidden or int8_float_conv3, int8_float_conv3,
                               adaround_iterations, log)
         report["checkpoint"] = os.path.abspath(checkpoint)
         with open(os.path.join(tmp, "export.json"), "w") as f:
@@ -408,7 +420,7 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
 
 
 def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agreement: float, float_hidden: bool,
-                 adaround_iterations: int, log) -> dict:
+                 float_conv3: bool, adaround_iterations: int, log) -> dict:
     import onnx
     import onnxruntime
 
@@ -442,9 +454,11 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
     int8_path = os.path.join(tmp, "dqn_int8.ts")
     if adaround_iterations:
         log(f"rounding the int8 weights with AdaRound ({adaround_iterations} steps per layer)")
-    quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations).save(int8_path)
+    quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations,
+                  float_conv3=float_conv3).save(int8_path)
+    float_layers = (["conv3"] if float_conv3 else []) + (["hidden"] if float_hidden else []) + ["out"]
     entry = {"file_version": check_torchscript_version(int8_path), "qconfig": INT8_ENGINE,
-             "float_layers": ["hidden", "out"] if float_hidden else ["out"], "min_agreement": min_agreement,
+             "float_layers": float_layers, "min_agreement": min_agreement,
              "weight_rounding": f"adaround, {adaround_iterations} steps per layer" if adaround_iterations else "nearest"}
     float_actions = q_float.argmax(1)
     for engine in ("qnnpack", "fbgemm"):

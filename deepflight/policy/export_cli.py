@@ -18,6 +18,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--int8-float-hidden", action="store_true",
                    help="keep the hidden layer (3136 -> 512) float in dqn_int8.ts as well as the output layer: "
                         "only the convolutions are int8; the file is 4x larger and agrees with float32 more often")
+    p.add_argument("--int8-float-conv3", action="store_true",
+                   help="keep the third convolution float as well (and so the hidden and output layers): only "
+                        "the first two convolutions are int8, 6.0 M of the 9.3 M multiply-adds")
     p.add_argument("--int8-adaround-iterations", type=int, default=None, metavar="N",
                    help="optimizer steps per int8 layer for AdaRound's choice of rounding each weight down or up "
                         "(default: 1000; 0: round every weight to its nearest step)")
@@ -34,7 +37,8 @@ def main(args) -> int:
             raise ExportError(f"--int8-min-agreement {agreement}: must be in [0, 1]")
         export(args.checkpoint, args.out, calibration_frames=args.calibration_frames,
                heldout_frames=args.heldout_frames, min_int8_agreement=agreement,
-               int8_float_hidden=args.int8_float_hidden, adaround_iterations=adaround)
+               int8_float_hidden=args.int8_float_hidden, adaround_iterations=adaround,
+               int8_float_conv3=args.int8_float_conv3)
     except (ModelFileError, ExportError) as e:
         print(f"deepflight export: error: {e}", file=sys.stderr)
         return 2

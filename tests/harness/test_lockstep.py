@@ -232,3 +232,38 @@ def test_with_nobody_in_control_a_lockstep_vehicle_runs_in_real_time():
     assert "2.0 s simulated in" in res.stderr
     held = float(res.stderr.split("2.0 s simulated in")[1].split("s")[0])
     assert 1.8 <= held <= 3.0 and time.monotonic() - t0 >= 1.8
+
+
+@pytest.mark.slow
+def test_an_episode_whose_port_is_taken_starts_again_on_other_ports(shipped_model, tmp_path, monkeypatch):
+    """A port picked free can be bound by another socket before the vehicle binds it; the
+    vehicle then cannot start, and the episode starts again on fresh ports."""
+    import socket
+
+    from deepflight.harness import sitl_eval
+    from deepflight.sim.env import ForestEnv
+
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    real, calls = sitl_eval.free_udp_ports, []
+
+    def ports(n):  # the first episode start gets the taken port as the vehicle's listen port
+        calls.append(n)
+        fresh = real(n)
+        return [taken.getsockname()[1]] + [p for p in fresh if p != taken.getsockname()[1]][:n - 1] \
+            if len(calls) == 1 else fresh
+
+    monkeypatch.setattr(sitl_eval, "free_udp_ports", ports)
+    seed, config = SEEDS[1], EnvConfig(forest=FORESTS["paper"], max_steps=30)
+    env = ForestEnv(config)
+    forest, start = scene_for_seed(env, seed)
+    env.close()
+    said = []
+    try:
+        run = fly_episode(str(shipped_model), forest, start, str(tmp_path / "ep"), max_s=3.0,
+                          lockstep=(seed, "paper"), say=said.append)
+    finally:
+        taken.close()
+    assert len(calls) == 2 and run.ended == "time limit", (calls, run.ended)
+    assert any("starting again on other ports" in m for m in said)
+    assert episode_result(seed, run, forest, config, max_s=3.0).steps == 30

@@ -195,6 +195,26 @@ def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
     assert (out / "dqn_int8.ts").stat().st_size > 3 * (full / "dqn_int8.ts").stat().st_size
 
 
+def test_int8_float_conv3_keeps_only_the_first_two_convolutions_int8(tmp_path, capsys):
+    ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
+    out = tmp_path / "models"
+    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-adaround-iterations", str(ADAROUND),
+                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), "--int8-float-conv3"]) == 0
+    capsys.readouterr()
+    report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
+    assert report["float_layers"] == ["conv3", "hidden", "out"]
+    model = torch.jit.load(str(out / "dqn_int8.ts"))
+    mods = {n: m.original_name for n, m in model.named_modules()}
+    assert mods["features.0"] == mods["features.2"] == "ConvReLU2d" and "features.4" not in mods  # int8, fused
+    assert mods["float_features.4"] == "Conv2d" and mods["float_features.5"] == "ReLU"  # a plain float conv3
+    assert mods["hidden"] == "Identity" and mods["float_hidden.0"] == "Linear"
+    # conv3 keeps float weights: AdaRound did not put them on an int8 grid
+    held = dict(model.named_modules())["float_features.4"].weight.detach()
+    steps = held.abs().amax(dim=(1, 2, 3), keepdim=True) / 127.5
+    assert ((held / steps) - (held / steps).round()).abs().max() > 1e-2  # not on an int8 grid
+
+
 def test_cli_export_with_default_threshold_and_failed_export_keeps_old_files(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt")
     out = tmp_path / "models"
