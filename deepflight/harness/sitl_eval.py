@@ -134,16 +134,16 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     scene = os.path.join(workdir, "scene.json")
     write_scene(scene, forest, start)
     vlog, rlog = os.path.join(workdir, "vehicle.jsonl"), os.path.join(workdir, "runner.jsonl")
+    py = [sys.executable, "-m", "deepflight.cli"]
+    if lockstep is None:
+        world = ["--obstacles", scene, "--speed", str(speed)]
+        takeoff = ["--arm", "--takeoff"]
+    else:
+        world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
+                 "--exit-on-collision", "--duration", repr(float(max_s))]
+        takeoff = []  # already flying: the runner takes over as from a pilot
     for attempt in range(PORT_ATTEMPTS):
         listen, runner_port, watch_port, cam_port = free_udp_ports(4)
-        py = [sys.executable, "-m", "deepflight.cli"]
-        if lockstep is None:
-            world = ["--obstacles", scene, "--speed", str(speed)]
-            takeoff = ["--arm", "--takeoff"]
-        else:
-            world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
-                     "--exit-on-collision", "--duration", repr(float(max_s))]
-            takeoff = []  # already flying: the runner takes over as from a pilot
         vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
                                          "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
                                          "--target", "127.0.0.1:%d" % watch_port,

@@ -172,12 +172,16 @@ def test_fbgemm_agreement_is_reported_and_only_qnnpack_gates(tmp_path, monkeypat
     assert any("(fbgemm)" in line and "reported; the file is made for qnnpack" in line for line in lines)
 
 
+def _export_column_network(ckpt, out, *options):
+    return main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
+                 "--int8-adaround-iterations", str(ADAROUND),
+                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), *options])
+
+
 def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
     out = tmp_path / "models"
-    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
-                 "--int8-adaround-iterations", str(ADAROUND),
-                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), "--int8-float-hidden"]) == 0
+    assert _export_column_network(ckpt, out, "--int8-float-hidden") == 0
     capsys.readouterr()
     report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
     assert report["float_layers"] == ["hidden", "out"]
@@ -186,9 +190,7 @@ def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
     assert mods["hidden"] == "Identity" and mods["float_hidden.0"] == "Linear"  # a plain Linear(3136, 512)
     assert "float_hidden.0._packed_params" not in mods
     full = tmp_path / "full"
-    assert main(["export", ckpt, "--out", str(full), "--calibration-frames", "64", "--heldout-frames", "64",
-                 "--int8-adaround-iterations", str(ADAROUND),
-                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT)]) == 0
+    assert _export_column_network(ckpt, full) == 0
     assert json.loads((full / "export.json").read_text())["dqn_int8.ts"]["float_layers"] == ["out"]
     mods = {n: m.original_name for n, m in torch.jit.load(str(full / "dqn_int8.ts")).named_modules()}
     assert mods["hidden.0"] == "LinearReLU" and "hidden.0._packed_params" in mods
@@ -198,9 +200,7 @@ def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
 def test_int8_float_conv3_keeps_only_the_first_two_convolutions_int8(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
     out = tmp_path / "models"
-    assert main(["export", ckpt, "--out", str(out), "--calibration-frames", "64", "--heldout-frames", "64",
-                 "--int8-adaround-iterations", str(ADAROUND),
-                 "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), "--int8-float-conv3"]) == 0
+    assert _export_column_network(ckpt, out, "--int8-float-conv3") == 0
     capsys.readouterr()
     report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
     assert report["float_layers"] == ["conv3", "hidden", "out"]
