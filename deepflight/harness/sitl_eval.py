@@ -21,6 +21,7 @@ Not part of the runner (it imports the simulator); the runner runs as its own pr
 import json
 import math
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -32,12 +33,55 @@ import numpy as np
 IN_CONTROL_MODES = ("OFFBOARD", "GUIDED")
 
 
+# Ports handed to processes that bind them later. A port the kernel hands out itself (bind to
+# port 0, an unbound sendto) comes from its ephemeral range, so a pick from that range can be
+# taken by any socket in the meantime: CI once failed on "Address already in use" that way.
+# Picks come from below that range instead, above Ray's worker ports (10002-19999), and never
+# twice in one process, so only a process that binds a fixed port of its own can collide.
+PICK_FROM_PORT = 20000
+_handed_out = set()
+
+
+def _ephemeral_low(path="/proc/sys/net/ipv4/ip_local_port_range"):
+    try:
+        with open(path) as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 49152  # IANA's dynamic range, what macOS and Windows use
+
+
+def free_port(kind=socket.SOCK_DGRAM):
+    """A loopback port (UDP, or TCP with ``socket.SOCK_STREAM``) outside the kernel's ephemeral
+    range that is free now, never the same twice in this process (a kernel pick when that
+    range leaves no room below it)."""
+    high = min(_ephemeral_low(), 32768)
+    if high - PICK_FROM_PORT >= 1000:
+        rng = random.Random()
+        for _ in range(200):
+            port = rng.randrange(PICK_FROM_PORT, high)
+            if port not in _handed_out and _bindable(port, kind):
+                _handed_out.add(port)
+                return port
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _bindable(port, kind):
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def free_udp_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+    return free_port(socket.SOCK_DGRAM)
+
+
+def free_tcp_port():
+    return free_port(socket.SOCK_STREAM)
 
 
 def free_udp_ports(n):

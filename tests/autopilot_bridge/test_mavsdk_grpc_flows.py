@@ -15,7 +15,6 @@ neither overwrites the other); both come with the ``test`` extra. Users of the o
 import asyncio
 import contextlib
 import math
-import socket
 import time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from mavsdk_grpc.action import ActionError
 from mavsdk_grpc.offboard import OffboardError, PositionNedYaw, VelocityBodyYawspeed, VelocityNedYaw
 from mavsdk_grpc.telemetry import FixType, FlightMode, LandedState
 
+from deepflight.harness.sitl_eval import free_tcp_port
 from sitl_helpers import Vehicle, angle_off_deg, assert_px4_param_listing, print_vehicle_story
 
 pytestmark = [pytest.mark.slow,
@@ -34,13 +34,6 @@ pytestmark = [pytest.mark.slow,
 SPEED = 4.0  # simulated seconds per wall second; MAVSDK streams offboard setpoints at 20 wall Hz
 EARTH_RADIUS_M = 6378137.0
 
-
-def _free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 async def _first(stream, pred=lambda _: True, timeout=10.0, what="a telemetry value"):
@@ -107,7 +100,7 @@ async def _flight(empty_scene):
     log = Path(empty_scene).with_name("vehicle.jsonl")
     failed = False
     vehicle = Vehicle("--obstacles", empty_scene, speed=SPEED, log=log)
-    drone = System(port=_free_tcp_port())
+    drone = System(port=free_tcp_port())
     server = None
     try:
         await asyncio.wait_for(drone.connect(system_address=f"udpin://127.0.0.1:{vehicle.client_ports[0]}"), 20)

@@ -14,14 +14,9 @@ from pathlib import Path
 import pytest
 
 from deepflight.cli import main
+from deepflight.harness.sitl_eval import free_tcp_port
 
 CLI = [sys.executable, "-m", "deepflight.cli"]
-
-
-def _free_tcp_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _listening(port):
@@ -36,7 +31,7 @@ def _listening(port):
 def head_node():
     """``ray start --head --block`` on 127.0.0.1 (its own temp dir, 2 CPUs): yields its address;
     afterwards SIGTERM to that one process, which stops the node's processes with it."""
-    port = _free_tcp_port()
+    port = free_tcp_port()
     temp = tempfile.mkdtemp(prefix="rayh", dir="/tmp")  # short: Ray's socket paths live under it
     ray_cli = str(Path(sys.executable).with_name("ray"))
     head = subprocess.Popen([ray_cli, "start", "--head", "--block", "--port", str(port), "--node-ip-address",
@@ -84,7 +79,7 @@ NOBODY = "nobody"  # a loopback port where nothing listens, chosen in the test
     (["train", "--out", "never"], NOBODY, "no Ray cluster there"),
 ])
 def test_a_bad_address_is_one_clear_line_and_exit_2_within_seconds(command, address, says, tmp_path):
-    address = f"127.0.0.1:{_free_tcp_port()}" if address == NOBODY else address
+    address = f"127.0.0.1:{free_tcp_port()}" if address == NOBODY else address
     t0 = time.monotonic()
     res = subprocess.run(CLI + command + ["--ray", address], capture_output=True, text=True, timeout=60,
                          cwd=str(tmp_path))
