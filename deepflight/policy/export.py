@@ -244,6 +244,12 @@ def _int8_step(weight: torch.Tensor) -> torch.Tensor:
     return weight.abs().amax(dim=tuple(range(1, weight.dim())), keepdim=True).clamp_min(1e-12) / 127.5
 
 
+# AdaRound's grid for the weights other than each channel's peak: -127..127 steps. The peak is
+# 127.5 steps by the step's definition, and a weight rounded to -128 would outgrow it, so the
+# observer would derive another step for that channel (run Q's network has such a weight).
+ADAROUND_LEVEL = 127
+
+
 def _adaround_layer(layer: nn.Module, inputs: torch.Tensor, iterations: int, seed: int) -> torch.Tensor:
     """AdaRound (Nagel et al. 2020) for one layer: whether each weight rounds down or up on its
     int8 grid, chosen to reproduce the layer's float outputs on ``inputs``. A soft rounding
@@ -270,7 +276,7 @@ def _adaround_layer(layer: nn.Module, inputs: torch.Tensor, iterations: int, see
     gen = torch.Generator().manual_seed(seed)
     for it in range(iterations):
         batch = torch.randint(0, len(inputs), (min(ADAROUND_BATCH, len(inputs)),), generator=gen)
-        out = forward(inputs[batch], step * torch.clamp(low + soft(), -128, 127))
+        out = forward(inputs[batch], step * torch.clamp(low + soft(), -ADAROUND_LEVEL, ADAROUND_LEVEL))
         loss = ((out - target[batch]) ** 2).flatten(1).sum(1).mean()
         frac = it / iterations
         if frac >= 0.2:
@@ -280,7 +286,7 @@ def _adaround_layer(layer: nn.Module, inputs: torch.Tensor, iterations: int, see
         loss.backward()
         opt.step()
     with torch.no_grad():
-        rounded = (step * torch.clamp(low + (soft() >= 0.5).float(), -128, 127)).flatten(1)
+        rounded = (step * torch.clamp(low + (soft() >= 0.5).float(), -ADAROUND_LEVEL, ADAROUND_LEVEL)).flatten(1)
         flat = w.flatten(1)
         rows = torch.arange(len(flat))
         peak = flat.abs().argmax(1)

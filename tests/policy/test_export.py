@@ -360,6 +360,21 @@ def test_adaround_keeps_each_weight_on_its_int8_grid_and_lowers_each_layers_erro
         assert torch.allclose(held, chosen, rtol=0, atol=1e-6 * float(chosen.abs().max()))
 
 
+def test_adaround_never_rounds_a_weight_past_its_channels_peak():
+    """A weight 127.45 steps below zero floors to -128 steps, beyond the peak's 127.5: rounded
+    there, it would change the step the observer derives for its channel. Here the layer's
+    output would be exact with it at -128 (its input doubled feeds a weight 0.725 steps up)."""
+    layer = torch.nn.Linear(3, 1)
+    with torch.no_grad():
+        layer.weight.copy_(torch.tensor([[127.5, -127.45, 10.725]]) / 127.5)  # steps of 1/127.5
+    step = ex._int8_step(layer.weight.detach())
+    t = torch.linspace(-1, 1, 16)
+    inputs = torch.stack([torch.zeros_like(t), t, 2 * t], dim=1)
+    rounded = ex._adaround_layer(layer, inputs, iterations=500, seed=0)
+    assert torch.equal(ex._int8_step(rounded), step)
+    assert float(rounded[0, 1] / step[0, 0]) == pytest.approx(-127, abs=1e-4)
+
+
 def test_adaround_iterations_out_of_range_are_refused(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "column.pt", column_network())
     out = tmp_path / "models"
