@@ -21,8 +21,8 @@ from deepflight.sim.config import FORESTS, EnvConfig
 from sitl_helpers import Client, free_udp_port
 
 SHORT_S = 30.0  # episodes cut at 30 s (300 env steps) keep the suite short
-# evaluation forests 1000000 (a crash after 20.2 s) and 1000001 (100 s without one)
-SEEDS = (1000000, 1000001)
+# evaluation forests 1000031 (the shipped model's crash after 21.7 s) and 1000032 (96.9 s without one)
+SEEDS = (1000031, 1000032)
 
 
 def _env_and_stack(model, seeds, forest, workdir, max_s=SHORT_S):
@@ -108,8 +108,8 @@ def test_a_lockstep_episode_repeats_exactly_beside_a_cpu_hungry_process(shipped_
     assert len(a) > 190 and a == b  # every record: scene, commands, states, setpoints, the collision
     assert _decisions(quiet.runner_log) == _decisions(loaded.runner_log)
     decisions = _decisions(quiet.runner_log)
-    # one per env step on frames 0.0 ... 20.1 s, and one on the crash's frame (20.2 s) that no tick used
-    assert len(decisions) == 203 and decisions[-1][0] == pytest.approx(20.2)
+    # one per env step on frames 0.0 ... 21.6 s, and one on the crash's frame (21.7 s) that no tick used
+    assert len(decisions) == 218 and decisions[-1][0] == pytest.approx(21.7)
 
 
 def test_time_stands_until_the_runner_answers_and_silence_is_a_clear_error(tmp_path):

@@ -26,9 +26,9 @@ def test_shipped_model_flies_its_recorded_evaluation_episode_by_episode(forest):
 
 def test_shipped_model_record_in_the_papers_forest_and_in_dense():
     paper, dense = _row("paper", "dqn.ts"), _row("dense", "dqn.ts")
-    # Table I's 96 % and Fig. 8's bar (about 0.6 at 50 m) are met (97.3 %, 0.82; README)
+    # Table I's 96 % and Fig. 8's bar (about 0.6 at 50 m) are met (97.1 %, 0.84; README)
     assert paper["avoidance_rate"] >= 0.96 and paper["collision_free"]["50"] >= 0.6
-    assert dense["avoidance_rate"] >= 0.82  # the stage-2 network: 81.9 %; the one before it: 83.6 % (README)
+    assert dense["avoidance_rate"] >= 0.836  # not below the model shipped before stage 2 (issue 10: 83.6 %)
     assert _row("paper", "dqn_int8.ts")["avoidance_rate"] >= 0.96
     straight = _row("paper", "straight")
     assert straight["avoidance_rate"] < 0.6  # the forest is the authors': straight about 51 %
@@ -39,10 +39,11 @@ def test_shipped_exports_passed_their_checks_in_both_forests():
     int8 = report["dqn_int8.ts"]
     assert int8["min_agreement"] >= 0.99 and int8["argmax_agreement"] >= 0.99  # the export's default gate
     assert int8["qconfig"] == "qnnpack" and int8["argmax_agreement"] == int8["argmax_agreement_qnnpack"]
-    assert int8["float_layers"] == ["hidden", "out"]  # --int8-float-hidden (README)
+    assert int8["float_layers"] == ["conv3", "hidden", "out"]  # --int8-float-conv3 (README)
     assert int8["weight_rounding"] == "adaround, 1000 steps per layer"  # the export's default
-    for forest in FORESTS:
-        assert int8[f"argmax_agreement_qnnpack_{forest}"] >= 0.99
+    for forest in FORESTS:  # each half (1 000 frames, one standard error about 0.3 points) at least
+        # the 98.5 % that the file shipped before stage 3 agreed on in dense (issue 10)
+        assert int8[f"argmax_agreement_qnnpack_{forest}"] >= 0.985
         assert 0 <= int8[f"argmax_agreement_fbgemm_{forest}"] <= 1  # reported, not required (README)
     assert report["heldout_forests"] == {"paper": 1000, "dense": 1000}
     assert report["dqn.onnx"]["max_abs_diff_vs_torchscript"] <= 1e-4
