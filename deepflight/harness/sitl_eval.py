@@ -18,6 +18,7 @@ and the env's reward of each record's ``d_obs_m``.
 
 Not part of the runner (it imports the simulator); the runner runs as its own process.
 """
+import collections
 import json
 import math
 import os
@@ -36,10 +37,11 @@ IN_CONTROL_MODES = ("OFFBOARD", "GUIDED")
 # Ports handed to processes that bind them later. A port the kernel hands out itself (bind to
 # port 0, an unbound sendto) comes from its ephemeral range, so a pick from that range can be
 # taken by any socket in the meantime: CI once failed on "Address already in use" that way.
-# Picks come from below that range instead, above Ray's worker ports (10002-19999), and never
-# twice in one process, so only a process that binds a fixed port of its own can collide.
+# Picks come from below that range instead, above Ray's worker ports (10002-19999), and not
+# again among a process's next 1 024 picks (long after its first taker bound it or ended), so
+# only a process that binds a fixed port of its own can collide.
 PICK_FROM_PORT = 20000
-_handed_out = set()
+_handed_out = collections.deque(maxlen=1024)
 
 
 def _ephemeral_low(path="/proc/sys/net/ipv4/ip_local_port_range"):
@@ -52,15 +54,15 @@ def _ephemeral_low(path="/proc/sys/net/ipv4/ip_local_port_range"):
 
 def free_port(kind=socket.SOCK_DGRAM):
     """A loopback port (UDP, or TCP with ``socket.SOCK_STREAM``) outside the kernel's ephemeral
-    range that is free now, never the same twice in this process (a kernel pick when that
-    range leaves no room below it)."""
+    range that is free now and none of this process's last 1 024 picks (a kernel pick when
+    that range leaves no room below it)."""
     high = min(_ephemeral_low(), 32768)
     if high - PICK_FROM_PORT >= 1000:
         rng = random.Random()
         for _ in range(200):
             port = rng.randrange(PICK_FROM_PORT, high)
             if port not in _handed_out and _bindable(port, kind):
-                _handed_out.add(port)
+                _handed_out.append(port)
                 return port
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))

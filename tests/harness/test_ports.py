@@ -4,10 +4,10 @@ import socket
 from deepflight.harness import sitl_eval
 
 
-def test_picked_ports_lie_below_the_kernels_ephemeral_range_and_never_repeat():
+def test_picked_ports_lie_below_the_kernels_ephemeral_range_and_do_not_repeat_soon():
     low = sitl_eval._ephemeral_low()
-    ports = [sitl_eval.free_udp_port() for _ in range(100)]
-    assert len(set(ports)) == 100
+    ports = [sitl_eval.free_udp_port() for _ in range(1024)]
+    assert len(set(ports)) == 1024  # none handed out twice among a process's last 1 024
     if low - sitl_eval.PICK_FROM_PORT >= 1000:  # a socket bound to port 0 can never be given one of these
         assert all(sitl_eval.PICK_FROM_PORT <= p < low for p in ports), (low, ports)
 
