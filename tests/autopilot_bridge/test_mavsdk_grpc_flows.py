@@ -35,7 +35,6 @@ SPEED = 4.0  # simulated seconds per wall second; MAVSDK streams offboard setpoi
 EARTH_RADIUS_M = 6378137.0
 
 
-
 async def _first(stream, pred=lambda _: True, timeout=10.0, what="a telemetry value"):
     """The first item of a telemetry stream that satisfies ``pred``; the stream is closed after."""
     async def scan():

@@ -42,7 +42,7 @@ def test_shipped_exports_passed_their_checks_in_both_forests():
     assert int8["float_layers"] == ["conv3", "hidden", "out"]  # --int8-float-conv3 (README)
     assert int8["weight_rounding"] == "adaround, 1000 steps per layer"  # the export's default
     for forest in FORESTS:  # each half (1 000 frames, one standard error about 0.3 points) at least
-        # the 98.5 % that the file shipped before stage 3 agreed on in dense (issue 10)
+        # the 98.5 % that the file shipped when issue 10 was filed agreed on in dense
         assert int8[f"argmax_agreement_qnnpack_{forest}"] >= 0.985
         assert 0 <= int8[f"argmax_agreement_fbgemm_{forest}"] <= 1  # reported, not required (README)
     assert report["heldout_forests"] == {"paper": 1000, "dense": 1000}
