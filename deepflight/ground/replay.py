@@ -107,6 +107,6 @@ def write_still(renderer: FlightRenderer, path: str, t_s: float | None = None) -
 
 
 def _progress(total: int, label: str):
-    from tqdm import tqdm
+    from deepflight.common.progress import progress
 
-    return tqdm(total=total, desc=label, unit="frame", dynamic_ncols=True)
+    return progress(total, label, "frame")

@@ -157,9 +157,9 @@ def progress_bar(total: int, label: str, enabled: bool):
     """A progress bar counting episodes (None when disabled); shared with the Ray evaluation."""
     if not enabled:
         return None
-    from tqdm import tqdm
+    from deepflight.common.progress import progress
 
-    return tqdm(total=total, desc=label or "episodes", unit="ep", dynamic_ncols=True)
+    return progress(total, label or "episodes", "ep")
 
 
 def advance_progress(bar, results) -> None:
@@ -168,8 +168,8 @@ def advance_progress(bar, results) -> None:
     crashes = sum(r.crashed for r in results)
     enc = sum(r.obstacles_encountered for r in results)
     bar.set_postfix(crashes=crashes, avoid=f"{100 * avoidance_rate(crashes, enc):.1f}%",
-                    dist=f"{np.mean([r.distance_m for r in results]):.1f}m")
-    bar.update(1)
+                    dist=f"{np.mean([r.distance_m for r in results]):.1f}m", refresh=False)
+    bar.update(1)  # redraws with the postfix, at the bar's interval
 
 
 # -- reporting --------------------------------------------------------------------------------

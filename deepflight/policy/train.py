@@ -536,10 +536,9 @@ class Trainer:
     def _bar(self, until: int):
         if not self.progress:
             return None
-        from tqdm import tqdm
+        from deepflight.common.progress import progress
 
-        return tqdm(total=until, initial=self.step, desc=f"train[{self.cfg.preset}]", unit="step",
-                    dynamic_ncols=True, smoothing=0.05)
+        return progress(until, f"train[{self.cfg.preset}]", "step", initial=self.step, smoothing=0.05)
 
     def state(self) -> dict:
         online = {} if self.ema is None else {"online": self.q.state_dict()}
