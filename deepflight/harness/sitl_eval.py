@@ -188,6 +188,7 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
                  "--exit-on-collision", "--duration", repr(float(max_s))]
         takeoff = []  # already flying: the runner takes over as from a pilot
+    limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
     for attempt in range(PORT_ATTEMPTS):
         listen, runner_port, watch_port, cam_port = free_udp_ports(4)
         vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
@@ -203,42 +204,20 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
                                   + (["--record-frames", str(record_frames)] if record_frames else []),
                                   stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"),
                                   preexec_fn=_CHILD_SETUP)
-        clock = MonotonicClock()
-        watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, clock, source_system=254, source_component=190)
+        watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, MonotonicClock(), source_system=254,
+                              source_component=190)
         # Speak first, so the vehicle knows this ground station's address from the start.
         watch.conn.last_address = ("127.0.0.1", listen)
         t0_wall = time.monotonic()
-        t_control = None
-        ended = "timeout"
-        limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
         try:
-            while time.monotonic() - t0_wall < limit_wall:
-                watch.wait_readable(0.05)
-                watch.poll()
-                if vehicle.poll() is not None:
-                    ended = "vehicle exited (%s)" % vehicle.returncode
-                    if lockstep is not None and vehicle.returncode == 0:  # it ends the episode itself
-                        ended = "collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"
-                    break
-                if runner.poll() is not None:
-                    ended = "runner exited (%s)" % runner.returncode
-                    break
-                if lockstep is None and any("collision" in text for _, _, text in watch.statustexts):
-                    ended = "collision"
-                    break
-                now_v = watch.vehicle_time_s
-                if t_control is None and watch.in_command_mode and now_v is not None:
-                    t_control = now_v
-                if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
-                    ended = "time limit"
-                    break
+            ended, t_control = _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, t0_wall + limit_wall)
         finally:
             _stop(runner)
             _stop(vehicle)
             watch.close()
-        # A port picked free can be taken before its process binds it (another socket's
-        # ephemeral port): a process that could not bind exits before the runner takes control,
-        # and the episode starts again on other ports.
+        # A process that finds its port taken (another process bound that port itself, after
+        # free_udp_ports saw it free) exits before the runner takes control, and the episode
+        # starts again on other ports.
         if t_control is not None or attempt + 1 == PORT_ATTEMPTS or not _port_was_taken(workdir):
             break
         if say:
@@ -250,6 +229,31 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         if start is not None and not collisions:
             ended = "time limit"
     return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall)
+
+
+def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
+    """Watch one episode's processes as a ground station until it ends or the wall-clock
+    ``deadline`` passes; returns how it ended and the vehicle time the runner took control
+    (None if it never did)."""
+    t_control = None
+    while time.monotonic() < deadline:
+        watch.wait_readable(0.05)
+        watch.poll()
+        if vehicle.poll() is not None:
+            if lockstep is not None and vehicle.returncode == 0:  # it ends the episode itself
+                return ("collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog))
+                        else "time limit"), t_control
+            return "vehicle exited (%s)" % vehicle.returncode, t_control
+        if runner.poll() is not None:
+            return "runner exited (%s)" % runner.returncode, t_control
+        if lockstep is None and any("collision" in text for _, _, text in watch.statustexts):
+            return "collision", t_control
+        now_v = watch.vehicle_time_s
+        if t_control is None and watch.in_command_mode and now_v is not None:
+            t_control = now_v
+        if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
+            return "time limit", t_control
+    return "timeout", t_control
 
 
 class EpisodeOutcome(object):

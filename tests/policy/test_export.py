@@ -178,21 +178,27 @@ def _export_column_network(ckpt, out, *options):
                  "--int8-min-agreement", str(COLUMN_NET_MIN_AGREEMENT), *options])
 
 
+def _int8_layout(out):
+    """The int8 file's report in ``out``/export.json, the file, and its modules' class names."""
+    report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
+    model = torch.jit.load(str(out / "dqn_int8.ts"))
+    return report, model, {n: m.original_name for n, m in model.named_modules()}
+
+
 def test_int8_float_hidden_keeps_only_the_convolutions_int8(tmp_path, capsys):
     ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
     out = tmp_path / "models"
     assert _export_column_network(ckpt, out, "--int8-float-hidden") == 0
     capsys.readouterr()
-    report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
+    report, _, mods = _int8_layout(out)
     assert report["float_layers"] == ["hidden", "out"]
-    mods = {n: m.original_name for n, m in torch.jit.load(str(out / "dqn_int8.ts")).named_modules()}
     assert mods["features.0"] == mods["features.2"] == mods["features.4"] == "ConvReLU2d"  # int8, fused
     assert mods["hidden"] == "Identity" and mods["float_hidden.0"] == "Linear"  # a plain Linear(3136, 512)
     assert "float_hidden.0._packed_params" not in mods
     full = tmp_path / "full"
     assert _export_column_network(ckpt, full) == 0
-    assert json.loads((full / "export.json").read_text())["dqn_int8.ts"]["float_layers"] == ["out"]
-    mods = {n: m.original_name for n, m in torch.jit.load(str(full / "dqn_int8.ts")).named_modules()}
+    report, _, mods = _int8_layout(full)
+    assert report["float_layers"] == ["out"]
     assert mods["hidden.0"] == "LinearReLU" and "hidden.0._packed_params" in mods
     assert (out / "dqn_int8.ts").stat().st_size > 3 * (full / "dqn_int8.ts").stat().st_size
 
@@ -202,10 +208,8 @@ def test_int8_float_conv3_keeps_only_the_first_two_convolutions_int8(tmp_path, c
     out = tmp_path / "models"
     assert _export_column_network(ckpt, out, "--int8-float-conv3") == 0
     capsys.readouterr()
-    report = json.loads((out / "export.json").read_text())["dqn_int8.ts"]
+    report, model, mods = _int8_layout(out)
     assert report["float_layers"] == ["conv3", "hidden", "out"]
-    model = torch.jit.load(str(out / "dqn_int8.ts"))
-    mods = {n: m.original_name for n, m in model.named_modules()}
     assert mods["features.0"] == mods["features.2"] == "ConvReLU2d" and "features.4" not in mods  # int8, fused
     assert mods["float_features.4"] == "Conv2d" and mods["float_features.5"] == "ReLU"  # a plain float conv3
     assert mods["hidden"] == "Identity" and mods["float_hidden.0"] == "Linear"
