@@ -52,3 +52,15 @@ def ray_local():
     connect(LOCAL, num_cpus=2, object_store_memory=120 * 1024 ** 2)
     yield ray
     ray.shutdown()
+
+
+def pytest_report_header(config):
+    """Free disk space where the tests write, so that a run which fills the disk says so at its top."""
+    import os
+    import shutil
+    import tempfile
+
+    base = config.option.basetemp or tempfile.gettempdir()
+    while not os.path.isdir(base):
+        base = os.path.dirname(base)
+    return f"free disk space under {base}: {shutil.disk_usage(base).free / 2 ** 30:.1f} GiB"
