@@ -180,7 +180,8 @@ def test_sitl_eval_lockstep_compare_counts_identical_episodes(shipped_model, tmp
     from runner_helpers import ROOT
 
     res = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl-eval", "--model", str(shipped_model),
-                          "--lockstep", "--compare", "--episodes", "1", "--json", str(tmp_path / "out.json")],
+                          "--lockstep", "--compare", "--episodes", "1", "--seed", "1000015",  # a crash after 44 steps
+                          "--json", str(tmp_path / "out.json")],
                          capture_output=True, text=True, timeout=300, cwd=str(ROOT))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "lockstep: 1 of 1 episodes identical to the in-process evaluation" in res.stdout

@@ -10,7 +10,7 @@ from records import assert_flies_its_record
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
 RECORDS = {"paper": "eval.json", "dense": "eval_dense.json"}
-EPISODES = 6  # the first evaluation forests of each record, re-flown in process
+EPISODES = 6  # evaluation forests of each record re-flown in process (records.py says which)
 
 
 def _row(forest, policy):

@@ -21,7 +21,7 @@ from deepflight.sim.config import EnvConfig
 
 pytestmark = pytest.mark.usefixtures("ray_local")
 
-SHORT_PAIR = 1000010  # evaluation forests 1 000 010 and 1 000 011: the shipped model crashes after 214 and 150 steps
+SHORT_PAIR = 1000090  # evaluation forests 1 000 090 and 1 000 091: the shipped model crashes after 106 and 55 steps
 
 
 def _fields(r):
