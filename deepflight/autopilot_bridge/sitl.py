@@ -53,7 +53,7 @@ from deepflight.autopilot_bridge.link import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
 from deepflight.autopilot_bridge.personality import personality_for
 from deepflight.autopilot_bridge.signing import LinkSigning
-from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL
+from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
 from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
@@ -201,6 +201,7 @@ class Sitl:
         self.lag_events = 0
         self.d_obs_m = env.laser.range_m
         self._running = False
+        self.stop_requested = False  # stop() was called (SIGTERM, Ctrl-C): the run did not end by itself
         self.state = self.world.state()
         self.autopilot.reset_home(self.state)
         if cfg.in_flight:
@@ -392,6 +393,7 @@ class Sitl:
 
     def stop(self) -> None:
         self._running = False
+        self.stop_requested = True
 
     def run(self, duration_s: float | None = None) -> dict:
         """Fly until ``stop()`` or ``duration_s`` of simulated time; returns a summary."""
@@ -450,6 +452,25 @@ class Sitl:
                 "lockstep_timeouts": self.lockstep_timeouts,
                 "counters": vars(self.protocol.counters),
                 "signing_drops": dict(self.signing.drops) if self.signing is not None else None}
+
+    def linger(self, seconds: float, why: str) -> None:
+        """After a run that ended by itself (``why``: "collision", "duration"): the run log ends
+        here; then, for up to ``seconds`` of wall time or until ``stop()``, the link is answered
+        with simulated time stopped (no tick, no frame, no log record: the flight is over), so a
+        companion's last commands, a hold on its way out, get their ACKs at once. Heartbeats go
+        on every 0.25 s, and a STATUSTEXT says the run ended and why."""
+        self.log.close()
+        self.protocol.statustext(MAV_SEVERITY_INFO, f"run ended: {why}")
+        deadline = self.wall.now_s() + seconds
+        next_keepalive = self.wall.now_s()
+        while not self.stop_requested:
+            now = self.wall.now_s()
+            if now >= deadline:
+                break
+            if now >= next_keepalive:
+                self.protocol.broadcast(self.protocol.heartbeat())
+                next_keepalive = now + _KEEPALIVE_S
+            self.poll(min(deadline, next_keepalive) - now)
 
     def close(self) -> None:
         self.log.close()

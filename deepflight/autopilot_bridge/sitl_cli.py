@@ -63,6 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "1.0 m/s forward, armed (PX4 Hold, ArduCopter GUIDED)")
     parser.add_argument("--exit-on-collision", action="store_true",
                         help="end the run at the first collision, as an env episode ends")
+    parser.add_argument("--linger", type=float, default=0.0, metavar="SECONDS",
+                        help="after a run that ends by itself (--duration, --exit-on-collision): keep answering "
+                             "the link for up to SECONDS of wall time with simulated time stopped and the log "
+                             "closed, so a companion's last commands get their ACKs (SIGTERM ends it; default 0)")
     parser.add_argument("--signing-key", metavar="FILE",
                         help="MAVLink 2 signing (SPEC §5): FILE holds the 32-byte secret as 64 hex characters, "
                              "mode 0600; sign everything sent, drop what is unsigned, wrongly signed or replayed")
@@ -115,6 +119,8 @@ def _check_args(args) -> None:
         raise ValueError(f"--lockstep-timeout {args.lockstep_timeout:g}: must be in [0.1, 3600] wall seconds")
     if not 1 <= args.sysid <= 255:
         raise ValueError(f"--sysid {args.sysid}: must be in [1, 255]")
+    if not (math.isfinite(args.linger) and 0 <= args.linger <= 60):
+        raise ValueError(f"--linger {args.linger:g}: must be 0 to 60 wall seconds")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration:g}: must be a positive number of simulated seconds")
 
@@ -177,6 +183,9 @@ def main(args) -> int:
           f"{', MAVLink 2 signing on' if cfg.signing_key else ''}", flush=True)
     try:
         summary = sitl.run(args.duration)
+        if args.linger > 0 and not sitl.stop_requested and not summary["lockstep_timeouts"]:
+            sitl.linger(args.linger, "collision" if cfg.exit_on_collision and summary["collisions"] else
+                        f"{summary['sim_s']:.1f} s flown")
     except KeyboardInterrupt:
         sitl.stop()
         summary = None

@@ -95,6 +95,7 @@ def free_udp_ports(n):
 
 
 PORT_ATTEMPTS = 3  # starts of one episode on fresh ports when a process finds its port taken
+LINGER_S = 10.0  # lockstep: wall seconds the vehicle answers the runner after the episode (stopped sooner)
 
 
 def _port_was_taken(workdir):
@@ -186,7 +187,7 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         takeoff = ["--arm", "--takeoff"]
     else:
         world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
-                 "--exit-on-collision", "--duration", repr(float(max_s))]
+                 "--exit-on-collision", "--duration", repr(float(max_s)), "--linger", repr(LINGER_S)]
         takeoff = []  # already flying: the runner takes over as from a pilot
     limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
     for attempt in range(PORT_ATTEMPTS):
@@ -239,8 +240,12 @@ def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
     while time.monotonic() < deadline:
         watch.wait_readable(0.05)
         watch.poll()
+        # In lockstep the vehicle ends the episode itself, closes its log and says so; it
+        # lingers, answering the runner's hold on its way out, until stopped.
+        if lockstep is not None and any(text.startswith("run ended") for _, _, text in watch.statustexts):
+            return ("collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"), t_control
         if vehicle.poll() is not None:
-            if lockstep is not None and vehicle.returncode == 0:  # it ends the episode itself
+            if lockstep is not None and vehicle.returncode == 0:  # ended, and its linger ran out
                 return ("collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog))
                         else "time limit"), t_control
             return "vehicle exited (%s)" % vehicle.returncode, t_control

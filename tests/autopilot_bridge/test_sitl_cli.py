@@ -36,6 +36,8 @@ def _one_error_line(res, *fragments):
     (("--duration", "-2"), ("--duration -2",)),
     (("--lockstep",), ("--speed has no meaning with --lockstep",)),  # _sitl passes --speed 0
     (("--lockstep-timeout", "0"), ("--lockstep-timeout 0", "[0.1, 3600]")),
+    (("--linger", "-1"), ("--linger -1", "0 to 60 wall seconds")),
+    (("--linger", "inf"), ("--linger inf", "0 to 60 wall seconds")),
 ])
 def test_bad_numbers(args, fragments):
     _one_error_line(_sitl(*args), *fragments)

@@ -8,6 +8,7 @@ env's action does. These tests assert equality, not statistics.
 """
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -54,6 +55,9 @@ def test_lockstep_full_stack_flights_are_the_env_episodes_exactly(shipped_model,
         # the same crash, encounters, steps, and distance and return to the last bit
         assert _fields(sitl_r) == _fields(env_r)
     assert in_process[0].crashed and not in_process[1].crashed  # both endings are covered
+    for run, _ in stack:  # the vehicle, lingering after the episode, acknowledged the runner's hold on its way out
+        events = [r["text"] for r in map(json.loads, open(run.runner_log)) if r["type"] == "event"]
+        assert "commanded hold (AUTO.LOITER): accepted" in events, events
     # and the vehicle's pose at every step is the env's
     from deepflight.sim.env import ForestEnv
 
@@ -268,3 +272,35 @@ def test_an_episode_whose_port_is_taken_starts_again_on_other_ports(shipped_mode
     assert len(calls) == 2 and run.ended == "time limit", (calls, run.ended)
     assert any("starting again on other ports" in m for m in said)
     assert episode_result(seed, run, forest, config, max_s=3.0).steps == 30
+
+
+def test_a_run_that_ended_answers_the_link_until_stopped_and_logs_nothing_more(tmp_path):
+    # --linger: the run ends by itself (here --duration), its log is closed, and the vehicle goes
+    # on answering with time stopped, so a runner's hold on its way out is acknowledged at once.
+    from pymavlink.dialects.v20 import common as M
+
+    port, gcs = free_udp_port(), free_udp_port()
+    log = tmp_path / "vehicle.jsonl"
+    proc = subprocess.Popen([sys.executable, "-m", "deepflight.cli", "sitl", "--seed", "5", "--speed", "0",
+                             "--camera-rate", "0", "--duration", "0.5", "--linger", "30",
+                             "--listen", "127.0.0.1:%d" % port, "--target", "127.0.0.1:%d" % gcs, "--log", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        client = Client(gcs, port)
+        ended = client.recv("STATUSTEXT", 20.0, cond=lambda m: m.text.startswith("run ended"))
+        assert ended is not None and ended.text == "run ended: 0.5 s flown"
+        records = log.read_text().splitlines()
+        assert json.loads(records[-1])["type"] == "state" and json.loads(records[-1])["t_s"] <= 0.5 + 1e-9
+        ack = client.command(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)  # PX4 AUTO.LOITER, as the runner's hold asks
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        beat = client.recv("HEARTBEAT", 2.0)
+        assert beat is not None  # heartbeats go on
+        assert proc.poll() is None  # lingering, well inside its 30 s
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert log.read_text().splitlines() == records  # nothing logged after the run's end: not the command
