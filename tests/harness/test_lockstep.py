@@ -185,7 +185,7 @@ def test_sitl_eval_lockstep_compare_counts_identical_episodes(shipped_model, tmp
 
     res = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl-eval", "--model", str(shipped_model),
                           "--lockstep", "--compare", "--episodes", "1", "--seed", "1000015",  # a crash after 44 steps
-                          "--json", str(tmp_path / "out.json")],
+                          "--json", str(tmp_path / "out.json"), "--workdir", str(tmp_path / "logs")],
                          capture_output=True, text=True, timeout=300, cwd=str(ROOT))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "lockstep: 1 of 1 episodes identical to the in-process evaluation" in res.stdout
