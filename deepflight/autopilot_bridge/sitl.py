@@ -454,7 +454,7 @@ class Sitl:
                 "signing_drops": dict(self.signing.drops) if self.signing is not None else None}
 
     def linger(self, seconds: float, why: str) -> None:
-        """After a run that ended by itself (``why``: "collision", "duration"): the run log ends
+        """After a run that ended by itself (``why``: "collision", "30.0 s flown"): the run log ends
         here; then, for up to ``seconds`` of wall time or until ``stop()``, the link is answered
         with simulated time stopped (no tick, no frame, no log record: the flight is over), so a
         companion's last commands, a hold on its way out, get their ACKs at once. Heartbeats go

@@ -232,6 +232,11 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall)
 
 
+def _lockstep_ending(vlog):
+    """How a lockstep episode that the vehicle ended itself ended, from its closed log."""
+    return "collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"
+
+
 def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
     """Watch one episode's processes as a ground station until it ends or the wall-clock
     ``deadline`` passes; returns how it ended and the vehicle time the runner took control
@@ -243,11 +248,10 @@ def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
         # In lockstep the vehicle ends the episode itself, closes its log and says so; it
         # lingers, answering the runner's hold on its way out, until stopped.
         if lockstep is not None and any(text.startswith("run ended") for _, _, text in watch.statustexts):
-            return ("collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"), t_control
+            return _lockstep_ending(vlog), t_control
         if vehicle.poll() is not None:
             if lockstep is not None and vehicle.returncode == 0:  # ended, and its linger ran out
-                return ("collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog))
-                        else "time limit"), t_control
+                return _lockstep_ending(vlog), t_control
             return "vehicle exited (%s)" % vehicle.returncode, t_control
         if runner.poll() is not None:
             return "runner exited (%s)" % runner.returncode, t_control
