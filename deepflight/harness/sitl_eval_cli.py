@@ -38,9 +38,14 @@ def configure(parser):
                              "machine holds without lag)")
 
 
-def main(args):
+def _workdir(args):
+    """The folder for every episode's logs: --workdir, or a new temporary one."""
     import tempfile
 
+    return os.path.abspath(args.workdir or tempfile.mkdtemp(prefix="sitl-eval-"))
+
+
+def main(args):
     from deepflight.onboard.inference import ModelRefused, Policy
 
     if args.lockstep and args.speed is not None:
@@ -64,11 +69,11 @@ def main(args):
     from deepflight.sim.config import EnvConfig, forest_config
 
     config = EnvConfig(forest=forest_config(args.forest))  # --forest was checked when it was parsed
-    workdir = os.path.abspath(args.workdir or tempfile.mkdtemp(prefix="sitl-eval-"))
     flight = dict(model=args.model, env_config=config, speed=speed, backend=args.backend, autopilot=args.autopilot,
                   lockstep=args.lockstep)
     with contextlib.ExitStack() as ray_up:
         if args.ray is None:
+            workdir = _workdir(args)
             outcomes = (fly_seed(i, args.seed + i, workdir=os.path.join(workdir, "ep%04d" % i), **flight)
                         for i in range(args.episodes))
         else:
@@ -81,6 +86,7 @@ def main(args):
                 return 2
             from deepflight.scale.sitl import fly_on_ray
 
+            workdir = _workdir(args)  # made once Ray is up: a refused address leaves nothing behind
             outcomes = ray_up.enter_context(contextlib.closing(
                 fly_on_ray(args.episodes, args.seed, workdir, parallel=args.parallel or 1, **flight)))
         done = {}

@@ -2,6 +2,7 @@
 starts with ``ray start --head`` and stops by its process id; bad addresses as one clear line
 and exit 2 within seconds; and without --ray, no Ray at all."""
 import json
+import os
 import shutil
 import signal
 import socket
@@ -80,15 +81,18 @@ NOBODY = "nobody"  # a loopback port where nothing listens, chosen in the test
 ])
 def test_a_bad_address_is_one_clear_line_and_exit_2_within_seconds(command, address, says, tmp_path):
     address = f"127.0.0.1:{free_tcp_port()}" if address == NOBODY else address
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
     t0 = time.monotonic()
     res = subprocess.run(CLI + command + ["--ray", address], capture_output=True, text=True, timeout=60,
-                         cwd=str(tmp_path))
+                         cwd=str(tmp_path), env={**os.environ, "TMPDIR": str(tmp)})
     assert time.monotonic() - t0 < 20
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0] and lines[0].startswith(f"deepflight {command[0]}: error:"), \
         res.stderr
     assert not (tmp_path / "never").exists()
+    assert not list(tmp.glob("sitl-eval-*"))  # no log folder made for a run that never started
 
 
 def test_parallel_needs_ray(capsys):
