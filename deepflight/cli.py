@@ -52,6 +52,19 @@ def add_forest_option(parser, several=False) -> None:
                                                                         if several else ""))
 
 
+def add_looks_option(parser, training=False) -> None:
+    """``--looks NAME``: one of SPEC §1's looks (deepflight.sim.looks.LOOKS); absent: None, which
+    every command reads as ``plain``. ``training``: ``unseen`` is refused (held out)."""
+    from deepflight.common.looks import LOOKS, TRAINING_LOOKS
+
+    choices = TRAINING_LOOKS if training else LOOKS
+    parser.add_argument("--looks", default=None, choices=choices,
+                        help="how the world and camera look (SPEC §1): plain (default, the paper's grey world), "
+                             "randomized (textures, colours, light, shadows and camera effects drawn per "
+                             "episode from its seed)" + ("" if training else ", or unseen (held-out ranges and "
+                                                         "texture families, for evaluation)"))
+
+
 def build_parser(only=None) -> argparse.ArgumentParser:
     """The parser; with ``only``, that subcommand's module alone is imported to configure it
     (so ``deepflight fly`` on the Jetson's Python 3.6 never imports the simulator's modules)."""

@@ -89,6 +89,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from deepflight.common.looks import TRAINING_LOOKS
 from deepflight.common.seeds import TRAIN_SEED_LIMIT, VALIDATION_SEED_BASE
 from deepflight.policy.checkpoint import load_checkpoint, save_checkpoint
 from deepflight.policy.network import QNetwork
@@ -125,6 +126,10 @@ class TrainConfig:
     # The named forests (SPEC §1) the lanes fly, comma-separated: lane l flies the
     # (l mod k)-th. Validation flies each of them and scores their mean.
     forests: str = "paper"
+    # How the lanes' worlds look (SPEC §1, deepflight.sim.looks): plain or randomized (drawn per
+    # episode from its seed); unseen is held out for evaluation. Validation flies the same looks.
+    looks: str = "plain"
+    plain_share: float = 0.0  # randomized looks: this share of episodes flies plain (drawn per seed)
     # Added to the reward of every transition that is not a crash, for learning only (the
     # logged returns and the evaluation stay the paper's reward). See the module docstring.
     alive_bonus: float = 0.0
@@ -190,6 +195,12 @@ class TrainConfig:
             raise ValueError(f"TrainConfig: {bad[0]}={getattr(self, bad[0])!r} is out of range")
         for name in self.forest_names:
             forest_config(name)  # ValueError naming the choices
+        if self.looks not in TRAINING_LOOKS:
+            raise ValueError(f"TrainConfig: looks={self.looks!r}: training flies {' or '.join(TRAINING_LOOKS)}"
+                             " (unseen looks are held out for evaluation)")
+        if not 0 <= self.plain_share <= 1 or (self.plain_share and self.looks != "randomized"):
+            raise ValueError(f"TrainConfig: plain_share={self.plain_share!r} is out of range: in [0, 1], "
+                             "with randomized looks only")
 
     @property
     def forest_names(self) -> list:
@@ -271,7 +282,8 @@ class Trainer:
         self.memory = ReplayMemory(cfg.buffer_size, cfg.envs, n_step=cfg.n_step, gamma=cfg.gamma)
         self.rng = np.random.default_rng(cfg.seed)
         # One EnvConfig per training forest; lane l flies forest l mod k.
-        self.forest_configs = [replace(self.env_config, forest=forest_config(n)) for n in cfg.forest_names]
+        self.forest_configs = [replace(self.env_config, forest=forest_config(n), looks=cfg.looks,
+                                       plain_share=cfg.plain_share) for n in cfg.forest_names]
         lane_configs = [self.forest_configs[i % len(self.forest_configs)] for i in range(cfg.envs)]
         if cfg.episode_steps:
             lane_configs = [replace(c, max_steps=cfg.episode_steps) for c in lane_configs]

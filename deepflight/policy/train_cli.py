@@ -7,7 +7,7 @@ import os
 import signal
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli import add_forest_option, add_looks_option
 from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
 
 
@@ -15,6 +15,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="fast", help="paper (SPEC §2 as written), fast (default) or finetune "
                    "(after fast, with --init-from: demonstrations and a progress bonus)")
     add_forest_option(p, several=True)  # --forest paper dense with --envs 2: one lane each; validation in each
+    add_looks_option(p, training=True)
     p.add_argument("--steps", type=int, default=None, help="environment steps in all (default: the preset's)")
     p.add_argument("--out", required=True, metavar="runs/NAME", help="run directory: checkpoints, metrics, TensorBoard")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
@@ -45,7 +46,8 @@ def parse_overrides(items: list) -> dict:
     from deepflight.policy.train import TrainConfig
 
     types = {f.name: type(f.default) for f in fields(TrainConfig)}
-    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from", "forests": "--forest"}
+    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from", "forests": "--forest",
+             "looks": "--looks"}
     out = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -108,6 +110,8 @@ def main(args) -> int:
         overrides = parse_overrides(args.set)
         if args.forest is not None:
             overrides["forests"] = ",".join(args.forest)
+        if args.looks is not None:
+            overrides["looks"] = args.looks
         if args.init_from is not None:
             if not os.path.isfile(args.init_from):
                 raise ValueError(f"--init-from {args.init_from}: no such file")

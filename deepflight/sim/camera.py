@@ -14,6 +14,13 @@ Rendering cost grows with every body drawn (measured on 2 cores: ~2 ms for 60 cy
 4. background pixels (depth at the far plane) become sky or ground by the direction of
    their ray: an infinite flat ground of one colour, with no clipping line at 30 m.
 
+That is the ``plain`` look. A drawn look (:meth:`ForestCamera.set_look`, :mod:`deepflight.sim.looks`)
+changes the projection by its field-of-view error and the view by its mount tilt, and hands
+the depth buffer to :class:`~deepflight.sim.look_render.LookShader`, which textures and
+lights every pixel. A tilted camera's pixel columns are no longer vertical planes, so the
+column test widens its silhouettes by the largest azimuth by which a pixel strays from its
+column's (``_column_slack``); the same test checks it exact for drawn looks too.
+
 ``tests/sim/test_camera.py`` checks that the culled image equals a render of every
 cylinder in range, pixel for pixel.
 """
@@ -27,6 +34,8 @@ import numpy as np
 from deepflight.sim._pybullet import connect_direct, p
 from deepflight.sim.config import CameraConfig
 from deepflight.sim.forest import Forest
+from deepflight.sim.look_render import LookShader
+from deepflight.sim.looks import PLAIN, Look
 from deepflight.common.angles import wrap_pi
 
 _LIGHT_DIR = [0.4, 0.3, 1.0]
@@ -54,29 +63,68 @@ class ForestCamera:
         self._client = connect_direct()
         client = self._client
         self._full_scene = full_scene  # draw every cylinder in range (reference for tests)
-        self._proj = p.computeProjectionMatrixFOV(cfg.vfov_deg, cfg.aspect, cfg.near_m, cfg.range_m,
-                                                  physicsClientId=client)
         self._shapes: dict = {}  # (radius, height) -> visual shape id
         self._pool: dict = {}  # (radius, height) -> body ids, ascending
         self._assigned: dict = {}  # (radius, height) -> cylinder index per pool body, -1 hidden
         self._forest: Forest | None = None
         self._color = [cfg.cylinder_gray / 255.0] * 3 + [1.0]
-        tan_h = math.tan(math.radians(cfg.hfov_deg) / 2)
-        tan_v = math.tan(math.radians(cfg.vfov_deg) / 2)
-        # TinyRenderer samples pixel (i, j) at viewport coordinate (i, j), not (i + 0.5, j + 0.5)
-        # (measured: a cylinder dead ahead covers columns 41-43 of 84). Rays in the camera
-        # frame: x forward, y left, z up.
-        v = (1 - 2 * np.arange(cfg.height_px) / cfg.height_px) * tan_v
+        self.visible_count = 0
+        self._visible = np.zeros(0, np.int64)
+        self.look: Look = PLAIN
+        self._shader: LookShader | None = None
+        self._set_geometry(cfg.hfov_deg, 0.0)
+        v = self._rays[:, 0, 2]
         # Level camera: a pixel row looks at the ground when its ray points down (v < 0).
         rows = np.where(v < 0, cfg.ground_gray, cfg.sky_gray).astype(np.uint8)
         self._background = np.ascontiguousarray(np.broadcast_to(rows[:, None, None],
                                                                 (cfg.height_px, cfg.width_px, 3)))
         self._sky_only = np.full_like(self._background, cfg.sky_gray)
-        self._col_angles = -np.arctan((2 * np.arange(cfg.width_px) / cfg.width_px - 1) * tan_h)  # FLU, left +
+
+    def _set_geometry(self, hfov_deg: float, tilt_deg: float) -> None:
+        """Projection, pixel rays and the culling's angles for a field of view and a mount tilt."""
+        cfg = self.cfg
+        tan_h = math.tan(math.radians(hfov_deg) / 2)
+        tan_v = tan_h / cfg.aspect
+        vfov_deg = math.degrees(2 * math.atan(tan_v))
+        self._proj = p.computeProjectionMatrixFOV(vfov_deg, cfg.aspect, cfg.near_m, cfg.range_m,
+                                                  physicsClientId=self._client)
+        self._tilt = math.radians(tilt_deg)
+        # TinyRenderer samples pixel (i, j) at viewport coordinate (i, j), not (i + 0.5, j + 0.5)
+        # (measured: a cylinder dead ahead covers columns 41-43 of 84). Rays in the camera
+        # frame: x forward, y left, z up.
+        v = (1 - 2 * np.arange(cfg.height_px) / cfg.height_px) * tan_v
+        left = -(2 * np.arange(cfg.width_px) / cfg.width_px - 1) * tan_h
+        self._rays = np.stack(np.broadcast_arrays(np.ones((cfg.height_px, cfg.width_px)), left[None, :],
+                                                  v[:, None]), axis=-1)
+        self._col_angles = np.arctan(left)  # FLU, left +
         self._half_fov = math.atan(tan_h * (1 + 2.0 / cfg.width_px))
-        self.visible_count = 0
+        self._pixel_angle = math.radians(hfov_deg) / cfg.width_px
+        # A tilted camera: how far a pixel's ray strays in azimuth from its column's level angle
+        # (up to 1.2 degrees at a 5 degree tilt), and how much nearer the far plane comes.
+        ct, st = math.cos(self._tilt), math.sin(self._tilt)
+        fwd = ct * self._rays[..., 0] - st * self._rays[..., 2]
+        az = np.arctan2(self._rays[..., 1], fwd)
+        self._column_slack = float(np.abs(az - self._col_angles[None, :]).max()) * 1.05 if self._tilt else 0.0
+        self._depth_cut = (cfg.range_m + 6.5 * abs(st)) / max(ct, 1e-6)
         # Farthest a drawn surface can be from the lens: the far plane at the frame's edge.
-        self.reach_m = cfg.range_m / math.cos(self._half_fov) + 1.0
+        self.reach_m = self._depth_cut / math.cos(self._half_fov + self._column_slack) + 1.0
+
+    def set_look(self, look: Look, cylinder_height_m: float, cylinder_radius_m: float = 0.5) -> None:
+        """Render ``look`` from the next :meth:`set_forest` on (:data:`~deepflight.sim.looks.PLAIN`:
+        the plain frames, bit for bit)."""
+        cfg = self.cfg
+        self.look = look
+        cam = look.camera
+        self._set_geometry(cfg.hfov_deg + cam.hfov_error_deg, cam.tilt_deg)
+        if look.plain:
+            self._shader = None
+            return
+        self._shader = LookShader(look, self._rays, self._pixel_angle, self._tilt, cfg.near_m, cfg.range_m,
+                                  cylinder_height_m, cylinder_radius_m)
+
+    @property
+    def pixel_angle_rad(self) -> float:
+        return self._pixel_angle
 
     # -- scene --------------------------------------------------------------------------
     def set_forest(self, forest: Forest) -> None:
@@ -84,6 +132,8 @@ class ForestCamera:
             for i in range(len(self._pool[key])):
                 self._place(key, i, -1)
         self._forest = forest
+        if self._shader is not None:
+            self._shader.set_forest(forest)
 
     def _place(self, key, slot: int, idx: int) -> None:
         """Put pool body ``slot`` of ``key`` on cylinder ``idx`` (-1: hide it)."""
@@ -126,10 +176,11 @@ class ForestCamera:
         dist = np.hypot(dx, dy)
         r = f.radius[cand]
         bearing = wrap_pi(np.arctan2(dy, dx) - yaw)
-        half_width = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0))
+        slack = self._column_slack
+        half_width = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0)) + slack
         # The far plane clips view depth (distance along the optical axis), not distance.
         depth = dist * np.cos(bearing) - r
-        keep = (depth < cfg.range_m) & (np.abs(bearing) - half_width < self._half_fov)
+        keep = (depth < self._depth_cut) & (np.abs(bearing) - half_width < self._half_fov)
         keep |= dist <= r * _HIT_MARGIN  # lens inside or touching a silhouette
         cand, dist, bearing, r = cand[keep], dist[keep], bearing[keep], r[keep]
         if cand.size == 0:
@@ -141,8 +192,8 @@ class ForestCamera:
         # distance, the candidate's beyond its centre distance minus its (inflated) radius.
         # Both bounds err towards keeping, so culling never removes a visible pixel.
         off = np.abs(self._col_angles[:, None] - bearing[None, :])
-        hw_hit = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0))
-        hw_occ = np.arcsin(np.minimum(r * _OCCLUDER_MARGIN / np.maximum(dist, 1e-9), 1.0))
+        hw_hit = np.arcsin(np.minimum(r * _HIT_MARGIN / np.maximum(dist, 1e-9), 1.0)) + slack
+        hw_occ = np.arcsin(np.minimum(r * _OCCLUDER_MARGIN / np.maximum(dist, 1e-9), 1.0)) - slack
         occ_dist = np.where(off <= hw_occ, dist, np.inf).min(axis=1, keepdims=True)
         seen = (off <= hw_hit) & ((dist - r * _HIT_MARGIN) < occ_dist)
         return cand[seen.any(axis=0)]
@@ -167,6 +218,7 @@ class ForestCamera:
             for slot in range(len(self._pool[key])):
                 self._place(key, slot, want[slot] if slot < len(want) else -1)
         self.visible_count = len(visible)
+        self._visible = visible
 
     def close(self) -> None:
         if self._client is not None and p.isConnected(self._client):
@@ -177,8 +229,14 @@ class ForestCamera:
     def render_bare(self, lens, forward_xy):
         """One TinyRenderer call: RGBA and depth buffers of the current scene."""
         cfg = self.cfg
-        target = [lens[0] + forward_xy[0], lens[1] + forward_xy[1], lens[2]]
-        view = p.computeViewMatrix(list(lens), target, [0, 0, 1], physicsClientId=self._client)
+        if self._tilt:
+            ct, st = math.cos(self._tilt), math.sin(self._tilt)
+            fwd = [ct * forward_xy[0], ct * forward_xy[1], st]
+            up = [-st * forward_xy[0], -st * forward_xy[1], ct]
+        else:
+            fwd, up = [forward_xy[0], forward_xy[1], 0.0], [0, 0, 1]
+        target = [lens[0] + fwd[0], lens[1] + fwd[1], lens[2] + fwd[2]]
+        view = p.computeViewMatrix(list(lens), target, up, physicsClientId=self._client)
         _, _, rgba, depth, _ = p.getCameraImage(
             cfg.width_px, cfg.height_px, view, self._proj, renderer=p.ER_TINY_RENDERER,
             flags=p.ER_NO_SEGMENTATION_MASK, shadow=0, lightDirection=_LIGHT_DIR,
@@ -190,6 +248,9 @@ class ForestCamera:
     def render(self, lens, forward_xy) -> np.ndarray:
         """RGB ``uint8 (H, W, 3)``: cylinders from pybullet, sky and ground composited."""
         rgba, depth = self.render_bare(lens, forward_xy)
+        if self._shader is not None:
+            yaw = math.atan2(forward_xy[1], forward_xy[0])
+            return self._shader.compose(depth, lens, yaw, self._forest, self._visible)
         rgb = np.ascontiguousarray(rgba[:, :, :3])
         background = (depth >= 1.0 - 1e-6).view(np.uint8)  # bool is one byte: a 0/1 mask
         fill = self._background if lens[2] > 0 else self._sky_only

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 from deepflight.common.actions import N_ACTIONS, YAW_RATE_STEP_RAD_S, yaw_rate_of
+from deepflight.common.looks import LOOKS
 
 
 def _check(cond: bool, name: str, value, why: str) -> None:
@@ -214,6 +215,12 @@ class EnvConfig:
     n_actions: int = N_ACTIONS  # (paper)
     stack: int = 4  # (paper) frames per observation
     max_steps: int = 1000  # 100 s, then truncated
+    # How the world and the camera look (SPEC §1, deepflight.sim.looks): plain (the paper's),
+    # randomized (drawn per episode from its seed; training) or unseen (held out, evaluation).
+    looks: str = "plain"
+    # randomized only: this share of episodes (drawn from the seed) is flown in plain looks,
+    # so a policy trained in randomized looks keeps seeing the paper's world too
+    plain_share: float = 0.0
 
     def __post_init__(self):
         _finite(self)
@@ -230,6 +237,10 @@ class EnvConfig:
                "yaw_rate_step_rad_s", self.yaw_rate_step_rad_s, "largest action exceeds max_yaw_rate_rad_s")
         _check(1 <= self.stack <= 16, "stack", self.stack, "must be in [1, 16]")
         _check(self.max_steps >= 1, "max_steps", self.max_steps, "must be >= 1")
+        _check(self.looks in LOOKS, "looks", self.looks, f"must be one of {', '.join(LOOKS)}")
+        _check(0 <= self.plain_share <= 1, "plain_share", self.plain_share, "must be in [0, 1]")
+        _check(self.plain_share == 0 or self.looks == "randomized", "plain_share", self.plain_share,
+               "only randomized looks mix in plain episodes")
 
     def yaw_rate_of(self, action: int) -> float:
         """Yaw rate (rad/s, FLU: > 0 turns counter-clockwise seen from above) of an action."""

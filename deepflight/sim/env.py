@@ -33,6 +33,15 @@ episode's seed; the forest reaches at least 100 m in every direction.
 generator — one cylinder per 6 × 5 m cell of a jittered grid on the world axes, 0.033/m²,
 with free lanes between the rows — or ``dense``, uniform random centres at 0.066/m².
 
+## Looks
+``gym.make("deepflight/Forest-v0", looks="randomized")`` (or ``EnvConfig(looks=...)``): how
+the world and the camera look (:mod:`deepflight.sim.looks`). ``plain`` (the default) is the
+paper's grey world and perfect camera; ``randomized`` draws textures, colours, lighting,
+shadows and camera effects from the episode's seed (training); ``unseen`` draws from ranges
+and texture families ``randomized`` never draws (evaluation only). Looks change pixels only;
+the forest of a seed is the same in every look. ``info["looks"]`` names the look,
+``env.look`` holds the drawn parameters.
+
 ## Episode end
 Terminated on a crash (``d_obs < 0.75`` m); truncated after 1000 steps (100 s).
 
@@ -56,6 +65,7 @@ from gymnasium import spaces
 from deepflight.common.preprocess import POLICY_FRAME_SIZE, to_policy_frame
 from deepflight.sim.config import EnvConfig, forest_config
 from deepflight.sim.forest import Forest, scripted_forest, start_yaw_and_forest
+from deepflight.sim.looks import PLAIN, draw_look
 from deepflight.sim.metrics import EncounterTracker
 from deepflight.sim.reward import is_crash, reward
 from deepflight.sim.vehicle import ControlCommand
@@ -75,12 +85,14 @@ def _parse_start(start):
 class ForestEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, forest=None):
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, forest=None, looks=None):
         self.config = config if config is not None else EnvConfig()
         if not isinstance(self.config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(self.config).__name__}")
         if forest is not None:  # a name of SPEC §1 ("paper", "dense") or a ForestConfig
             self.config = replace(self.config, forest=forest_config(forest))
+        if looks is not None:  # "plain", "randomized" or "unseen" (SPEC §1)
+            self.config = replace(self.config, looks=looks)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
                              f"{self.metadata['render_modes']} or None")
@@ -94,6 +106,7 @@ class ForestEnv(gym.Env):
         self._stack = np.zeros(self.observation_space.shape, np.uint8)
         self._last_rgb: np.ndarray | None = None
         self.forest: Forest | None = None
+        self.look = PLAIN  # this episode's look (deepflight.sim.looks), drawn from its seed
         self.trajectory: list = []  # [(x, y, yaw)] per step, for top-down plots
         self._steps = 0
         self._distance_m = 0.0
@@ -117,7 +130,12 @@ class ForestEnv(gym.Env):
         if start:
             yaw = start[2]
         self.forest = forest
-        self.world.reset(forest, x, y, cfg.altitude_m, yaw, cfg.forward_speed_m_s)
+        if cfg.looks == "plain":
+            self.look = PLAIN
+        else:  # drawn on a stream of its own, after the forest: the forest is the same in every look
+            look_seed = seed if seed is not None else int(self.np_random.integers(2 ** 62))
+            self.look = draw_look(cfg.looks, look_seed, cfg.plain_share)
+        self.world.reset(forest, x, y, cfg.altitude_m, yaw, cfg.forward_speed_m_s, look=self.look)
         self._tracker.reset()
         self._steps = 0
         self._distance_m = 0.0
@@ -193,4 +211,5 @@ class ForestEnv(gym.Env):
             "pose": (s.x, s.y, s.yaw),
             "t_s": s.t_s,
             "step": self._steps,
+            "looks": self.look.name,
         }

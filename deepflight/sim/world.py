@@ -10,8 +10,10 @@ from deepflight.common.clock import SimClock
 from deepflight.sim import laser
 from deepflight.sim._pybullet import connect_direct, p
 from deepflight.sim.camera import ForestCamera, look_at
+from deepflight.sim.camera_effects import CameraEffects
 from deepflight.sim.config import CameraConfig, LaserConfig, VehicleConfig
 from deepflight.sim.forest import Forest
+from deepflight.sim.looks import PLAIN, Look
 from deepflight.sim.vehicle import ControlCommand, Quadrotor, VehicleState
 
 # The world keeps a numpy shortlist of cylinders near the vehicle and refreshes it after
@@ -34,6 +36,8 @@ class ForestWorld:
         self.quad = Quadrotor(c, vehicle)
         self.camera = ForestCamera(camera, full_scene=full_scene)
         self.forest: Forest | None = None
+        self.look: Look = PLAIN
+        self._effects: CameraEffects | None = None
         self._shortlist = np.zeros(0, dtype=np.int64)
         self._shortlist_at = (np.inf, np.inf)
         self.ticks = 0
@@ -42,8 +46,15 @@ class ForestWorld:
     def dt_s(self) -> float:
         return 1.0 / self.vehicle_cfg.physics_hz
 
-    def reset(self, forest: Forest, x: float, y: float, z: float, yaw: float, forward_m_s: float = 0.0) -> None:
+    def reset(self, forest: Forest, x: float, y: float, z: float, yaw: float, forward_m_s: float = 0.0,
+              look: Look = PLAIN) -> None:
+        """A new episode: ``forest``, the vehicle at (x, y, z, yaw), and the camera in ``look``."""
         self.forest = forest
+        if look != self.look or not look.plain:
+            self.camera.set_look(look, forest.height_m)
+        self.look = look
+        self._effects = (None if look.camera.perfect else
+                         CameraEffects(look.camera, look.seed or 0, self.camera.pixel_angle_rad))
         self.camera.set_forest(forest)
         self.quad.reset(x, y, z, yaw, forward_m_s)
         self._shortlist_at = (np.inf, np.inf)
@@ -83,10 +94,14 @@ class ForestWorld:
         return laser.scan(self.laser_cfg, s.x, s.y, s.yaw, f.x[idx], f.y[idx], f.radius[idx])
 
     def render(self, s: VehicleState) -> np.ndarray:
-        """The forward camera's RGB image from state ``s``."""
+        """The forward camera's RGB image from state ``s``, in the episode's look (its camera
+        effects included: call once per frame the camera delivers, in time order)."""
         lens, fwd = look_at(s.x, s.y, s.z, s.yaw, self.camera_cfg)
         self.camera.sync(lens[:2], s.yaw, self.nearby(s.x, s.y))
-        return self.camera.render(lens, fwd)
+        rgb = self.camera.render(lens, fwd)
+        if self._effects is not None:
+            rgb = self._effects.apply(rgb, s.t_s, s.yaw_rate)
+        return rgb
 
     def close(self) -> None:
         self.camera.close()
