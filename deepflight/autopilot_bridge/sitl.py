@@ -59,6 +59,7 @@ from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.sim.config import EnvConfig
 from deepflight.sim.forest import scripted_forest, start_yaw_and_forest
+from deepflight.sim.looks import draw_look
 from deepflight.sim.vehicle import ControlCommand
 from deepflight.sim.world import ForestWorld
 
@@ -156,12 +157,14 @@ class Sitl:
             if cfg.start is None and cfg.in_flight:
                 start = (0.0, 0.0, env_yaw)
         self.forest = forest
+        # the env's look of this seed (SPEC §1): the camera stream shows what ForestEnv.reset(seed) shows
+        self.look = draw_look(env.looks, cfg.seed, env.plain_share)
         self.rest_z_m = env.vehicle.size_m[2] / 2
         x, y, yaw = start
         if cfg.in_flight:  # where ForestEnv.reset starts: its altitude, already at its speed
-            self.world.reset(forest, x, y, env.altitude_m, yaw, env.forward_speed_m_s)
+            self.world.reset(forest, x, y, env.altitude_m, yaw, env.forward_speed_m_s, look=self.look)
         else:
-            self.world.reset(forest, x, y, self.rest_z_m, yaw, 0.0)
+            self.world.reset(forest, x, y, self.rest_z_m, yaw, 0.0, look=self.look)
             self.world.quad.armed = False
         self.clock = self.world.clock
         self.log = RunLog(cfg.log_path)
@@ -169,7 +172,8 @@ class Sitl:
         # with its cylinders (x, y, radius), so the log alone redraws the flight (deepflight replay)
         scene = {"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
                  "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
-                 "start": list(start), "in_flight": cfg.in_flight, "lockstep": cfg.lockstep}
+                 "start": list(start), "in_flight": cfg.in_flight, "lockstep": cfg.lockstep,
+                 "looks": self.look.name, "look": self.look.to_json()}
         if cfg.obstacles is not None:
             scene["obstacles"] = [list(ob) for ob in forest.as_list()]
         self.log.write(scene)

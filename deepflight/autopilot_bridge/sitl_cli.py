@@ -5,7 +5,7 @@ import argparse
 import math
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli import add_forest_option, add_looks_option
 
 
 def _hostport(text: str):
@@ -35,6 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="random forest seed (default 0): the forest of "
                         "`ForestEnv.reset(seed=S)` in the same --forest")
     add_forest_option(parser)
+    add_looks_option(parser)  # drawn from --seed, as ForestEnv.reset(seed) draws it
     parser.add_argument("--obstacles", metavar="FILE.json",
                         help='scripted scene: [[x, y, radius], ...] or {"obstacles": [...], "start": [x, y, heading_deg]}')
     parser.add_argument("--start", type=_start, metavar="X,Y,HEADING_DEG",
@@ -139,7 +140,7 @@ def main(args) -> int:
 
     try:
         _check_args(args)
-        env = EnvConfig(forest=forest_config(args.forest))
+        env = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")
         obstacles, start = load_scene(args.obstacles) if args.obstacles else (None, None)
         if args.start is not None:
             start = args.start

@@ -8,7 +8,7 @@ runner keeping its policy frames).
 import os
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli import add_forest_option, add_looks_option
 from deepflight.common.seeds import EVAL_SEED_BASE
 
 
@@ -24,6 +24,7 @@ def configure(parser):
                              "the CPU allows, and the very flight `deepflight eval` flies in this forest")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     add_forest_option(parser)
+    add_looks_option(parser)
     parser.add_argument("--plot", default="demo.png", metavar="OUT.png", help="top-down plot (default demo.png)")
     parser.add_argument("--video", metavar="OUT.mp4",
                         help="the flight's video, as `deepflight replay` draws it (default: beside the plot, "
@@ -55,18 +56,18 @@ def main(args):
     from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
-    config = EnvConfig(forest=forest_config(args.forest))  # --forest was checked when it was parsed
+    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
     env = ForestEnv(config)
     forest, start = scene_for_seed(env, args.seed)
     env.close()
     workdir = args.workdir or tempfile.mkdtemp(prefix="deepflight-demo-")
-    print("deepflight demo: %s flies %s forest %d for %.0f s (%s); logs in %s"
-          % (policy.describe(), config.forest.name, args.seed, args.duration,
+    print("deepflight demo: %s flies %s forest %d in %s looks for %.0f s (%s); logs in %s"
+          % (policy.describe(), config.forest.name, args.seed, config.looks, args.duration,
              "lockstep" if args.lockstep else "vehicle at %gx" % speed, workdir), flush=True)
     run = fly_episode(args.model, forest, start, workdir, speed=speed, max_s=args.duration,
                       backend=args.backend, autopilot=args.autopilot,
                       lockstep=(args.seed, config.forest.name) if args.lockstep else None,
-                      record_frames=os.path.join(workdir, "frames"))
+                      record_frames=os.path.join(workdir, "frames"), looks=(config.looks, args.seed))
     try:
         r = episode_result(args.seed, run, forest, config, max_s=args.duration)
     except RuntimeError as e:

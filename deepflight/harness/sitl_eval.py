@@ -165,8 +165,11 @@ class EpisodeRun(object):
 
 
 def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
-                boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None):
+                boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None, looks=("plain", None)):
     """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`.
+
+    ``looks``: ``(name, seed)``: the vehicle's camera shows the look ``name`` drawn from
+    ``seed`` (SPEC §1; the env's look of that seed), ``("plain", None)`` the paper's.
 
     ``record_frames``: a folder where the runner keeps its policy frames (``fly
     --record-frames``), for ``deepflight replay``; None: not kept.
@@ -184,11 +187,14 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     py = [sys.executable, "-m", "deepflight.cli"]
     if lockstep is None:
         world = ["--obstacles", scene, "--speed", str(speed)]
+        if looks[0] != "plain":  # the seed draws the look; the scene file holds the forest
+            world += ["--seed", str(looks[1])]
         takeoff = ["--arm", "--takeoff"]
     else:
         world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
                  "--exit-on-collision", "--duration", repr(float(max_s)), "--linger", repr(LINGER_S)]
         takeoff = []  # already flying: the runner takes over as from a pilot
+    world += ["--looks", looks[0]]
     limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
     for attempt in range(PORT_ATTEMPTS):
         listen, runner_port, watch_port, cam_port = free_udp_ports(4)
@@ -288,7 +294,7 @@ def fly_seed(index, seed, model, env_config, workdir, speed=1.0, backend="auto",
     finally:
         env.close()
     run = fly_episode(model, forest, start, workdir, speed=speed, max_s=max_s, backend=backend, autopilot=autopilot,
-                      lockstep=(seed, env_config.forest.name) if lockstep else None)
+                      lockstep=(seed, env_config.forest.name) if lockstep else None, looks=(env_config.looks, seed))
     try:
         result, error = episode_result(seed, run, forest, env_config, max_s=max_s), None
     except RuntimeError as e:
@@ -315,7 +321,8 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     from deepflight.sim.metrics import EncounterTracker
     from deepflight.sim.reward import reward
 
-    states, start, collisions = _control_window(_read_jsonl(run.vehicle_log), max_s)
+    log = _read_jsonl(run.vehicle_log)
+    states, start, collisions = _control_window(log, max_s)
     if start is None:
         raise RuntimeError("the runner never took control (%s); see %s" % (run.ended, run.vehicle_log))
     t0 = states[start]["t_s"]
@@ -340,7 +347,10 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     t_last = t_end if crashed else min(t_end, window[-1]["t_s"])
     steps = max(1, int(round((t_last - t0) / 0.1)))
     displacement = math.hypot(path[-1][0] - path[0][0], path[-1][1] - path[0][1]) if path else 0.0
-    result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total), displacement)
+    scene = next((r for r in log if r["type"] == "scene"), {})
+    look = scene.get("look") if scene.get("looks", "plain") != "plain" else None
+    result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total), displacement,
+                           look=look)
     result.path = path
     return result
 

@@ -7,7 +7,7 @@ import contextlib
 import os
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli import add_forest_option, add_looks_option
 
 from deepflight.common.seeds import EVAL_SEED_BASE
 from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
@@ -26,6 +26,7 @@ def configure(parser):
                              "identical to `deepflight eval`'s")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     add_forest_option(parser)
+    add_looks_option(parser)
     parser.add_argument("--json", metavar="OUT.json", help="write the results as `deepflight eval --json` does")
     parser.add_argument("--plot", metavar="OUT.png", help="the collision-free curve (paper Fig. 8)")
     parser.add_argument("--workdir", metavar="DIR", help="keep every episode's logs here (default: a temp dir)")
@@ -68,7 +69,7 @@ def main(args):
     from deepflight.policy import evaluate as ev
     from deepflight.sim.config import EnvConfig, forest_config
 
-    config = EnvConfig(forest=forest_config(args.forest))  # --forest was checked when it was parsed
+    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
     flight = dict(model=args.model, env_config=config, speed=speed, backend=args.backend, autopilot=args.autopilot,
                   lockstep=args.lockstep)
     with contextlib.ExitStack() as ray_up:

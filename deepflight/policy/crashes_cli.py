@@ -7,7 +7,7 @@ import json
 import os
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli import add_forest_option, add_looks_option
 from deepflight.common.seeds import EVAL_SEED_BASE
 
 
@@ -20,6 +20,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
                    help=f"seed of the first episode; episode i flies forest seed+i (default: {EVAL_SEED_BASE})")
     add_forest_option(p)
+    add_looks_option(p)
     p.add_argument("--lookback", type=int, nargs="+", default=list(LOOKBACK_STEPS), metavar="K",
                    help="hand the planner control K policy steps (0.1 s each) before each crash "
                         f"(default: {' '.join(map(str, LOOKBACK_STEPS))})")
@@ -48,7 +49,7 @@ def main(args) -> int:
         print(f"deepflight crashes: error: {e}", file=sys.stderr)
         return 2
     lookbacks = tuple(sorted(set(args.lookback)))
-    env = ForestEnv(EnvConfig(forest=forest_config(args.forest)))
+    env = ForestEnv(EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain"))
     crashes, flights = [], []
     try:
         for i in range(args.episodes):
@@ -64,7 +65,7 @@ def main(args) -> int:
             print(file=sys.stderr)
         env.close()
     summary = summarize(crashes, args.episodes, lookbacks, command_stats(flights, env.config))
-    summary.update(policy=args.policy, seed=args.seed, forest=env.config.forest.name)
+    summary.update(policy=args.policy, seed=args.seed, forest=env.config.forest.name, looks=env.config.looks)
     print(format_summary(summary))
     if args.json:
         with open(args.json, "w") as f:

@@ -7,7 +7,7 @@ import functools
 import os
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli import add_forest_option, add_looks_option
 from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
 from deepflight.common.seeds import EVAL_SEED_BASE  # training draws its forests below it
 
@@ -26,6 +26,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="draw top-down paths of the first episodes (paper Fig. 9); first policy only")
     p.add_argument("--trajectory-count", type=int, default=6, help="episodes drawn by --trajectories (default: 6)")
     add_forest_option(p)
+    add_looks_option(p)
     p.add_argument("--density", type=float, default=None,
                    help="with --forest dense: override its density (cylinders per m²); default: the calibrated value")
     p.add_argument("--workers", type=int, default=None,
@@ -65,7 +66,7 @@ def main(args) -> int:
         for name in args.policy:
             make_policy(name)  # a bad name or model file fails here, before any episode
         labels = [policy_label(name) for name in args.policy]
-        config = EnvConfig(forest=forest_config(args.forest))
+        config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")
         if args.density is not None:
             if config.forest.layout != "poisson":
                 raise ValueError(f"--density applies to a uniform forest (--forest dense), not to {config.forest.name!r}")

@@ -33,6 +33,7 @@ class EpisodeResult:
     displacement_m: float = 0.0  # from the start at the end: far below distance_m means circling
     path: list = field(default_factory=list, repr=False)  # [(x, y), ...] per step
     cylinders: list = field(default_factory=list, repr=False)  # [(x, y, r)] near the path
+    look: dict | None = None  # a drawn look's parameters (deepflight.sim.looks.Look.to_json); None: plain
 
 
 def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResult:
@@ -56,9 +57,10 @@ def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResul
         f = env.unwrapped.forest
         sel = (f.x > lo[0]) & (f.x < hi[0]) & (f.y > lo[1]) & (f.y < hi[1])
         cylinders = list(zip(f.x[sel].tolist(), f.y[sel].tolist(), f.radius[sel].tolist()))
+    look = env.unwrapped.look
     return EpisodeResult(seed, steps, float(info["distance_m"]), bool(info["crashed"]),
                          int(info["obstacles_encountered"]), float(total), float(info["displacement_m"]), path,
-                         cylinders)
+                         cylinders, None if look.plain else look.to_json())
 
 
 def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | None = None) -> dict:
@@ -84,6 +86,7 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
         "forest": config.forest.name,
         "layout": config.forest.layout,
         "density_per_m2": config.forest.mean_density_per_m2,
+        "looks": config.looks,  # each episode's drawn look is in episodes_detail (SPEC §1)
         "paper": _paper_row(policy_name),
         "episodes_detail": [{k: v for k, v in asdict(r).items() if k not in ("path", "cylinders")}
                             for r in results],

@@ -304,3 +304,43 @@ def test_a_run_that_ended_answers_the_link_until_stopped_and_logs_nothing_more(t
             proc.wait()
     assert proc.returncode == 0, err
     assert log.read_text().splitlines() == records  # nothing logged after the run's end: not the command
+
+
+@pytest.mark.slow
+def test_a_lockstep_flight_in_unseen_looks_sees_the_envs_frames_and_flies_its_episode(shipped_model, tmp_path):
+    """The vehicle draws the look of the seed as the env does (textures, light, shadows and the
+    camera's noise, blur, JPEG, tilt, latency and drops): the runner's recorded frames are the
+    env's observations pixel for pixel, and the episode is the env's."""
+    import numpy as np
+
+    from deepflight.onboard.frame_record import read_frames
+    from deepflight.sim.env import ForestEnv
+
+    seed, max_s = 1000003, 12.0
+    config = EnvConfig(forest=FORESTS["paper"], max_steps=int(round(max_s * 10)), looks="unseen")
+    policy = make_policy(str(shipped_model))
+    env = ForestEnv(config)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(seed)
+    frames = [obs[-1]]
+    while True:
+        obs, _, term, trunc, _ = env.step(policy.act(obs))
+        frames.append(obs[-1])
+        if term or trunc:
+            break
+    env_r = evaluate(lambda: make_policy(str(shipped_model)), 1, seed, config, progress=False)[0]
+    scene_forest, start = scene_for_seed(env, seed)
+    look = env.look
+    env.close()
+    assert look.name == "unseen" and look.camera.noise_sigma > 0 and look.camera.jpeg_quality > 0
+    run = fly_episode(str(shipped_model), scene_forest, start, str(tmp_path / "ep"), max_s=max_s,
+                      lockstep=(seed, "paper"), looks=("unseen", seed), record_frames=str(tmp_path / "frames"))
+    assert run.ended in ("collision", "time limit"), (run.ended, (tmp_path / "ep" / "vehicle.err").read_text())
+    sitl_r = episode_result(seed, run, scene_forest, config, max_s=max_s)
+    assert _fields(sitl_r) == _fields(env_r)
+    assert sitl_r.look == env_r.look == look.to_json()  # recorded from the run log's scene record
+    seen = read_frames(str(tmp_path / "frames"))
+    assert len(seen) >= env_r.steps
+    # the decision at step k saw the env's frame k (the last frame of its stack)
+    for k in range(env_r.steps):
+        assert np.array_equal(seen[k], frames[k]), k
