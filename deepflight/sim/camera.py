@@ -70,6 +70,7 @@ class ForestCamera:
         self._color = [cfg.cylinder_gray / 255.0] * 3 + [1.0]
         self.visible_count = 0
         self._visible = np.zeros(0, np.int64)
+        self._body_cylinder = np.zeros(0, np.int64)  # pool body id -> the cylinder it stands on, -1 hidden
         self.look: Look = PLAIN
         self._shader: LookShader | None = None
         self._set_geometry(cfg.hfov_deg, 0.0)
@@ -142,6 +143,7 @@ class ForestCamera:
         if prev == idx:
             return
         body, c = self._pool[key][slot], self._client
+        self._body_cylinder[body] = idx
         if idx < 0:
             p.changeVisualShape(body, -1, rgbaColor=[0, 0, 0, 0], physicsClientId=c)
         else:
@@ -160,6 +162,10 @@ class ForestCamera:
                                                     rgbaColor=self._color, physicsClientId=c)
         while len(pool) < n:
             pool.append(p.createMultiBody(0, -1, self._shapes[key], [0, 0, -10 * key[1]], physicsClientId=c))
+            if pool[-1] >= len(self._body_cylinder):
+                grown = np.full(2 * pool[-1] + 16, -1, np.int64)
+                grown[:len(self._body_cylinder)] = self._body_cylinder
+                self._body_cylinder = grown
             p.changeVisualShape(pool[-1], -1, rgbaColor=[0, 0, 0, 0], physicsClientId=c)
             assigned.append(-1)
 
@@ -226,8 +232,9 @@ class ForestCamera:
         self._client = None
 
     # -- rendering ----------------------------------------------------------------------
-    def render_bare(self, lens, forward_xy):
-        """One TinyRenderer call: RGBA and depth buffers of the current scene."""
+    def render_bare(self, lens, forward_xy, segmentation: bool = False):
+        """One TinyRenderer call: RGBA and depth buffers of the current scene (and with
+        ``segmentation``, the body id of every pixel, -1 where none)."""
         cfg = self.cfg
         if self._tilt:
             ct, st = math.cos(self._tilt), math.sin(self._tilt)
@@ -237,20 +244,25 @@ class ForestCamera:
             fwd, up = [forward_xy[0], forward_xy[1], 0.0], [0, 0, 1]
         target = [lens[0] + fwd[0], lens[1] + fwd[1], lens[2] + fwd[2]]
         view = p.computeViewMatrix(list(lens), target, up, physicsClientId=self._client)
-        _, _, rgba, depth, _ = p.getCameraImage(
+        _, _, rgba, depth, seg = p.getCameraImage(
             cfg.width_px, cfg.height_px, view, self._proj, renderer=p.ER_TINY_RENDERER,
-            flags=p.ER_NO_SEGMENTATION_MASK, shadow=0, lightDirection=_LIGHT_DIR,
+            flags=0 if segmentation else p.ER_NO_SEGMENTATION_MASK, shadow=0, lightDirection=_LIGHT_DIR,
             physicsClientId=self._client)
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(cfg.height_px, cfg.width_px, 4)
         depth = np.asarray(depth, dtype=np.float32).reshape(cfg.height_px, cfg.width_px)
+        if segmentation:
+            return rgba, depth, np.asarray(seg, dtype=np.int64).reshape(cfg.height_px, cfg.width_px)
         return rgba, depth
 
     def render(self, lens, forward_xy) -> np.ndarray:
         """RGB ``uint8 (H, W, 3)``: cylinders from pybullet, sky and ground composited."""
-        rgba, depth = self.render_bare(lens, forward_xy)
         if self._shader is not None:
+            _, depth, seg = self.render_bare(lens, forward_xy, segmentation=True)
+            # the cylinder under each pixel (-1: background), from the body pybullet drew there
+            owner = np.where(seg >= 0, self._body_cylinder[np.maximum(seg, 0) & 0xFFFFFF], -1)
             yaw = math.atan2(forward_xy[1], forward_xy[0])
-            return self._shader.compose(depth, lens, yaw, self._forest, self._visible)
+            return self._shader.compose(depth, owner, lens, yaw, self._forest)
+        rgba, depth = self.render_bare(lens, forward_xy)
         rgb = np.ascontiguousarray(rgba[:, :, :3])
         background = (depth >= 1.0 - 1e-6).view(np.uint8)  # bool is one byte: a 0/1 mask
         fill = self._background if lens[2] > 0 else self._sky_only

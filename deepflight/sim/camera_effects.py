@@ -6,7 +6,9 @@ Applied to each rendered RGB image, in the order a real camera makes them:
    exposure time (at 0.8 rad/s and 20 ms, 1.3 of 84 pixels); the forward motion at 1 m/s
    smears far less and is left out;
 2. exposure (a gain on linear intensity) and gamma, as one lookup table;
-3. sensor noise: Gaussian, per pixel and channel;
+3. sensor noise: Gaussian, per pixel and channel (drawn once per episode into a bank of
+   :data:`_NOISE_BANK` frames a little larger than the image; each frame adds one of them at
+   a random offset: a fresh draw per frame cost 0.55 ms of a 4 ms step at 84 x 84);
 4. JPEG compression at the look's quality (an MJPEG USB camera's);
 5. latency and drops decide which image is shown: the newest image exposed at least
    ``latency_s`` ago (a camera whose driver stamps frames on arrival, as many USB cameras'
@@ -29,6 +31,7 @@ from deepflight.sim.looks import CameraLook
 
 EFFECTS_STREAM = 0x100C6  # second word of the effects' seed sequence
 _HISTORY = 16  # frames kept for latency: 0.15 s at the 30 Hz camera stream needs 5
+_NOISE_BANK, _NOISE_MARGIN = 8, 16  # noise frames per episode, and the extra pixels each way for offsets
 
 
 class CameraEffects:
@@ -43,6 +46,7 @@ class CameraEffects:
                             0, 255).astype(np.uint8)
         self._history: collections.deque = collections.deque(maxlen=_HISTORY)
         self._shown: np.ndarray | None = None
+        self._noise: np.ndarray | None = None
 
     def _blur(self, rgb: np.ndarray, yaw_rate_rad_s: float) -> np.ndarray:
         length = abs(yaw_rate_rad_s) * self.cam.exposure_time_s / self.pixel_angle
@@ -62,8 +66,12 @@ class CameraEffects:
         img = self._blur(rgb, yaw_rate_rad_s)
         img = cv2.LUT(img, self._lut)
         if cam.noise_sigma > 0:
-            noise = self.rng.standard_normal(img.shape, dtype=np.float32) * cam.noise_sigma
-            img = np.clip(img.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+            h, w = img.shape[:2]
+            if self._noise is None or self._noise.shape[1:3] != (h + _NOISE_MARGIN, w + _NOISE_MARGIN):
+                self._noise = self.rng.standard_normal((_NOISE_BANK, h + _NOISE_MARGIN, w + _NOISE_MARGIN)
+                                                       + img.shape[2:], dtype=np.float32) * cam.noise_sigma
+            i, dy, dx = self.rng.integers((_NOISE_BANK, _NOISE_MARGIN, _NOISE_MARGIN))
+            img = np.clip(img + self._noise[i, dy:dy + h, dx:dx + w], 0, 255).astype(np.uint8)
         if cam.jpeg_quality:  # OpenCV's encoder takes BGR: its luma weights must meet the right channels
             ok, buf = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
                                    [cv2.IMWRITE_JPEG_QUALITY, int(cam.jpeg_quality)])

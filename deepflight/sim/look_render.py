@@ -105,13 +105,15 @@ class LookShader:
                      lineType=cv2.LINE_8, shift=shift)
         self._shadow = (canvas, x0, y0)
 
-    def compose(self, depth: np.ndarray, lens, yaw: float, forest: Forest, visible: np.ndarray) -> np.ndarray:
-        """RGB uint8 (H, W, 3) of the look from the depth buffer of the visible cylinders."""
+    def compose(self, depth: np.ndarray, owner: np.ndarray, lens, yaw: float, forest: Forest) -> np.ndarray:
+        """RGB uint8 (H, W, 3) of the look from the depth buffer of the visible cylinders and
+        the cylinder that owns each pixel (``owner``, -1 for background)."""
         h, w = self.shape
         li = self.look.light
         out = np.empty((h * w, 3), np.float32)
         d = depth.reshape(-1)
-        background = d >= 1.0 - 1e-6
+        owner = owner.reshape(-1)
+        background = owner < 0
         lx, ly, lz = (float(v) for v in lens)
         cy, sy = math.cos(yaw), math.sin(yaw)
         # -- cylinders -----------------------------------------------------------------
@@ -123,17 +125,8 @@ class LookShader:
             z_ndc = 2.0 * d[cyl] - 1.0
             z_eye = 2.0 * self.near * self.far / (self.far + self.near - z_ndc * (self.far - self.near))
             px, py, pz = lx + rx * z_eye, ly + ry * z_eye, lz + rz * z_eye
-            if visible.size:
-                cx, cyl_y = forest.x[visible].astype(np.float32), forest.y[visible].astype(np.float32)
-                rad = forest.radius[visible].astype(np.float32)
-                gap = np.abs(np.hypot(px[:, None] - cx, py[:, None] - cyl_y) - rad)
-                k = np.argmin(gap, axis=1)
-                ox, oy, rk = px - cx[k], py - cyl_y[k], rad[k]
-                which = visible[k]
-            else:  # depth without a cylinder (not with a synced scene): shade as a trunk ahead
-                ox, oy = -rx, -ry
-                rk = np.full(cyl.size, self.radius, np.float32)
-                which = np.zeros(cyl.size, np.int64)
+            which = owner[cyl]
+            ox, oy, rk = px - forest.x[which], py - forest.y[which], forest.radius[which]
             ang = np.arctan2(oy, ox)
             nx, ny = np.cos(ang), np.sin(ang)
             inv = 1.0 / self._norm[cyl]

@@ -116,8 +116,11 @@ class Texture:
         self.mean = rgb.reshape(-1, 3).mean(axis=0).astype(np.float32)
         levels.append(np.broadcast_to(self.mean, (h, w, 3)))
         self.atlas = np.clip(np.stack(levels) + 0.5, 0, 255).astype(np.uint8)
+        self._flat = self.atlas.reshape(-1, 3)  # one row per texel of every level: np.take gathers fastest
         self.texel_m = self.period_m[0] / h
         self._hw = (h, w)
+        # level k serves footprints from 2^(k - 1/2) texels up to 2^(k + 1/2) (rounded log2)
+        self._level_edges = self.texel_m * 2.0 ** (np.arange(len(self.atlas) - 1) + 0.5)
 
     @classmethod
     def of(cls, family: str, color, contrast: float, scale_m: float, seed: int, period_m: tuple) -> "Texture":
@@ -130,8 +133,7 @@ class Texture:
     def sample(self, v_m: np.ndarray, u_m: np.ndarray, footprint_m: np.ndarray) -> np.ndarray:
         """RGB uint8 (N, 3) at surface coordinates (metres), at the mip level of each footprint."""
         h, w = self._hw
-        ratio = np.maximum(footprint_m * (1.0 / self.texel_m), 1.0)
-        level = np.minimum(np.rint(np.log2(ratio)).astype(np.intp), len(self.atlas) - 1)
+        level = np.searchsorted(self._level_edges, footprint_m)
         iv = (v_m * (h / self.period_m[0])).astype(np.intp) % h
         iu = (u_m * (w / self.period_m[1])).astype(np.intp) % w
-        return self.atlas[level, iv, iu]
+        return np.take(self._flat, (level * h + iv) * w + iu, axis=0)
