@@ -177,3 +177,52 @@ def test_runner_import_chain_has_no_simulator_trainer_or_mavsdk():
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(ROOT))
     assert res.returncode == 0, res.stdout + res.stderr
     assert "deepflight.autopilot_bridge.client" in res.stdout.split()
+
+
+def test_a_video_rendered_in_unseen_looks_reaches_the_policy_as_the_envs_frames(tmp_path, shipped_model):
+    """The real-video path (issue 26): a 640x480 clip of an env episode in `unseen` looks,
+    written with OpenCV (MJPG, as a USB camera delivers it), read by the runner's VideoCapture
+    source and preprocessed as a real camera's frames are (BGR -> RGB, 640x480 -> 84x84 gray,
+    INTER_AREA). The stacks the runner builds are the env's observations but for the codec's
+    error, and the shipped network decides the same on them."""
+    from dataclasses import replace
+
+    from deepflight.policy.baselines import make_policy
+    from deepflight.sim.config import CameraConfig, EnvConfig
+    from deepflight.sim.env import ForestEnv
+
+    config = EnvConfig(looks="unseen", camera=replace(CameraConfig(), width_px=640, height_px=480))
+    env = ForestEnv(config)
+    policy = make_policy(str(shipped_model))
+    obs, _ = env.reset(seed=1000007)
+    policy.reset(1000007)
+    renders, observations = [env._last_rgb.copy()], [obs]
+    for _ in range(40):
+        obs, _, term, trunc, _ = env.step(policy.act(obs))
+        renders.append(env._last_rgb.copy())
+        observations.append(obs)
+        if term or trunc:
+            break
+    env.close()
+    assert renders[0].shape == (480, 640, 3)
+    path = str(tmp_path / "unseen.avi")
+    w = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (640, 480))
+    assert w.isOpened()
+    for rgb in renders:
+        w.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    w.release()
+    cam = VideoCaptureCamera(SimClock(), path, realtime=False)
+    runner = _runner_for(cam)
+    stacks = []
+    while True:
+        f = runner._take_frame()
+        if f is None:
+            break
+        assert runner._decision_due(f.t_s)  # 10 fps: every frame is a decision's
+        stacks.append(runner.stacker.stack_now())
+    cam.close()
+    assert len(stacks) == len(observations)
+    errors = [np.abs(s.astype(int) - o.astype(int)) for s, o in zip(stacks, observations)]
+    assert max(e.mean() for e in errors) < 1.5 and max(np.percentile(e, 99) for e in errors) <= 8
+    agree = np.mean([policy.act(s) == policy.act(o) for s, o in zip(stacks, observations)])
+    assert agree >= 0.9, agree
