@@ -28,9 +28,11 @@
   exporter (``dynamo=False``; the dynamo exporter starts at opset 18), dynamic batch axis.
   Verified with onnxruntime against the TorchScript file at batch 1 and batch 8.
 
-Calibration frames come from forests of seeds ``CALIBRATION_SEED_BASE`` up, held-out frames
-from ``HELDOUT_SEED_BASE`` up, in both forests of SPEC §1 (the held-out set half from each,
-agreement reported per forest), flown by the network with 30 % random actions: both apart from training seeds (below 1 000 000) and
+Calibration frames come from forests of seeds ``CALIBRATION_SEED_BASE`` up in the looks
+training flies (``plain`` and ``randomized``), held-out frames from ``HELDOUT_SEED_BASE`` up,
+in both forests of SPEC §1 and every look, ``unseen`` included (an equal share from each,
+agreement reported per forest and look, and required in every look), flown by the network
+with 30 % random actions: both apart from training seeds (below 1 000 000) and
 evaluation seeds (from 1 000 000). Everything is written into a temporary folder inside the
 output folder and moved into place only when every check passed, so a failed export leaves
 no partial files. ``export.json`` records the verification figures.
@@ -51,6 +53,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from deepflight.common.looks import LOOKS, TRAINING_LOOKS
 from deepflight.common.seeds import CALIBRATION_SEED_BASE, HELDOUT_SEED_BASE
 from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
 from deepflight.policy.network import FRAME_SIZE, IN_CHANNELS, N_ACTIONS, QNetwork
@@ -117,19 +120,19 @@ def quantized_engine(name: str):
 
 # -- frames from the simulator ---------------------------------------------------------------
 def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, epsilon: float = 0.3,
-                   max_episode_steps: int = 200, forests=None) -> np.ndarray:
+                   max_episode_steps: int = 200, forests=None, looks=TRAINING_LOOKS) -> np.ndarray:
     """``count`` observations ``uint8 (count, 4, 84, 84)`` from rollouts in fresh forests.
 
     The network flies (greedy, with ``epsilon`` random actions), so the frames are the ones it
     meets in flight, mixed with what off-policy actions lead to; every ``stride``-th step is
     kept, so neighbouring frames are less alike. Episode ``k`` flies the forest of seed
-    ``seed_base + k`` of the named forest ``forests[k mod len(forests)]`` (default: every
-    forest of SPEC §1, so the frames come from all of them).
+    ``seed_base + k`` of the named forest and look ``(forests × looks)[k mod n]`` (default: every
+    forest of SPEC §1 in the looks training flies, so the frames come from all of them).
     """
     from deepflight.sim.config import FORESTS
     from deepflight.sim.env import ForestEnv
 
-    envs = [ForestEnv(forest=name) for name in (forests or list(FORESTS))]
+    envs = [ForestEnv(forest=name, looks=look) for name in (forests or list(FORESTS)) for look in looks]
     frames = []
     try:
         for k in range(10 * count + 10):
@@ -157,12 +160,15 @@ def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, 
 
 
 def heldout_frames(net: nn.Module, count: int) -> dict:
-    """The export's held-out frames, ``{forest name: frames}``: ``count`` in all, an equal
-    share from each forest of SPEC §1 (seeds ``HELDOUT_SEED_BASE`` up)."""
+    """The export's held-out frames, ``{"forest/look": frames}``: ``count`` in all, an equal
+    share from each forest of SPEC §1 in each look, ``unseen`` included (seeds
+    ``HELDOUT_SEED_BASE`` up)."""
     from deepflight.sim.config import FORESTS
 
-    return {name: collect_frames(net, count // len(FORESTS) + (i < count % len(FORESTS)), HELDOUT_SEED_BASE,
-                                 forests=[name]) for i, name in enumerate(FORESTS)}
+    groups = [(forest, look) for forest in FORESTS for look in LOOKS]
+    return {f"{forest}/{look}": collect_frames(net, count // len(groups) + (i < count % len(groups)),
+                                               HELDOUT_SEED_BASE, forests=[forest], looks=(look,))
+            for i, (forest, look) in enumerate(groups)}
 
 
 # -- int8 --------------------------------------------------------------------------------------
@@ -442,7 +448,7 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
     report = {"torch": torch.__version__, "onnx": onnx.__version__, "onnxruntime": onnxruntime.__version__,
               "calibration_frames": n_calib, "calibration_seed_base": CALIBRATION_SEED_BASE,
               "heldout_frames": n_heldout, "heldout_seed_base": HELDOUT_SEED_BASE,
-              "heldout_forests": {name: len(f) for name, f in by_forest.items()},
+              "heldout_groups": {name: len(f) for name, f in by_forest.items()},
               "frames_policy": "the network flies with 30 % random actions (epsilon 0.3)"}
 
     # float32 TorchScript
@@ -474,16 +480,24 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
         same = q8(held).argmax(1) == float_actions
         agreement = float(np.mean(same))
         entry[f"argmax_agreement_{engine}"] = agreement
-        start = 0
+        start, by_look = 0, {}
         for name, f in by_forest.items():
             entry[f"argmax_agreement_{engine}_{name}"] = float(np.mean(same[start:start + len(f)]))
+            by_look.setdefault(name.split("/")[1], []).append(same[start:start + len(f)])
             start += len(f)
+        for look, parts in by_look.items():
+            entry[f"argmax_agreement_{engine}_{look}"] = float(np.mean(np.concatenate(parts)))
         log(f"dqn_int8.ts ({engine}): argmax agrees with float32 on {100 * agreement:.2f} % of "
             f"{n_heldout} held-out frames" + ("" if engine == INT8_ENGINE else " (reported; the file is made for "
                                                f"{INT8_ENGINE})"))
         if engine == INT8_ENGINE and not agreement >= min_agreement:
             raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
                               f"{100 * agreement:.2f} % of held-out frames (need {100 * min_agreement:.1f} %)")
+        worst_look = min(by_look, key=lambda k: entry[f"argmax_agreement_{engine}_{k}"])
+        if engine == INT8_ENGINE and not entry[f"argmax_agreement_{engine}_{worst_look}"] >= min_agreement:
+            raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
+                              f"{100 * entry[f'argmax_agreement_{engine}_{worst_look}']:.2f} % of the held-out "
+                              f"frames in {worst_look} looks (need {100 * min_agreement:.1f} % in every look)")
     entry["argmax_agreement"] = entry[f"argmax_agreement_{INT8_ENGINE}"]
     report["dqn_int8.ts"] = entry
 

@@ -9,10 +9,12 @@ from deepflight.policy.network import QNetwork
 CALIBRATION_FRAMES = 64
 HELDOUT_FRAMES = 200
 # The column network is hand-made, not trained. Flying down the gaps between trunks its
-# neighbouring actions are near-ties, and its int8 copy agrees on only about 91 % of held-out
-# frames, well short of what a shipped policy must reach (0.99, the export's default). The
-# tests check the agreement figure and its gate, not that this network reaches 0.99.
-COLUMN_NET_MIN_AGREEMENT = 0.85
+# neighbouring actions are near-ties, and its int8 copy agrees on only about 87 % of held-out
+# frames (97 % in plain looks, 67 % in randomized ones, whose textures and bright skies give
+# its brightest-column rule more near-ties), well short of what a shipped policy must reach
+# (0.99, the export's default, in every look). The tests check the agreement figures and
+# their gates, not that this network reaches 0.99.
+COLUMN_NET_MIN_AGREEMENT = 0.5
 
 
 def column_network() -> QNetwork:

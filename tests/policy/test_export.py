@@ -145,6 +145,45 @@ def test_export_refuses_an_int8_model_that_disagrees(tmp_path, monkeypatch):
     assert os.listdir(out) == []
 
 
+def test_int8_agreement_is_required_in_every_look(tmp_path, monkeypatch):
+    """An int8 file that agrees overall but not on the frames of one look is refused."""
+    import deepflight.policy.model_policy as mp
+
+    groups = {}
+    real_heldout = ex.heldout_frames
+
+    def heldout(net, count):
+        groups.update(real_heldout(net, count))
+        return groups
+
+    real = mp.load_model
+
+    def load_model(path, engine=None):
+        run = real(path, engine)
+        if engine != "qnnpack":
+            return run
+
+        def in_unseen_looks_one_action_off(frames):
+            q = run(frames)
+            if len(frames) == sum(len(f) for f in groups.values()):
+                start = 0
+                for name, f in groups.items():
+                    if name.endswith("/unseen"):
+                        q[start:start + len(f)] = np.roll(q[start:start + len(f)], 1, axis=1)
+                    start += len(f)
+            return q
+        return in_unseen_looks_one_action_off
+
+    monkeypatch.setattr(ex, "heldout_frames", heldout)
+    monkeypatch.setattr(mp, "load_model", load_model)
+    ckpt = write_checkpoint(tmp_path / "c.pt", column_network())
+    with pytest.raises(ex.ExportError, match=r"of the held-out frames in unseen looks \(need 50.0 % in every look\)"):
+        ex.export(ckpt, str(tmp_path / "models"), calibration_frames=16, heldout_frames=96,
+                  adaround_iterations=ADAROUND, min_int8_agreement=COLUMN_NET_MIN_AGREEMENT, log=lambda *_: None)
+    assert sorted(groups) == ["dense/plain", "dense/randomized", "dense/unseen", "paper/plain", "paper/randomized",
+                              "paper/unseen"]
+
+
 def test_fbgemm_agreement_is_reported_and_only_qnnpack_gates(tmp_path, monkeypatch):
     """The file is made for qnnpack; a poor figure under fbgemm is recorded, not refused."""
     import deepflight.policy.model_policy as mp
