@@ -6,9 +6,12 @@ Prints, in one run on one process:
 * the time of one bare 84x84 TinyRenderer call on the same scenes (the env's own culled
   scene at sampled steps, rendered again with nothing else around it);
 * their ratio (target: an env step costs <= 1.5 bare renders) and peak memory;
-* for scale, a bare render with every cylinder within camera range in the scene.
+* for scale, a bare render with every cylinder within camera range in the scene;
+* with ``--looks plain randomized unseen``: the same run in each look one after another (one
+  process, the same forest seeds and actions), and each look's env steps/s against plain's
+  (issue 26's cost: goal at least 0.8 of plain).
 
-    python benchmarks/env_speed.py [--steps 3000]
+    python benchmarks/env_speed.py [--steps 3000] [--looks plain randomized unseen]
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import numpy as np
 
 from deepflight.sim.camera import look_at
 from deepflight.cli import add_forest_option
+from deepflight.common.looks import LOOKS
 from deepflight.sim.config import forest_config
 from deepflight.sim.env import ForestEnv
 from deepflight.sim.world import ForestWorld
@@ -31,15 +35,29 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
     add_forest_option(ap)
+    ap.add_argument("--looks", nargs="+", choices=LOOKS, default=["plain"],
+                    help="the looks to time, one after another in this process (default: plain)")
     args = ap.parse_args()
+    rates = {}
+    for looks in args.looks:
+        print(f"-- looks {looks!r}")
+        rates[looks] = run(args, looks)
+    if len(rates) > 1 and "plain" in rates:
+        for looks, rate in rates.items():
+            print(f"looks {looks!r}: {rate:.0f} env steps/s, {rate / rates['plain']:.2f} of plain"
+                  + ("   [goal >= 0.8]" if looks != "plain" else ""))
 
-    env = ForestEnv(forest=forest_config(args.forest))
+
+def run(args, looks: str) -> float:
+    env = ForestEnv(forest=forest_config(args.forest), looks=looks)
     rng = np.random.default_rng(args.seed)
-    env.reset(seed=args.seed)
+    seed = args.seed
+    env.reset(seed=seed)
     for _ in range(50):  # warm-up
         *_, term, trunc, _ = env.step(4)
         if term or trunc:
-            env.reset()
+            seed += 1
+            env.reset(seed=seed)
 
     step_s, bare_s, visible, resets = [], [], [], 0
     cam = env.world.camera
@@ -55,8 +73,9 @@ def main() -> None:
             cam.render_bare(lens, fwd)
             bare_s.append(time.perf_counter() - t0)
             visible.append(cam.visible_count)
-        if term or trunc:
-            env.reset()
+        if term or trunc:  # seeded resets: every look flies the same forests
+            seed += 1
+            env.reset(seed=seed)
             resets += 1
     wall = time.perf_counter() - t_all - sum(bare_s)
     steps_per_s = args.steps / wall
@@ -89,6 +108,7 @@ def main() -> None:
     print(f"peak memory (RSS): {peak_mb:.0f} MB")
     env.close()
     full.close()
+    return steps_per_s
 
 
 if __name__ == "__main__":
