@@ -5,7 +5,9 @@ Applied to each rendered RGB image, in the order a real camera makes them:
 1. motion blur: during the exposure the image sweeps sideways by the yaw rate times the
    exposure time (at 0.8 rad/s and 20 ms, 1.3 of 84 pixels); the forward motion at 1 m/s
    smears far less and is left out;
-2. exposure (a gain on linear intensity) and gamma, as one lookup table;
+2. exposure (a gain on linear intensity) and gamma, as one lookup table; with auto exposure
+   the frame is first metered and scaled to a mean of :data:`AUTO_EXPOSURE_TARGET` (the gain
+   within :data:`AUTO_EXPOSURE_GAINS`), and the look's exposure acts as a bias on top;
 3. sensor noise: Gaussian, per pixel and channel (drawn once per episode into a bank of
    :data:`_NOISE_BANK` frames a little larger than the image; each frame adds one of them at
    a random offset: a fresh draw per frame cost 0.55 ms of a 4 ms step at 84 x 84);
@@ -30,6 +32,8 @@ import numpy as np
 from deepflight.sim.looks import CameraLook
 
 EFFECTS_STREAM = 0x100C6  # second word of the effects' seed sequence
+AUTO_EXPOSURE_TARGET = 0.42  # mean intensity a metering camera aims at (of full scale)
+AUTO_EXPOSURE_GAINS = (0.5, 3.0)  # the gain range its exposure time and analogue gain span
 _HISTORY = 16  # frames kept for latency: 0.15 s at the 30 Hz camera stream needs 5
 _NOISE_BANK, _NOISE_MARGIN = 8, 16  # noise frames per episode, and the extra pixels each way for offsets
 
@@ -64,7 +68,13 @@ class CameraEffects:
         """The image the camera delivers at ``t_s`` after exposing ``rgb`` then."""
         cam = self.cam
         img = self._blur(rgb, yaw_rate_rad_s)
-        img = cv2.LUT(img, self._lut)
+        if cam.auto_exposure:
+            gain = float(np.clip(AUTO_EXPOSURE_TARGET * 255.0 / max(float(img.mean()), 1.0), *AUTO_EXPOSURE_GAINS))
+            x = np.arange(256, dtype=np.float64) / 255.0
+            lut = np.clip(255.0 * np.clip(gain * cam.exposure * x, 0.0, 1.0) ** (1.0 / cam.gamma) + 0.5, 0, 255)
+            img = cv2.LUT(img, lut.astype(np.uint8))
+        else:
+            img = cv2.LUT(img, self._lut)
         if cam.noise_sigma > 0:
             h, w = img.shape[:2]
             if self._noise is None or self._noise.shape[1:3] != (h + _NOISE_MARGIN, w + _NOISE_MARGIN):

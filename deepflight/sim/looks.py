@@ -12,9 +12,12 @@ named looks:
   direction, colour and ambient / diffuse / specular shares, ground shadows on or off and how
   dark, and a camera: exposure and gamma, sensor noise, motion blur at the flight's yaw rate,
   JPEG compression, a mount tilt, a field-of-view error, frame latency and frame drops.
+  Its camera keeps a fixed exposure.
 * ``unseen`` (evaluation only): the same parameters drawn from ranges and texture families
   that ``randomized`` never draws (:data:`RANGES`; ``tests/sim/test_looks.py`` checks every
-  scalar and every family), so its score measures generalization, not memory.
+  scalar and every family), so its score measures generalization, not memory. Its camera
+  meters each frame (auto exposure) before its exposure bias and gamma, as most cameras do,
+  so a dark world with a dark exposure is still a picture.
 
 How a drawn look is held: :class:`Look` is frozen and JSON-able (:meth:`Look.to_json`), so
 an eval JSON, a run log and a checkpoint record exactly what the camera was. The draw uses
@@ -164,6 +167,11 @@ class CameraLook:
     hfov_error_deg: float = 0.0
     latency_s: float = 0.0
     drop_chance: float = 0.0
+    # Meter every frame and scale it to a mean of AUTO_EXPOSURE_TARGET before ``exposure``
+    # (then an exposure bias) and gamma, as a camera's auto exposure does: unseen's cameras do,
+    # randomized's keep a fixed exposure, so unseen's exposure and gamma are errors on top of a
+    # metered frame and never bury a dark world in black.
+    auto_exposure: bool = False
 
     @property
     def perfect(self) -> bool:
@@ -261,7 +269,7 @@ def draw_look(name: str, seed: int | None, plain_share: float = 0.0) -> Look:
     camera = CameraLook(exposure=u["exposure"], gamma=u["gamma"], noise_sigma=u["noise_sigma"],
                         exposure_time_s=u["exposure_time_s"], jpeg_quality=0 if quality > 100 else quality,
                         tilt_deg=u["tilt_deg"], hfov_error_deg=u["hfov_error_deg"], latency_s=u["latency_s"],
-                        drop_chance=u["drop_chance"])
+                        drop_chance=u["drop_chance"], auto_exposure=name == "unseen")
     return Look(name=name, seed=seed, light=light, camera=camera, **surfaces)
 
 

@@ -120,7 +120,7 @@ _SURFACE_CHANGES = {"family": "checker", "color": (40, 160, 90), "contrast": 0.4
 _LIGHT_CHANGES = {"azimuth_deg": 150.0, "elevation_deg": 40.0, "warmth": 0.09, "ambient": 0.5, "diffuse": 0.5,
                   "specular": 0.19, "shadow_strength": 0.5}
 _CAMERA_CHANGES = {"exposure": 1.3, "gamma": 1.2, "noise_sigma": 5.0, "exposure_time_s": 0.02, "jpeg_quality": 60,
-                   "tilt_deg": 2.5, "hfov_error_deg": 1.5}
+                   "tilt_deg": 2.5, "hfov_error_deg": 1.5, "auto_exposure": True}
 
 
 def _base():
@@ -154,6 +154,18 @@ def test_latency_shows_an_older_frame_and_a_drop_repeats_the_last_one_shown():
     lossy = CameraEffects(CameraLook(drop_chance=0.999), seed=0, pixel_angle_rad=0.01)
     shown = [lossy.apply(f, 0.1 * i, 0.0)[0, 0, 0] for i, f in enumerate(frames)]
     assert shown == [10, 10, 10, 10]
+
+
+def test_auto_exposure_meters_a_dark_world_to_a_picture(scene):
+    world, forest = scene
+    dark = dataclasses.replace(_base(), camera=CameraLook(exposure=0.3))
+    metered = dataclasses.replace(dark, camera=CameraLook(exposure=1.0, auto_exposure=True))
+    biased = dataclasses.replace(dark, camera=CameraLook(exposure=0.5, auto_exposure=True))
+    a, b, c = (_frame(world, forest, look) for look in (dark, metered, biased))
+    assert a.mean() < 40 and 80 < b.mean() < 140
+    assert c.mean() == pytest.approx(0.5 * b.mean(), rel=0.05)  # the look's exposure: a bias on the metered frame
+    assert all(draw_look("unseen", s).camera.auto_exposure for s in range(20))
+    assert not any(draw_look("randomized", s).camera.auto_exposure for s in range(20))
 
 
 def test_motion_blur_grows_with_the_yaw_rate(scene):
