@@ -22,7 +22,23 @@ Memory: one 84x84 frame plus 10 bytes of bookkeeping per transition, 1.0014x the
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+
+
+class ReplayBatch(NamedTuple):
+    """One sampled batch, a numpy array per field, ``batch`` rows each (Dopamine's
+    ``ReplayElement``: what a sample holds has names, not positions)."""
+
+    obs: np.ndarray  # uint8 (B, stack, H, W): the sampled observations
+    action: np.ndarray  # int64 (B,): the action taken there
+    ret: np.ndarray  # float32 (B,): the n-step discounted return after it
+    next_obs: np.ndarray  # uint8 (B, stack, H, W): where the n steps led (bootstrap state)
+    done: np.ndarray  # bool (B,): a crash within the n steps (no bootstrap)
+    discount: np.ndarray  # float32 (B,): gamma ** steps taken, 0 after a crash
+    demo: np.ndarray  # bool (B,): the step was the planner's demonstration
+    label: np.ndarray  # int64 (B,): the planner's action at that state, -1 where none
 
 
 class ReplayMemory:
@@ -106,7 +122,7 @@ class ReplayMemory:
         return self.frames[lane[:, None], idx]
 
     def sample(self, batch: int, rng: np.random.Generator):
-        """A batch: (obs, action, n-step return, next_obs, done, discount, demo, label) as numpy arrays."""
+        """A :class:`ReplayBatch` of ``batch`` valid transitions, lanes weighted by their size."""
         if len(self) == 0:
             raise RuntimeError("replay memory is empty")
         lanes, slots = [], []
@@ -142,9 +158,9 @@ class ReplayMemory:
             k = np.where(active, nxt, k)
         boot = (slot + steps) % cap
         discount = np.where(done, 0.0, self.gamma ** steps).astype(np.float32)
-        return (self._stacks(lane, slot), self.action[lane, slot].astype(np.int64), ret,
-                self._stacks(lane, boot), done, discount, self.demo[lane, slot],
-                self.label[lane, slot].astype(np.int64))
+        return ReplayBatch(obs=self._stacks(lane, slot), action=self.action[lane, slot].astype(np.int64), ret=ret,
+                           next_obs=self._stacks(lane, boot), done=done, discount=discount,
+                           demo=self.demo[lane, slot], label=self.label[lane, slot].astype(np.int64))
 
     # -- persistence --------------------------------------------------------------------
     def state_dict(self) -> dict:

@@ -346,11 +346,12 @@ class Trainer:
         return torch.as_tensor(x, device=self.device).contiguous(memory_format=self._fmt)
 
     def _update(self) -> float:
-        obs, act, ret, nxt, done, disc, demo, label = self.memory.sample(self.cfg.batch_size, self.rng)
+        b = self.memory.sample(self.cfg.batch_size, self.rng)
+        demo, label = b.demo, b.label
         dev = self.device
-        obs, nxt = self._frames(obs), self._frames(nxt)
-        act = torch.as_tensor(act, device=dev)
-        ret, disc = torch.as_tensor(ret, device=dev), torch.as_tensor(disc, device=dev)
+        obs, nxt = self._frames(b.obs), self._frames(b.next_obs)
+        act = torch.as_tensor(b.action, device=dev)
+        ret, disc = torch.as_tensor(b.ret, device=dev), torch.as_tensor(b.discount, device=dev)
         y = self._td_targets(obs, act, ret, nxt, disc)
         q_all = self.q(obs)
         q = q_all.gather(1, act[:, None]).squeeze(1)

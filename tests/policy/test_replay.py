@@ -32,7 +32,7 @@ def test_stacks_never_cross_an_episode_boundary_and_start_repeats_the_first_fram
     # the last frame of an episode is never sampled as an observation
     assert not mem.valid(np.array([0]), np.array([2]))[0] and not mem.valid(np.array([0]), np.array([8]))[0]
     for _ in range(50):
-        o, *_ = mem.sample(32, np.random.default_rng())
+        o = mem.sample(32, np.random.default_rng()).obs
         for stack in o:
             vals = [int(f[0, 0]) for f in stack]
             assert all(b - a in (0, 1) for a, b in zip(vals, vals[1:]))
@@ -61,7 +61,8 @@ def test_ring_wrap_never_serves_overwritten_frames():
     oldest = np.arange(20)[(np.arange(20) - head) % 20 < 3]
     assert not mem.valid(np.zeros(3, np.int64), oldest).any()
     for _ in range(20):
-        o, _, _, n, *_ = mem.sample(8, np.random.default_rng())
+        batch = mem.sample(8, np.random.default_rng())
+        o, n = batch.obs, batch.next_obs
         for stack in np.concatenate([o, n]):
             vals = [int(f[0, 0]) for f in stack]
             assert vals == list(range(vals[0], vals[0] + 4))  # four consecutive frames, none stale
@@ -72,7 +73,7 @@ def test_lanes_keep_environments_apart():
     fill(mem, 0, [10], start=0)
     fill(mem, 1, [10], start=100)
     for _ in range(20):
-        o, *_ = mem.sample(16, np.random.default_rng())
+        o = mem.sample(16, np.random.default_rng()).obs
         for stack in o:
             vals = [int(f[0, 0]) for f in stack]
             assert max(vals) < 100 or min(vals) >= 100
@@ -88,7 +89,8 @@ def test_demonstration_flags_travel_with_their_transitions_and_old_saves_have_no
     mem.start_episode(0, np.full((84, 84), 0, np.uint8))
     for t in range(1, 9):
         mem.add(0, t % 9, 0.25, False, np.full((84, 84), t, np.uint8), demo=t % 2 == 0)
-    obs, act, *_, demo, _ = mem._gather(np.zeros(8, np.int64), np.arange(8))
+    b = mem._gather(np.zeros(8, np.int64), np.arange(8))
+    obs, act, demo = b.obs, b.action, b.demo
     assert demo.tolist() == [t % 2 == 0 for t in range(1, 9)]
     old = {k: v for k, v in mem.state_dict().items() if k != "demo"}  # a replay.npz saved before demo flags
     again = ReplayMemory(100, lanes=1)
@@ -101,7 +103,7 @@ def test_planner_labels_travel_with_their_transitions_and_old_saves_have_none():
     mem.start_episode(0, np.full((84, 84), 0, np.uint8))
     for t in range(1, 9):
         mem.add(0, t % 9, 0.25, False, np.full((84, 84), t, np.uint8), label=(t * 5) % 9)
-    *_, label = mem._gather(np.zeros(8, np.int64), np.arange(8))
+    label = mem._gather(np.zeros(8, np.int64), np.arange(8)).label
     assert label.tolist() == [(t * 5) % 9 for t in range(1, 9)]
     assert mem.label[0, 8] == -1  # the episode's last frame: no step, no label
     old = {k: v for k, v in mem.state_dict().items() if k != "label"}  # a replay.npz saved before labels

@@ -311,7 +311,7 @@ def test_demonstration_episodes_fly_the_planner_and_are_marked(tmp_path):
         marked = t.memory.demo & t.memory.has_next
         assert marked.sum() >= 30 and t.demonstrations + t.episodes > 0
         batch = t.memory.sample(32, np.random.default_rng(1))
-        assert batch[-2].any() and (batch[-1] == -1).all()
+        assert batch.demo.any() and (batch.label == -1).all()
     finally:
         t.close()
 
@@ -321,10 +321,11 @@ def test_margin_loss_raises_the_demonstrated_action(tmp_path):
                 progress=False)
     try:
         t.train(until=60)
-        obs, act, ret, nxt, done, disc, demo, label = t.memory.sample(16, np.random.default_rng(0))
-        demo[:] = True
+        batch = t.memory.sample(16, np.random.default_rng(0))
+        obs, act = batch.obs, batch.action
+        batch.demo[:] = True
         t.cfg = replace(t.cfg, expert_weight=5.0)
-        t.memory.sample = lambda *a, **k: (obs, act, ret, nxt, done, disc, demo, label)
+        t.memory.sample = lambda *a, **k: batch
         for _ in range(60):
             t._update()
         with torch.no_grad():
@@ -352,7 +353,7 @@ def test_planner_labels_every_state_the_lanes_fly_whoever_chose_the_action(tmp_p
         assert (t.memory.label[stepped] >= 0).all() and (t.memory.label[~stepped] == -1).all()
         assert (t.memory.label[stepped] != t.memory.action[stepped]).any()  # labels are not the random actions
         batch = t.memory.sample(32, np.random.default_rng(1))
-        assert (batch[-1] >= 0).all() and not batch[-2].any()
+        assert (batch.label >= 0).all() and not batch.demo.any()
     finally:
         t.close()
 
@@ -361,9 +362,11 @@ def test_label_loss_raises_the_planners_action_not_the_flown_one(tmp_path):
     t = Trainer(tiny(eps_start=1.0, eps_end=1.0, learning_rate=1e-3), str(tmp_path), progress=False)
     try:
         t.train(until=60)
-        obs, act, ret, nxt, done, disc, demo, _ = t.memory.sample(16, np.random.default_rng(0))
+        batch = t.memory.sample(16, np.random.default_rng(0))
+        obs, act = batch.obs, batch.action
         label = (act + 1 + np.arange(16) % 7) % 9  # never the flown action
-        t.memory.sample = lambda *a, **k: (obs, act, ret, nxt, done, disc, demo, label)
+        batch = batch._replace(label=label)
+        t.memory.sample = lambda *a, **k: batch
         with torch.no_grad():
             before = (t.q(t._frames(obs)).argmax(1).numpy() == label).mean()
         t.cfg = replace(t.cfg, expert_label_weight=5.0)
@@ -597,9 +600,9 @@ def test_advantage_learning_lowers_each_target_by_the_gap_to_the_best_action(tmp
     t = Trainer(tiny(advantage_learning=0.5, double_dqn=False), str(tmp_path), progress=False)
     try:
         t.train(until=60)
-        obs, act, ret, nxt, done, disc, _, _ = t.memory.sample(32, np.random.default_rng(0))
-        x, x_next = t._frames(obs), t._frames(nxt)
-        act_t, ret_t, disc_t = torch.as_tensor(act), torch.as_tensor(ret), torch.as_tensor(disc)
+        b = t.memory.sample(32, np.random.default_rng(0))
+        x, x_next = t._frames(b.obs), t._frames(b.next_obs)
+        act_t, ret_t, disc_t = torch.as_tensor(b.action), torch.as_tensor(b.ret), torch.as_tensor(b.discount)
         with torch.no_grad():
             q_target = t.target(x)
             expected_plain = ret_t + disc_t * t.target(x_next).max(1).values
