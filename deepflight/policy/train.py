@@ -32,42 +32,11 @@ Every hyperparameter lives in :class:`TrainConfig`; three presets:
     either. (``alive_bonus``, a flat +1 per step, fixes the first and not the second; 50 k
     steps of it did not move the avoidance rate.)
 
-  Off in every preset: *planner labels* (``expert_label_weight``, DAgger's relabelling):
-  every state any lane flies is stored with the planner's action there, and the margin loss
-  ranks that action first. 100 k steps of it from the shipped network, in both forests, with
-  the camera-limited planner's labels (``expert_seen_frames=4``) or the map-reading one's,
-  validated at 70–92 % in the paper forest (every 25 k steps, 20 episodes each), where the
-  network it started from scores 95–97 % on the same forests: a network that sees no depth
-  cannot follow a planner that does, and the imitation pulls it off the TD solution it had.
-
-  Also a setting, off in every preset: *Polyak averaging* (``ema_decay``): the run's
-  network is an exponential moving average of the online weights. DQN's greedy policy swings
-  by several points between snapshots 25 k steps apart (85–96 % on the same 100 validation
-  forests); the mean of two good snapshots' weights flew as well as the better one, and an
-  average along the whole trajectory (weight averaging, Nikishin et al. 2018) needs no
-  choosing of snapshots.
-
-  And off in every preset: a *turn-change penalty* (``turn_change_penalty``, for learning
-  only): each change of the yaw-rate command costs its share of the whole range (a reversal
-  from 0.8 to -0.8 rad/s costs the full penalty). The networks trained without it dither:
-  they swap left for right turns about 7 times in 20 steps, in quiet flight as in the two
-  seconds before a crash, and fly straight in 3 % of steps — a command a real airframe and
-  its camera would rather not follow, and a heading that wanders by the size of the
-  margins the forest leaves. Action-smoothness terms of this kind are common in learned
-  quadrotor control (CAPS, Mysore et al. 2021). From a stage-3 network (``finetune``, both
-  forests), 0.5 barely calmed the command and validated 2 points lower; 2 made the network
-  fly straight in about 40 % of steps, and its 50 k snapshot flew 95.5 % in ``paper`` and
-  84.0 % in ``dense`` on the 200 evaluation forests (the best ``dense`` figure; README).
-
-  And off in every preset: *advantage learning* (``advantage_learning``, Bellemare et al.
-  2016): each TD target is lowered by a times the target network's gap between the best
-  action and the one taken. The greedy action keeps its value and the others fall further
-  behind it, by up to 1 / (1 - a) of their gap. The stage-3 networks have small gaps between
-  their best two actions, so 8-bit rounding changes the argmax on 1-1.5 % of held-out frames
-  (the export asks for at most 1 %), and their greedy policy swings between snapshots. From
-  the turn-penalty network, a = 0.5 made the network shipped now: its 75 k snapshot validated
-  at 97.8 % in ``paper`` (every run before stayed within 85-96.6 %), 80.6 % in ``dense``, and
-  its int8 copy agrees on 99.2 % (README, "The shipped model").
+  Off in every preset, each a :class:`TrainConfig` field with its one-line doc: planner
+  labels (``expert_label_weight``), Polyak averaging (``ema_decay``), a turn-change penalty
+  (``turn_change_penalty``), advantage learning (``advantage_learning``), truncated training
+  episodes (``episode_steps``) and randomized looks (``looks``, ``plain_share``). What each
+  bought in the shipped model's stages, with the measurements: ``docs/training_history.md``.
 
 Environments: ``envs`` forests are flown side by side, one replay *lane* each (see
 :mod:`deepflight.policy.replay`), in this process or in worker processes
