@@ -38,13 +38,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from deepflight.common.observation import FRAME_SIZE
+
 MAGIC = b"DFCM"
 VERSION = 1
 RGB8, GRAY8 = 1, 2
 HEADER = struct.Struct("<4sBBHHHHHIQQI")
 CHUNK_BYTES = 60000
 DEFAULT_PORT = 5600
-POLICY_SIZE = (84, 84)  # (width, height) px: the simulator's default render (SPEC §1), what the policy sees
+POLICY_SIZE = (FRAME_SIZE, FRAME_SIZE)  # (width, height) px: the simulator's default render (SPEC §1), what the policy sees
 # The largest frame a reader accepts, per side: a 1920 x 1920 RGB frame is 11 MB, the most a
 # reader ever holds (one buffer, allocated when it is made).
 MIN_SIDE_PX, MAX_SIDE_PX = 1, 1920

@@ -11,8 +11,8 @@ import zipfile
 import numpy as np
 
 from deepflight.common.actions import N_ACTIONS  # noqa: F401  (the Q-values a model must give)
+from deepflight.common.observation import SHAPE as INPUT_SHAPE  # noqa: F401 (the input a model must take)
 
-INPUT_SHAPE = (4, 84, 84)
 FORMATS = ("checkpoint", "ts", "int8", "onnx")
 
 

@@ -7,10 +7,10 @@ the aircraft. Python 3.6 compatible; imports numpy and OpenCV only.
 import cv2
 import numpy as np
 
-POLICY_FRAME_SIZE = 84  # pixels, square (paper: 84x84 grayscale)
+from deepflight.common.observation import FRAME_SIZE
 
 
-def to_policy_frame(image, size=POLICY_FRAME_SIZE):
+def to_policy_frame(image, size=FRAME_SIZE):
     """Return ``image`` as a ``uint8 (size, size)`` grayscale frame.
 
     ``image`` is ``uint8`` RGB ``(H, W, 3)``, RGBA ``(H, W, 4)`` or already gray ``(H, W)``.

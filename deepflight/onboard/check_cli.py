@@ -115,6 +115,7 @@ def check_backend(report, backend, model, configured, args):
     """One backend: resolve its file, load it (the runner's checks), time ``--inferences`` passes."""
     import numpy as np
 
+    from deepflight.common.observation import SHAPE
     from deepflight.onboard import inference
 
     name = "model %s" % backend
@@ -143,7 +144,7 @@ def check_backend(report, backend, model, configured, args):
     times = []
     try:
         for _ in range(max(1, args.inferences)):
-            obs = rng.randint(0, 256, (4, 84, 84)).astype(np.uint8)
+            obs = rng.randint(0, 256, SHAPE).astype(np.uint8)
             t0 = time.perf_counter()
             q = policy.q_values(obs)
             times.append((time.perf_counter() - t0) * 1e3)

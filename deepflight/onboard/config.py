@@ -26,6 +26,7 @@ import os
 from typing import NamedTuple, Optional
 
 from deepflight.autopilot_bridge.camera_stream import parse_size
+from deepflight.common.observation import FRAME_SIZE
 from deepflight.onboard.safety import Limits
 
 DEFAULT_PATH = "/etc/deepflight/onboard.conf"
@@ -37,7 +38,7 @@ DEFAULT_MODEL = "models/dqn.ts"
 # --mavlink udpin:0.0.0.0:14540 --camera udp:0.0.0.0:5600.
 DEFAULT_MAVLINK = "udpin:127.0.0.1:14540"
 DEFAULT_CAMERA = "udp:5600"
-DEFAULT_CAMERA_SIZE = "84x84"  # the policy's render size (SPEC §1): what `deepflight sitl` sends
+DEFAULT_CAMERA_SIZE = "%dx%d" % (FRAME_SIZE, FRAME_SIZE)  # the policy's render size (SPEC §1): what `deepflight sitl` sends
 
 BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
 

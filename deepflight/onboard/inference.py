@@ -30,8 +30,9 @@ import numpy as np
 from deepflight.common import modelfile
 from deepflight.common.actions import N_ACTIONS  # noqa: F401  (check_cli reads it from here)
 from deepflight.common.modelfile import ModelFileError, first_line, quantized_engine
+from deepflight.common.observation import SHAPE
 
-INPUT_SHAPE = (1,) + modelfile.INPUT_SHAPE
+ONE_SAMPLE = (1,) + SHAPE  # a batch of one observation
 BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
 _FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx", "trt": "dqn_fp16.engine"}
 ENGINE_SUFFIXES = (".engine", ".plan")
@@ -147,11 +148,11 @@ def _load_trt(path):
         if dtype_of(n) not in torch_dtype:
             raise ModelRefused("%s: tensor %s is %s; build the engine with float32 I/O "
                                "(build_trt_engine.sh does)" % (path, n, dtype_of(n)))
-    x = torch.zeros(INPUT_SHAPE, dtype=torch_dtype[dtype_of(inputs[0])], device="cuda")
+    x = torch.zeros(ONE_SAMPLE, dtype=torch_dtype[dtype_of(inputs[0])], device="cuda")
     y = torch.zeros((1, N_ACTIONS), dtype=torch_dtype[dtype_of(outputs[0])], device="cuda")
     stream = torch.cuda.current_stream()
     if hasattr(engine, "num_io_tensors"):
-        context.set_input_shape(inputs[0], INPUT_SHAPE)
+        context.set_input_shape(inputs[0], ONE_SAMPLE)
         context.set_tensor_address(inputs[0], x.data_ptr())
         context.set_tensor_address(outputs[0], y.data_ptr())
 
@@ -160,7 +161,7 @@ def _load_trt(path):
     else:
         i_in = names.index(inputs[0])
         if -1 in tuple(engine.get_binding_shape(i_in)):
-            context.set_binding_shape(i_in, INPUT_SHAPE)
+            context.set_binding_shape(i_in, ONE_SAMPLE)
         bindings = [0] * len(names)
         bindings[i_in], bindings[names.index(outputs[0])] = x.data_ptr(), y.data_ptr()
 
@@ -197,7 +198,7 @@ class Policy(object):
             raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, first_line(e)))
         self.engine = quantized_engine() if self.format == "int8" else None
         t0 = time.perf_counter()
-        dummy = np.zeros(INPUT_SHAPE, np.uint8)
+        dummy = np.zeros(ONE_SAMPLE, np.uint8)
         for _ in range(warmup):
             self._run(dummy)
         self.warmup_ms = (time.perf_counter() - t0) * 1e3 / max(1, warmup)
@@ -207,7 +208,7 @@ class Policy(object):
         return "%s on %s%s" % (self.path, self.format, extra)
 
     def q_values(self, obs):
-        return self._run(np.ascontiguousarray(obs, dtype=np.uint8).reshape(INPUT_SHAPE))[0]
+        return self._run(np.ascontiguousarray(obs, dtype=np.uint8).reshape(ONE_SAMPLE))[0]
 
     def act(self, obs):
         return int(np.argmax(self.q_values(obs)))

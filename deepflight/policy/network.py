@@ -11,8 +11,7 @@ from torch import nn
 
 from deepflight.common.actions import N_ACTIONS
 
-IN_CHANNELS = 4
-FRAME_SIZE = 84
+from deepflight.common.observation import FRAME_SIZE, STACK as IN_CHANNELS  # noqa: F401 (re-exported)
 
 
 class QNetwork(nn.Module):

@@ -26,6 +26,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from deepflight.common.observation import FRAME_SIZE, STACK
+
 
 class ReplayBatch(NamedTuple):
     """One sampled batch, a numpy array per field, ``batch`` rows each (Dopamine's
@@ -42,7 +44,7 @@ class ReplayBatch(NamedTuple):
 
 
 class ReplayMemory:
-    def __init__(self, capacity: int, lanes: int = 1, frame_shape=(84, 84), stack: int = 4,
+    def __init__(self, capacity: int, lanes: int = 1, frame_shape=(FRAME_SIZE, FRAME_SIZE), stack: int = STACK,
                  n_step: int = 1, gamma: float = 0.99):
         if capacity < lanes * (stack + n_step + 1):
             raise ValueError(f"capacity={capacity} is too small for {lanes} lane(s)")

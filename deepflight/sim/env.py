@@ -62,7 +62,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from deepflight.common.preprocess import POLICY_FRAME_SIZE, to_policy_frame
+from deepflight.common.observation import FRAME_SIZE
+from deepflight.common.preprocess import to_policy_frame
 from deepflight.sim.config import EnvConfig, forest_config
 from deepflight.sim.forest import Forest, scripted_forest, start_yaw_and_forest
 from deepflight.sim.looks import PLAIN, draw_look
@@ -98,7 +99,7 @@ class ForestEnv(gym.Env):
                              f"{self.metadata['render_modes']} or None")
         self.render_mode = render_mode
         cfg = self.config
-        self.observation_space = spaces.Box(0, 255, (cfg.stack, POLICY_FRAME_SIZE, POLICY_FRAME_SIZE), np.uint8)
+        self.observation_space = spaces.Box(0, 255, (cfg.stack, FRAME_SIZE, FRAME_SIZE), np.uint8)
         self.action_space = spaces.Discrete(cfg.n_actions)
         self._ticks = int(round(cfg.vehicle.physics_hz / cfg.policy_hz))
         self.world = ForestWorld(cfg.vehicle, cfg.camera, cfg.laser)

@@ -1,5 +1,6 @@
 """Each shared fact has one home that the others import (STYLE: one home for each fact):
-the action set, the forest seed ranges and the angle wrap are defined once in the package."""
+the action set, the forest seed ranges, the angle wrap, the observation's shape and the looks'
+names are defined once in the package (None: defined nowhere, only imported under that name)."""
 import ast
 from pathlib import Path
 
@@ -11,6 +12,9 @@ HOMES = {
     "TRAIN_SEED_LIMIT": "common/seeds.py", "EVAL_SEED_BASE": "common/seeds.py", "VALIDATION_SEED_BASE": "common/seeds.py",
     "CALIBRATION_SEED_BASE": "common/seeds.py", "HELDOUT_SEED_BASE": "common/seeds.py",
     "wrap_pi": "common/angles.py", "wrap_angle": None,
+    "FRAME_SIZE": "common/observation.py", "STACK": "common/observation.py", "SHAPE": "common/observation.py",
+    "POLICY_FRAME_SIZE": None, "INPUT_SHAPE": None, "IN_CHANNELS": None,
+    "LOOKS": "common/looks.py", "TRAINING_LOOKS": "common/looks.py", "DEFAULT_LOOKS": "common/looks.py",
 }
 
 
@@ -38,9 +42,10 @@ def test_each_shared_fact_is_defined_once_in_its_home():
 
 
 def test_the_homes_give_the_papers_values():
-    from deepflight.common import actions, seeds
+    from deepflight.common import actions, observation, seeds
     from deepflight.common.angles import wrap_pi
 
     assert actions.N_ACTIONS == 9 and [actions.yaw_rate_of(a) for a in (0, 4, 8)] == pytest.approx([-0.8, 0, 0.8])
     assert seeds.TRAIN_SEED_LIMIT <= seeds.EVAL_SEED_BASE < seeds.VALIDATION_SEED_BASE < seeds.CALIBRATION_SEED_BASE
+    assert observation.SHAPE == (4, 84, 84)  # SPEC §1
     assert wrap_pi(3.5) == pytest.approx(3.5 - 2 * 3.141592653589793) and wrap_pi(-3.141592653589793) < 0
