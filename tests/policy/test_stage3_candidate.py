@@ -1,4 +1,4 @@
-"""The stage-3 candidate (models/stage3/, not shipped): its evaluation record is what the
+"""The stage-3 candidate (experiments/stage3/, not shipped): its evaluation record is what the
 checkpoint flies, and the record says why it is not the shipped model."""
 import json
 from pathlib import Path
@@ -7,7 +7,7 @@ import pytest
 
 from records import assert_flies_its_record
 
-STAGE3 = Path(__file__).resolve().parents[2] / "models" / "stage3"
+STAGE3 = Path(__file__).resolve().parents[2] / "experiments" / "stage3"
 RECORDS = {"paper": "eval.json", "dense": "eval_dense.json"}
 EPISODES = 4
 
