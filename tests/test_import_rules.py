@@ -57,6 +57,18 @@ def test_every_layer_imports_only_what_its_row_allows():
     assert not wrong, wrong
 
 
+def test_no_library_module_imports_a_command_module():
+    """Library code lives in the layers (``autopilot_bridge/scene.py``'s ``load_scene``,
+    ``policy/train.py``'s ``parse_overrides``), never in a command that others import."""
+    wrong = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel.endswith("_cli.py") or rel == "cli.py":
+            continue
+        wrong += [f"{rel} imports {m}" for m in _imports(path) if m.startswith("deepflight.") and m.endswith("_cli")]
+    assert not wrong, wrong
+
+
 def test_the_companion_side_never_imports_the_simulator_or_the_trainer():
     for rel in COMPANION:
         for module in _imports(PACKAGE / rel):

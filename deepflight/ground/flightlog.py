@@ -169,7 +169,7 @@ def forest_of_scene(scene: dict):
 
 def forest_of_file(path: str):
     """The cylinders of a scene file (``sitl --obstacles FILE``); LogError, one line, if it is not one."""
-    from deepflight.autopilot_bridge.sitl_cli import load_scene
+    from deepflight.autopilot_bridge.scene import load_scene
 
     try:
         obstacles, _ = load_scene(path)

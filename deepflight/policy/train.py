@@ -52,7 +52,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 import torch
@@ -191,6 +191,40 @@ def preset(name: str, **overrides) -> TrainConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}: known presets are {', '.join(PRESETS)}")
     return replace(PRESETS[name], **{k: v for k, v in overrides.items() if v is not None})
+
+
+def parse_overrides(items: list) -> dict:
+    """``["eps_start=0.1", "double_dqn=false"]`` -> typed TrainConfig overrides (ValueError if bad)."""
+    types = {f.name: type(f.default) for f in fields(TrainConfig)}
+    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from", "forests": "--forest",
+             "looks": "--looks"}
+    out = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not text.strip():
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        if key in fixed:
+            raise ValueError(f"--set {key}: use {fixed[key]}")
+        if key not in types:
+            raise ValueError(f"--set {key}: not a training setting; known: {', '.join(k for k in types if k not in fixed)}")
+        kind = types[key]
+        try:
+            if kind is bool:
+                low = text.strip().lower()
+                if low not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError(text)
+                out[key] = low in ("true", "1", "yes")
+            elif kind is int:  # also 1e5 or 500_000
+                value = float(text)
+                if not value.is_integer():
+                    raise ValueError(text)
+                out[key] = int(value)
+            else:
+                out[key] = kind(text)
+        except ValueError:
+            raise ValueError(f"--set {key}={text}: not a valid {kind.__name__}") from None
+    return out
 
 
 def epsilon(cfg: TrainConfig, step: int) -> float:

@@ -39,44 +39,6 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true")
 
 
-def parse_overrides(items: list) -> dict:
-    """``["eps_start=0.1", "double_dqn=false"]`` -> typed TrainConfig overrides (ValueError if bad)."""
-    from dataclasses import fields
-
-    from deepflight.policy.train import TrainConfig
-
-    types = {f.name: type(f.default) for f in fields(TrainConfig)}
-    fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from", "forests": "--forest",
-             "looks": "--looks"}
-    out = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or not text.strip():
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
-        if key in fixed:
-            raise ValueError(f"--set {key}: use {fixed[key]}")
-        if key not in types:
-            raise ValueError(f"--set {key}: not a training setting; known: {', '.join(k for k in types if k not in fixed)}")
-        kind = types[key]
-        try:
-            if kind is bool:
-                low = text.strip().lower()
-                if low not in ("true", "false", "1", "0", "yes", "no"):
-                    raise ValueError(text)
-                out[key] = low in ("true", "1", "yes")
-            elif kind is int:  # also 1e5 or 500_000
-                value = float(text)
-                if not value.is_integer():
-                    raise ValueError(text)
-                out[key] = int(value)
-            else:
-                out[key] = kind(text)
-        except ValueError:
-            raise ValueError(f"--set {key}={text}: not a valid {kind.__name__}") from None
-    return out
-
-
 def _stop_handler(trainer):
     """The handler of SIGINT and SIGTERM during a run: the first asks the trainer to stop at the
     end of the round in flight (after a validation that is under way), so the saved run resumes
@@ -98,7 +60,7 @@ def _stop_handler(trainer):
 
 def main(args) -> int:
     from deepflight.policy.checkpoint import ModelFileError
-    from deepflight.policy.train import Trainer, preset
+    from deepflight.policy.train import Trainer, parse_overrides, preset
 
     import torch
 

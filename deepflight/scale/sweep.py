@@ -111,7 +111,7 @@ class SweepSpec:
 
 def _typed(path: str, key: str, value) -> dict:
     """``{key: value}`` typed and checked as ``train --set key=value`` does."""
-    from deepflight.policy.train_cli import parse_overrides
+    from deepflight.policy.train import parse_overrides
 
     text = str(value).lower() if isinstance(value, bool) else str(value)
     try:
