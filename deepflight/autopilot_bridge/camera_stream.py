@@ -39,13 +39,13 @@ from typing import NamedTuple
 import numpy as np
 
 from deepflight.common.observation import FRAME_SIZE
+from deepflight.common.ports import CAMERA_PORT as DEFAULT_PORT
 
 MAGIC = b"DFCM"
 VERSION = 1
 RGB8, GRAY8 = 1, 2
 HEADER = struct.Struct("<4sBBHHHHHIQQI")
 CHUNK_BYTES = 60000
-DEFAULT_PORT = 5600
 POLICY_SIZE = (FRAME_SIZE, FRAME_SIZE)  # (width, height) px: the simulator's default render (SPEC §1), what the policy sees
 # The largest frame a reader accepts, per side: a 1920 x 1920 RGB frame is 11 MB, the most a
 # reader ever holds (one buffer, allocated when it is made).

@@ -14,6 +14,8 @@ from __future__ import annotations
 import errno
 import socket
 
+from deepflight.common.ports import VEHICLE_PORT
+
 
 def parse_hostport(text: str, default_host: str = "127.0.0.1"):
     """"HOST:PORT" or "PORT" -> (host, port)."""
@@ -29,7 +31,7 @@ class UdpLink:
 
     MAX_DATAGRAM = 65535
 
-    def __init__(self, listen_host: str = "0.0.0.0", listen_port: int = 14580, targets=(), peers=None):
+    def __init__(self, listen_host: str = "0.0.0.0", listen_port: int = VEHICLE_PORT, targets=(), peers=None):
         """``peers`` is a dict addr -> last heard, kept by the protocol; telemetry goes to them too."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)

@@ -57,6 +57,7 @@ from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL, MAV_SEV
 from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
+from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, VEHICLE_PORT
 from deepflight.sim.config import EnvConfig
 from deepflight.sim.forest import scripted_forest, start_yaw_and_forest
 from deepflight.sim.looks import draw_look
@@ -76,9 +77,9 @@ class SitlConfig:
     autopilot: str = "px4"  # a personality's NAME: "px4" or "ardupilot"
     sysid: int = 1
     listen_host: str = "0.0.0.0"
-    listen_port: int = 14580  # PX4 SITL's offboard-link local port
-    targets: tuple = (("127.0.0.1", 14540), ("127.0.0.1", 14550))
-    camera_targets: tuple = (("127.0.0.1", 5600),)
+    listen_port: int = VEHICLE_PORT  # PX4 SITL's offboard-link local port
+    targets: tuple = (("127.0.0.1", OFFBOARD_API_PORT), ("127.0.0.1", GROUND_STATION_PORT))
+    camera_targets: tuple = (("127.0.0.1", CAMERA_PORT),)
     camera_rate_hz: float = 30.0  # 0: no camera stream
     speed: float = 1.0  # real-time factor; 0: as fast as possible
     seed: int = 0

@@ -7,6 +7,7 @@ import sys
 
 from deepflight.autopilot_bridge.scene import load_scene
 from deepflight.cli import add_forest_option, add_looks_option
+from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, VEHICLE_PORT
 
 
 def _hostport(text: str):
@@ -43,12 +44,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="start pose: ENU metres and compass heading (default 0,0,0: forest centre, north)")
     parser.add_argument("--speed", type=float, default=None, help="real-time factor F (default 1; 0: unpaced)")
     parser.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
-    parser.add_argument("--listen", type=_hostport, default=("0.0.0.0", 14580), metavar="[HOST:]PORT",
-                        help="local UDP address the vehicle binds (default 0.0.0.0:14580)")
+    parser.add_argument("--listen", type=_hostport, default=("0.0.0.0", VEHICLE_PORT), metavar="[HOST:]PORT",
+                        help="local UDP address the vehicle binds (default 0.0.0.0:%d)" % VEHICLE_PORT)
     parser.add_argument("--target", type=_hostport, action="append", metavar="[HOST:]PORT",
-                        help="where telemetry goes, repeatable (default 127.0.0.1:14540 and 127.0.0.1:14550)")
+                        help="where telemetry goes, repeatable (default 127.0.0.1:%d and 127.0.0.1:%d)"
+                             % (OFFBOARD_API_PORT, GROUND_STATION_PORT))
     parser.add_argument("--camera-target", type=_hostport, action="append", metavar="[HOST:]PORT",
-                        help="where camera frames go, repeatable (default 127.0.0.1:5600)")
+                        help="where camera frames go, repeatable (default 127.0.0.1:%d)" % CAMERA_PORT)
     parser.add_argument("--camera-rate", type=float, default=None, help="camera frames per simulated second "
                         "(default 30, with --lockstep 10: one per policy decision; 0: off)")
     parser.add_argument("--log", metavar="FILE", help="run log, JSON lines (time, pose, mode, setpoints, collisions)")
@@ -122,8 +124,8 @@ def main(args) -> int:
             start = (x, y, math.radians(90.0 - heading))
         cfg = SitlConfig(autopilot=args.autopilot, sysid=args.sysid, listen_host=args.listen[0],
                          listen_port=args.listen[1],
-                         targets=tuple(args.target or (("127.0.0.1", 14540), ("127.0.0.1", 14550))),
-                         camera_targets=tuple(args.camera_target or (("127.0.0.1", 5600),)),
+                         targets=tuple(args.target or SitlConfig.targets),
+                         camera_targets=tuple(args.camera_target or SitlConfig.camera_targets),
                          camera_rate_hz=(args.camera_rate if args.camera_rate is not None else
                                          env.policy_hz if args.lockstep else 30.0),
                          speed=args.speed if args.speed is not None else 1.0, seed=args.seed, obstacles=obstacles,

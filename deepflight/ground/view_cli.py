@@ -2,9 +2,10 @@
 import sys
 
 from deepflight.cli import add_forest_option
+from deepflight.common.ports import GROUND_STATION_PORT, VIEW_CAMERA_PORT
 
-DEFAULT_MAVLINK = "udpin:127.0.0.1:14550"  # where the vehicle sends ground stations their telemetry (SPEC §4)
-DEFAULT_CAMERA = "udp:5601"  # beside the runner's 5600: a second stream (sitl --camera-target twice)
+DEFAULT_MAVLINK = "udpin:127.0.0.1:%d" % GROUND_STATION_PORT  # where the vehicle sends ground stations their telemetry (SPEC §4)
+DEFAULT_CAMERA = "udp:%d" % VIEW_CAMERA_PORT  # beside the runner's 5600: a second stream (sitl --camera-target twice)
 DEFAULT_PORT = 8080
 
 

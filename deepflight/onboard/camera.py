@@ -23,8 +23,9 @@ import threading
 from typing import NamedTuple
 
 from deepflight.autopilot_bridge.camera_stream import POLICY_SIZE, CameraStreamReader
+from deepflight.common.ports import CAMERA_PORT
 
-DEFAULT_SOURCE = "udp:5600"
+DEFAULT_SOURCE = "udp:%d" % CAMERA_PORT
 LOOPBACK = "127.0.0.1"  # where a udp: source without a HOST listens: this machine only
 
 
@@ -38,7 +39,7 @@ class CameraFrame(NamedTuple):
 class SimStreamCamera(object):
     """The simulator's UDP frame stream (see :mod:`deepflight.autopilot_bridge.camera_stream`)."""
 
-    def __init__(self, clock, port=5600, host=LOOPBACK, size=POLICY_SIZE):
+    def __init__(self, clock, port=CAMERA_PORT, host=LOOPBACK, size=POLICY_SIZE):
         self.clock = clock
         self.reader = CameraStreamReader(port, host, size)
         self.description = "sim stream udp %s:%d (%dx%d frames)" % ((host, self.reader.port) + self.reader.size)

@@ -27,6 +27,7 @@ from typing import NamedTuple, Optional
 
 from deepflight.autopilot_bridge.camera_stream import parse_size
 from deepflight.common.observation import FRAME_SIZE
+from deepflight.common.ports import CAMERA_PORT, OFFBOARD_API_PORT
 from deepflight.onboard.safety import Limits
 
 DEFAULT_PATH = "/etc/deepflight/onboard.conf"
@@ -36,8 +37,8 @@ DEFAULT_MODEL = "models/dqn.ts"
 # listen on loopback only unless an address is given: a runner's ports are open to whoever
 # can reach them, so another machine (a hardware-in-the-loop simulator) must be named, e.g.
 # --mavlink udpin:0.0.0.0:14540 --camera udp:0.0.0.0:5600.
-DEFAULT_MAVLINK = "udpin:127.0.0.1:14540"
-DEFAULT_CAMERA = "udp:5600"
+DEFAULT_MAVLINK = "udpin:127.0.0.1:%d" % OFFBOARD_API_PORT
+DEFAULT_CAMERA = "udp:%d" % CAMERA_PORT
 DEFAULT_CAMERA_SIZE = "%dx%d" % (FRAME_SIZE, FRAME_SIZE)  # the policy's render size (SPEC §1): what `deepflight sitl` sends
 
 BACKENDS = ("auto", "ts", "int8", "onnx", "trt")

@@ -25,7 +25,8 @@ RUN python3 -m pip install --no-cache-dir ${PIP_PACKAGES}
 # The runner's import chain: the same files as deploy.sh's SOURCES (a test compares them).
 COPY deepflight/__init__.py deepflight/cli.py /opt/deepflight/src/deepflight/
 COPY deepflight/common/__init__.py deepflight/common/actions.py deepflight/common/angles.py \
-     deepflight/common/clock.py deepflight/common/modelfile.py deepflight/common/observation.py deepflight/common/preprocess.py \
+     deepflight/common/clock.py deepflight/common/modelfile.py deepflight/common/observation.py deepflight/common/ports.py \
+     deepflight/common/preprocess.py \
      /opt/deepflight/src/deepflight/common/
 COPY deepflight/autopilot_bridge/__init__.py deepflight/autopilot_bridge/camera_stream.py \
      deepflight/autopilot_bridge/client.py deepflight/autopilot_bridge/frames.py \

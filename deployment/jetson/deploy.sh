@@ -57,6 +57,7 @@ SOURCES=(
     deepflight/common/clock.py
     deepflight/common/modelfile.py
     deepflight/common/observation.py
+    deepflight/common/ports.py
     deepflight/common/preprocess.py
     deepflight/autopilot_bridge/__init__.py
     deepflight/autopilot_bridge/camera_stream.py

@@ -14,6 +14,8 @@ HOMES = {
     "wrap_pi": "common/angles.py", "wrap_angle": None,
     "FRAME_SIZE": "common/observation.py", "STACK": "common/observation.py", "SHAPE": "common/observation.py",
     "POLICY_FRAME_SIZE": None, "INPUT_SHAPE": None, "IN_CHANNELS": None,
+    "OFFBOARD_API_PORT": "common/ports.py", "GROUND_STATION_PORT": "common/ports.py", "VEHICLE_PORT": "common/ports.py",
+    "CAMERA_PORT": "common/ports.py", "VIEW_CAMERA_PORT": "common/ports.py",
     "LOOKS": "common/looks.py", "TRAINING_LOOKS": "common/looks.py", "DEFAULT_LOOKS": "common/looks.py",
 }
 
@@ -39,6 +41,19 @@ def test_each_shared_fact_is_defined_once_in_its_home():
             found.setdefault(name, []).append(path.relative_to(PACKAGE).as_posix())
     for name, home in HOMES.items():
         assert found.get(name, []) == ([home] if home else []), (name, found.get(name))
+
+
+def test_no_module_spells_a_port_of_spec_4_as_a_number():
+    """The ports live in common/ports.py; code elsewhere names them (comments and docs may say them)."""
+    ports = {14540, 14550, 14580, 5600, 5601}
+    found = []
+    for path in PACKAGE.rglob("*.py"):
+        if path.relative_to(PACKAGE).as_posix() == "common/ports.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Constant) and type(node.value) is int and node.value in ports:
+                found.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.value}")
+    assert not found, found
 
 
 def test_the_homes_give_the_papers_values():
