@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, fields
 
 from deepflight.common.actions import N_ACTIONS, YAW_RATE_STEP_RAD_S, yaw_rate_of
 from deepflight.common.looks import LOOKS
+from deepflight.common.observation import STACK
 
 
 def _check(cond: bool, name: str, value, why: str) -> None:
@@ -213,7 +214,7 @@ class EnvConfig:
     altitude_m: float = 2.0  # (code)
     yaw_rate_step_rad_s: float = YAW_RATE_STEP_RAD_S  # (paper) action i -> 0.2 * (i - 4) rad/s
     n_actions: int = N_ACTIONS  # (paper)
-    stack: int = 4  # (paper) frames per observation
+    stack: int = STACK  # (paper) frames per observation
     max_steps: int = 1000  # 100 s, then truncated
     # How the world and the camera look (SPEC §1, deepflight.sim.looks): plain (the paper's),
     # randomized (drawn per episode from its seed; training) or unseen (held out, evaluation).
@@ -236,6 +237,13 @@ class EnvConfig:
         _check(self.yaw_rate_step_rad_s * (self.n_actions // 2) <= self.vehicle.max_yaw_rate_rad_s,
                "yaw_rate_step_rad_s", self.yaw_rate_step_rad_s, "largest action exceeds max_yaw_rate_rad_s")
         _check(1 <= self.stack <= 16, "stack", self.stack, "must be in [1, 16]")
+        # The runner, the network and every exported model fly the action map and the stack of
+        # their one homes; an env with others would train a policy nothing else can fly.
+        _check(self.n_actions == N_ACTIONS and self.yaw_rate_step_rad_s == YAW_RATE_STEP_RAD_S, "n_actions",
+               (self.n_actions, self.yaw_rate_step_rad_s), f"the action map is {N_ACTIONS} actions "
+               f"{YAW_RATE_STEP_RAD_S:g} rad/s apart (deepflight.common.actions), which the runner and models fly")
+        _check(self.stack == STACK, "stack", self.stack,
+               f"observations stack {STACK} frames (deepflight.common.observation), as the runner and models do")
         _check(self.max_steps >= 1, "max_steps", self.max_steps, "must be >= 1")
         _check(self.looks in LOOKS, "looks", self.looks, f"must be one of {', '.join(LOOKS)}")
         _check(0 <= self.plain_share <= 1, "plain_share", self.plain_share, "must be in [0, 1]")

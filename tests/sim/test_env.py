@@ -176,3 +176,12 @@ def test_forest_is_chosen_by_name_at_make_and_recorded_in_the_config():
         paper.close(), dense.close()
     with pytest.raises(ValueError, match="choose one of paper, dense"):
         gym.make("deepflight/Forest-v0", forest="jungle")
+
+
+def test_env_config_refuses_an_action_map_or_stack_the_runner_would_not_fly():
+    with pytest.raises(ValueError, match=r"n_actions=\(5, 0\.2\) is out of range: the action map is 9 actions 0\.2"):
+        EnvConfig(n_actions=5)
+    with pytest.raises(ValueError, match="n_actions=.*out of range"):
+        EnvConfig(yaw_rate_step_rad_s=0.1)
+    with pytest.raises(ValueError, match=r"stack=3 is out of range: observations stack 4 frames"):
+        EnvConfig(stack=3)
