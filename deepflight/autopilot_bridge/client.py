@@ -59,6 +59,19 @@ class LinkError(RuntimeError):
     """No autopilot on the link, or a command it refused."""
 
 
+class CommandError(LinkError):
+    """A command the autopilot did not accept, MAVSDK's way (``ActionError(result, "arm()")``):
+    ``call`` names the call, ``result`` is the MAV_RESULT it answered (None: no answer at all).
+    Every command of :class:`VehicleClient` raises it, none returns a result to test."""
+
+    def __init__(self, call, result):
+        self.call, self.result = call, result
+        names = {M.MAV_RESULT_TEMPORARILY_REJECTED: "TEMPORARILY_REJECTED", M.MAV_RESULT_DENIED: "DENIED",
+                 M.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED", M.MAV_RESULT_FAILED: "FAILED"}
+        said = "no answer" if result is None else "result %s (%s)" % (result, names.get(result, "MAV_RESULT"))
+        LinkError.__init__(self, "%s: %s" % (call, said))
+
+
 class SigningMismatch(LinkError):
     """The autopilot signs its messages (SPEC §5) and this end has no key: whatever it sent would
     be dropped, so it must not try to fly."""
@@ -310,19 +323,24 @@ class VehicleClient(object):
         self._acks.pop(command, None)
         self.conn.mav.command_long_send(self.target_system or 1, self.target_component, command, confirmation, *p)
 
-    def command(self, command, params, timeout_s=3.0, feed=None, tries=3):
-        """Send a COMMAND_LONG and wait for its ACK (retransmitting); returns the MAV_RESULT or None."""
+    def command(self, command, params, timeout_s=3.0, feed=None, tries=3, call=None):
+        """Send a COMMAND_LONG and wait for its ACK (retransmitting); :class:`CommandError` naming
+        ``call`` (default: the command's number) unless the autopilot accepted it."""
+        result = None
         for attempt in range(tries):
             self.send_command(command, params, confirmation=attempt)
             deadline = self.clock.now_s() + timeout_s / tries
-            while self.clock.now_s() < deadline:
+            while self.clock.now_s() < deadline and result is None:
                 self.wait_readable(0.02)
                 self.poll()
                 if feed is not None:
                     feed()
                 if command in self._acks:
-                    return self._acks[command][0]
-        return None
+                    result = self._acks[command][0]
+            if result is not None:
+                break
+        if result != ACCEPTED:
+            raise CommandError(call or "command(%d)" % command, result)
 
     def _mode_params(self, mode):
         if self.autopilot == ARDUPILOT:
@@ -332,9 +350,8 @@ class VehicleClient(object):
 
     def set_mode(self, mode, feed=None, timeout_s=3.0):
         """Ask for ``mode`` and wait until the heartbeat shows it; LinkError if refused."""
-        result = self.command(M.MAV_CMD_DO_SET_MODE, self._mode_params(mode), feed=feed)
-        if result != ACCEPTED:
-            raise LinkError("%s refused mode %s (result %s)" % (self.autopilot, mode.value, result))
+        self.command(M.MAV_CMD_DO_SET_MODE, self._mode_params(mode), feed=feed,
+                     call="set_mode(%s) on %s" % (mode.value, self.autopilot))
         self.wait_until(lambda: self.mode is mode, timeout_s, feed, "mode %s" % mode.value)
 
     def request_command_mode(self, feed=None):
@@ -342,13 +359,13 @@ class VehicleClient(object):
         self.set_mode(Mode.OFFBOARD, feed)
 
     def request_hold(self, timeout_s=1.5):
-        """Hold position: PX4 AUTO.LOITER, ArduCopter LOITER. Returns the MAV_RESULT (None: no answer)."""
-        return self.command(M.MAV_CMD_DO_SET_MODE, self._mode_params(Mode.HOLD), timeout_s=timeout_s)
+        """Hold position: PX4 AUTO.LOITER, ArduCopter LOITER, without waiting for the heartbeat
+        to show it; :class:`CommandError` if not accepted."""
+        self.command(M.MAV_CMD_DO_SET_MODE, self._mode_params(Mode.HOLD), timeout_s=timeout_s,
+                     call="request_hold() on %s" % self.autopilot)
 
     def arm(self, feed=None):
-        result = self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], feed=feed)
-        if result != ACCEPTED:
-            raise LinkError("arming refused (result %s)" % result)
+        self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], feed=feed, call="arm()")
         self.wait_until(lambda: self._armed, 3.0, feed, "armed")
 
     def takeoff(self, altitude_m, feed=None, timeout_s=30.0):
@@ -359,9 +376,8 @@ class VehicleClient(object):
             self.wait_until(lambda: self._home_amsl is not None, 3.0, feed, "a position fix")
             alt = self._home_amsl + altitude_m  # PX4: AMSL
         nan = float("nan")
-        result = self.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, nan, nan, nan, alt], feed=feed)
-        if result != ACCEPTED:
-            raise LinkError("takeoff refused (result %s)" % result)
+        self.command(M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, nan, nan, nan, alt], feed=feed,
+                     call="takeoff(%.1f m)" % altitude_m)
         self.wait_until(lambda: self._rel_alt is not None and self._rel_alt >= altitude_m - 0.1
                    and (self.autopilot == ARDUPILOT or self.mode is Mode.HOLD), timeout_s, feed,
                    "takeoff to %.1f m" % altitude_m)

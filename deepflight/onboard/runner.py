@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from deepflight.autopilot_bridge.client import LinkError, SigningMismatch
+from deepflight.autopilot_bridge.client import CommandError, LinkError, SigningMismatch
 from deepflight.autopilot_bridge.px4_modes import Mode
 from deepflight.common.actions import yaw_rate_of
 from deepflight.common.preprocess import to_policy_frame
@@ -347,9 +347,12 @@ class Runner(object):
         if not self.safety.pilot_took_over and self.link.in_command_mode:
             self.link.send_velocity(0.0, 0.0, self.stacker.newest_time_s)
             self.setpoints += 1
-            result = self.link.request_hold()
-            self.say("commanded hold (%s): %s" % (self.link.hold_mode_name,
-                                                  "accepted" if result == 0 else "result %s" % result))
+            try:
+                self.link.request_hold()
+                answer = "accepted"
+            except CommandError as e:
+                answer = "result %s" % e.result
+            self.say("commanded hold (%s): %s" % (self.link.hold_mode_name, answer))
         self._command = None
 
     def _summarize(self, code, reason):
