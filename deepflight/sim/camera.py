@@ -16,7 +16,7 @@ Rendering cost grows with every body drawn (measured on 2 cores: ~2 ms for 60 cy
 
 That is the ``plain`` look. A drawn look (:meth:`ForestCamera.set_look`, :mod:`deepflight.sim.looks`)
 changes the projection by its field-of-view error and the view by its mount tilt, and hands
-the depth buffer to :class:`~deepflight.sim.look_render.LookShader`, which textures and
+the depth buffer and the segmentation mask to :class:`~deepflight.sim.look_render.LookShader`, which textures and
 lights every pixel. A tilted camera's pixel columns are no longer vertical planes, so the
 column test widens its silhouettes by the largest azimuth by which a pixel strays from its
 column's (``_column_slack``); the same test checks it exact for drawn looks too.
@@ -69,7 +69,6 @@ class ForestCamera:
         self._forest: Forest | None = None
         self._color = [cfg.cylinder_gray / 255.0] * 3 + [1.0]
         self.visible_count = 0
-        self._visible = np.zeros(0, np.int64)
         self._body_cylinder = np.zeros(0, np.int64)  # pool body id -> the cylinder it stands on, -1 hidden
         self.look: Look = PLAIN
         self._shader: LookShader | None = None
@@ -224,7 +223,6 @@ class ForestCamera:
             for slot in range(len(self._pool[key])):
                 self._place(key, slot, want[slot] if slot < len(want) else -1)
         self.visible_count = len(visible)
-        self._visible = visible
 
     def close(self) -> None:
         if self._client is not None and p.isConnected(self._client):

@@ -1,11 +1,11 @@
 """Shading a drawn look (:mod:`deepflight.sim.looks`) onto the camera's render, per pixel.
 
-pybullet's TinyRenderer is asked for one thing only in a textured look: the depth buffer of
-the visible cylinders (:class:`~deepflight.sim.camera.ForestCamera` keeps that part exact
+pybullet's TinyRenderer is asked for two things only in a textured look: the depth buffer and
+the segmentation mask of the visible cylinders (:class:`~deepflight.sim.camera.ForestCamera` keeps that part exact
 and fast). Everything else is computed here, in numpy, from the pixel rays:
 
-* a cylinder pixel: its depth gives the 3D point; the visible cylinder whose surface is
-  nearest that point owns it; (arc length around the trunk, height) index the trunk's
+* a cylinder pixel: its depth gives the 3D point, and pybullet's segmentation mask the trunk
+  it belongs to; (arc length around the trunk, height) index the trunk's
   texture, each trunk turned by its own offset so no two look alike; the light shades it
   with Blinn-Phong (ambient + diffuse · n·l + specular · (n·h)^16) in the light's colour;
 * a background pixel whose ray points down: its ray meets the ground plane; the ground
@@ -78,7 +78,6 @@ class LookShader:
         self._ground_sun = li.diffuse * max(sin_el, 0.0)
         self._shadow = None  # (map uint8, x0, y0) for the forest set, if the look casts shadows
         self.cylinder_height = cylinder_height_m
-        self.radius = cylinder_radius_m
 
     def set_forest(self, forest: Forest) -> None:
         self._shadow = None
