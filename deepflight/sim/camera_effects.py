@@ -38,6 +38,12 @@ _HISTORY = 16  # frames kept for latency: 0.15 s at the 30 Hz camera stream need
 _NOISE_BANK, _NOISE_MARGIN = 8, 16  # noise frames per episode, and the extra pixels each way for offsets
 
 
+def _tone_lut(gain: float, gamma: float) -> np.ndarray:
+    """The exposure-and-gamma lookup table: 8-bit in, ``(gain * x) ** (1 / gamma)`` clipped, 8-bit out."""
+    x = np.arange(256, dtype=np.float64) / 255.0
+    return np.clip(255.0 * np.clip(gain * x, 0.0, 1.0) ** (1.0 / gamma) + 0.5, 0, 255).astype(np.uint8)
+
+
 class CameraEffects:
     """One episode's camera effects; :meth:`apply` per rendered frame, in render order."""
 
@@ -45,9 +51,7 @@ class CameraEffects:
         self.cam = cam
         self.pixel_angle = pixel_angle_rad
         self.rng = np.random.default_rng([int(seed), EFFECTS_STREAM])
-        x = np.arange(256, dtype=np.float64) / 255.0
-        self._lut = np.clip(255.0 * np.clip(cam.exposure * x, 0.0, 1.0) ** (1.0 / cam.gamma) + 0.5,
-                            0, 255).astype(np.uint8)
+        self._lut = _tone_lut(cam.exposure, cam.gamma)
         self._history: collections.deque = collections.deque(maxlen=_HISTORY)
         self._shown: np.ndarray | None = None
         self._noise: np.ndarray | None = None
@@ -70,9 +74,7 @@ class CameraEffects:
         img = self._blur(rgb, yaw_rate_rad_s)
         if cam.auto_exposure:
             gain = float(np.clip(AUTO_EXPOSURE_TARGET * 255.0 / max(float(img.mean()), 1.0), *AUTO_EXPOSURE_GAINS))
-            x = np.arange(256, dtype=np.float64) / 255.0
-            lut = np.clip(255.0 * np.clip(gain * cam.exposure * x, 0.0, 1.0) ** (1.0 / cam.gamma) + 0.5, 0, 255)
-            img = cv2.LUT(img, lut.astype(np.uint8))
+            img = cv2.LUT(img, _tone_lut(gain * cam.exposure, cam.gamma))
         else:
             img = cv2.LUT(img, self._lut)
         if cam.noise_sigma > 0:
