@@ -14,18 +14,18 @@ PACKAGE = Path(__file__).resolve().parents[1] / "deepflight"
 # layer -> the deepflight layers its library modules may import (docs/ARCHITECTURE.md, "may import")
 MAY_IMPORT = {
     "common": set(),
+    "link": {"common"},
     "sim": {"common"},
-    "autopilot_bridge": {"sim", "common"},
-    "onboard": {"common", "autopilot_bridge"},
+    "autopilot_bridge": {"sim", "common", "link"},
+    "onboard": {"common", "link"},
     "policy": {"sim", "common"},
-    "ground": {"sim", "common", "autopilot_bridge", "onboard"},
-    "harness": {"sim", "common", "autopilot_bridge", "onboard", "policy", "ground"},
+    "ground": {"sim", "common", "link", "autopilot_bridge", "onboard"},
+    "harness": {"sim", "common", "link", "autopilot_bridge", "onboard", "policy", "ground"},
     "scale": {"policy", "harness", "onboard", "sim", "common"},
 }
 COMMANDS_MAY_ALSO = {"cli", "scale"}
 # the companion side of the link, which ships to the Jetson: never the simulator (its own rule)
-COMPANION = ("autopilot_bridge/client.py", "autopilot_bridge/frames.py", "autopilot_bridge/px4_modes.py",
-             "autopilot_bridge/signing.py", "autopilot_bridge/camera_stream.py")
+COMPANION = tuple(sorted(p.relative_to(PACKAGE).as_posix() for p in (PACKAGE / "link").glob("*.py")))
 
 
 def _imports(path: Path):

@@ -47,14 +47,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter
-from deepflight.autopilot_bridge.frames import GeoOrigin
-from deepflight.autopilot_bridge.link import UdpLink
+from deepflight.link.camera_stream import CameraStreamWriter
+from deepflight.link.frames import GeoOrigin
+from deepflight.autopilot_bridge.udp import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
 from deepflight.autopilot_bridge.personality import personality_for
-from deepflight.autopilot_bridge.signing import LinkSigning
+from deepflight.link.signing import LinkSigning
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
-from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.link.modes import Mode
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
 from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, VEHICLE_PORT

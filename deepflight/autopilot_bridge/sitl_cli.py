@@ -11,7 +11,7 @@ from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_A
 
 
 def _hostport(text: str):
-    from deepflight.autopilot_bridge.link import parse_hostport
+    from deepflight.autopilot_bridge.udp import parse_hostport
 
     try:
         return parse_hostport(text)
@@ -116,7 +116,7 @@ def main(args) -> int:
             start = args.start
         signing_key = None
         if args.signing_key is not None:
-            from deepflight.autopilot_bridge.signing import load_key
+            from deepflight.link.signing import load_key
 
             signing_key = load_key(args.signing_key)  # SigningKeyError is a ValueError: one line, exit 2
         if start is not None:

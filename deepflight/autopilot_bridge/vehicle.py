@@ -21,11 +21,11 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from deepflight.autopilot_bridge.frames import heading_to_world, world_to_heading, wrap_pi
+from deepflight.link.frames import heading_to_world, world_to_heading, wrap_pi
 from deepflight.autopilot_bridge.mav_enums import (MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING,
                                                    Landed, Result)
 from deepflight.autopilot_bridge.params import ParamStore
-from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.link.modes import Mode
 from deepflight.sim.vehicle import ControlCommand, VehicleState
 
 if TYPE_CHECKING:

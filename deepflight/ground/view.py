@@ -2,7 +2,7 @@
 
 It sends nothing to the vehicle. Telemetry comes to it as to any ground station: the vehicle
 sends to its targets (``sitl --target``; 127.0.0.1:14550 by default), and a listen-only
-:class:`~deepflight.autopilot_bridge.client.VehicleClient` reads it. The camera is a frame
+:class:`~deepflight.link.client.VehicleClient` reads it. The camera is a frame
 stream of its own: the runner binds the stream's port (5600) and a UDP port has one reader,
 so the vehicle sends a second copy to the view (``sitl --camera-target`` twice: 5600 for the
 runner, 5601 for the view).
@@ -79,13 +79,13 @@ class Listener:
         self.thread.join(timeout=2.0)
 
     def _run(self):
-        fds = [fd for fd in (self.client.fileno(), self.camera.fileno() if self.camera else None) if fd is not None]
+        fds = [fd for fd in (self.client.connection.fileno(), self.camera.fileno() if self.camera else None) if fd is not None]
         while not self._stop.is_set():
             if fds:
                 select.select(fds, [], [], 0.02)
             else:
                 self._stop.wait(0.02)
-            if self.client.poll():
+            if self.client.connection.poll():
                 self._telemetry()
             frame = self.camera.read_latest() if self.camera is not None else None
             if frame is not None:
@@ -96,31 +96,31 @@ class Listener:
 
     def _telemetry(self):
         c, st = self.client, self.state
-        s = c.state
+        s = c.telemetry.state
         now = self.clock.now_s()
-        heard = c.heartbeat_t_s is not None
-        texts = c.statustexts[-1:]
-        rec = {"heard": heard, "statustext": texts[0][2] if texts else None, "heartbeat_age_s": None if not heard else round(now - c.heartbeat_t_s, 2),
-               "autopilot": c.autopilot, "mode": c.mode_name if heard else None, "armed": s.armed if heard else None,
+        heard = c.connection.heartbeat_t_s is not None
+        texts = c.connection.statustexts[-1:]
+        rec = {"heard": heard, "statustext": texts[0][2] if texts else None, "heartbeat_age_s": None if not heard else round(now - c.connection.heartbeat_t_s, 2),
+               "autopilot": c.connection.autopilot.name if c.connection.autopilot else None, "mode": c.telemetry.mode_name if heard else None, "armed": s.armed if heard else None,
                "altitude_m": s.z_m, "speed_m_s": s.forward_m_s, "x_m": s.x_m, "y_m": s.y_m,
-               "yaw_enu_rad": c.yaw_enu_rad,
-               "heading_deg": None if c.yaw_enu_rad is None else (90.0 - math.degrees(c.yaw_enu_rad)) % 360.0,
-               "vehicle_time_s": c.vehicle_time_s, "yaw_rate_setpoint_rad_s": c.target_yaw_rate_rad_s,
-               "position": c.position_t_s is not None}
+               "yaw_enu_rad": c.telemetry.yaw_enu_rad,
+               "heading_deg": None if c.telemetry.yaw_enu_rad is None else (90.0 - math.degrees(c.telemetry.yaw_enu_rad)) % 360.0,
+               "vehicle_time_s": c.connection.vehicle_time_s, "yaw_rate_setpoint_rad_s": c.telemetry.target_yaw_rate_rad_s,
+               "position": c.telemetry.position_t_s is not None}
         with st.lock:
-            vt = c.vehicle_time_s
+            vt = c.connection.vehicle_time_s
             if vt is not None and self._last_vehicle_t is not None and vt < self._last_vehicle_t - REBOOT_BACK_S:
                 st.path, st.path_m, st.marks = [], 0.0, []  # the vehicle rebooted: a new flight
             if vt is not None:
                 self._last_vehicle_t = vt
-            if c.position_t_s is not None:
+            if c.telemetry.position_t_s is not None:
                 p = (s.x_m, s.y_m)
                 step = math.hypot(p[0] - st.path[-1][0], p[1] - st.path[-1][1]) if st.path else math.inf
                 if step >= PATH_STEP_M:
                     st.path_m += step if st.path else 0.0
                     st.path.append(p)
                     del st.path[:-MAX_PATH_POINTS]
-            for t, _, said in c.statustexts:  # the vehicle's own word on a collision (SPEC §4), marked there
+            for t, _, said in c.connection.statustexts:  # the vehicle's own word on a collision (SPEC §4), marked there
                 if said.startswith("collision") and (not st.marks or st.marks[-1].t_s < t):
                     st.marks.append(Mark(t, s.x_m, s.y_m, "collision", said))
             rec["path_points"], rec["path_m"] = len(st.path), st.path_m

@@ -71,8 +71,8 @@ def main(args):
         print(f"deepflight view: error: {text}", file=sys.stderr)
         return 2
 
-    from deepflight.autopilot_bridge.camera_stream import parse_size
-    from deepflight.autopilot_bridge.client import VehicleClient
+    from deepflight.link.camera_stream import parse_size
+    from deepflight.link.client import VehicleClient
     from deepflight.common.clock import MonotonicClock
     from deepflight.ground.view import Listener, LiveState, LiveView, make_server
     from deepflight.onboard.camera import open_camera

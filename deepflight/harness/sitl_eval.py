@@ -177,7 +177,7 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     ``lockstep``: None (real time at ``speed``: the runner arms, takes off and takes over), or
     ``(seed, forest_name)``: the vehicle flies that seed's forest in lockstep from the env's
     start in flight, and ends the episode itself (first collision, or ``max_s``)."""
-    from deepflight.autopilot_bridge.client import VehicleClient
+    from deepflight.link.client import VehicleClient
     from deepflight.common.clock import MonotonicClock
 
     os.makedirs(workdir, exist_ok=True)
@@ -214,7 +214,7 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, MonotonicClock(), source_system=254,
                               source_component=190)
         # Speak first, so the vehicle knows this ground station's address from the start.
-        watch.conn.last_address = ("127.0.0.1", listen)
+        watch.connection.conn.last_address = ("127.0.0.1", listen)
         t0_wall = time.monotonic()
         try:
             ended, t_control = _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, t0_wall + limit_wall)
@@ -249,11 +249,11 @@ def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
     (None if it never did)."""
     t_control = None
     while time.monotonic() < deadline:
-        watch.wait_readable(0.05)
-        watch.poll()
+        watch.connection.wait_readable(0.05)
+        watch.connection.poll()
         # In lockstep the vehicle ends the episode itself, closes its log and says so; it
         # lingers, answering the runner's hold on its way out, until stopped.
-        if lockstep is not None and any(text.startswith("run ended") for _, _, text in watch.statustexts):
+        if lockstep is not None and any(text.startswith("run ended") for _, _, text in watch.connection.statustexts):
             return _lockstep_ending(vlog), t_control
         if vehicle.poll() is not None:
             if lockstep is not None and vehicle.returncode == 0:  # ended, and its linger ran out
@@ -261,10 +261,10 @@ def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
             return "vehicle exited (%s)" % vehicle.returncode, t_control
         if runner.poll() is not None:
             return "runner exited (%s)" % runner.returncode, t_control
-        if lockstep is None and any("collision" in text for _, _, text in watch.statustexts):
+        if lockstep is None and any("collision" in text for _, _, text in watch.connection.statustexts):
             return "collision", t_control
-        now_v = watch.vehicle_time_s
-        if t_control is None and watch.in_command_mode and now_v is not None:
+        now_v = watch.connection.vehicle_time_s
+        if t_control is None and watch.telemetry.in_command_mode and now_v is not None:
             t_control = now_v
         if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
             return "time limit", t_control

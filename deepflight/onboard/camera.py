@@ -8,7 +8,7 @@
   (hardware in the loop) needs ``udp:0.0.0.0:5600`` or this machine's address on its
   network. Frames of one size only are taken (``--camera-size``, default the policy's
   84x84 render); everything else is counted and dropped (see
-  :class:`~deepflight.autopilot_bridge.camera_stream.CameraStreamReader`); or
+  :class:`~deepflight.link.camera_stream.CameraStreamReader`); or
 - anything OpenCV's ``VideoCapture`` opens: a device index (``0``), a V4L2 path
   (``/dev/video0``), a video file, a network URL (``rtsp://...``) or a GStreamer pipeline
   string (on OpenCV builds with GStreamer). Capture time is the injected clock's when the
@@ -22,7 +22,7 @@ policy), or None. Python 3.6 compatible.
 import threading
 from typing import NamedTuple
 
-from deepflight.autopilot_bridge.camera_stream import POLICY_SIZE, CameraStreamReader
+from deepflight.link.camera_stream import POLICY_SIZE, CameraStreamReader
 from deepflight.common.ports import CAMERA_PORT
 
 DEFAULT_SOURCE = "udp:%d" % CAMERA_PORT
@@ -37,7 +37,7 @@ class CameraFrame(NamedTuple):
 
 
 class SimStreamCamera(object):
-    """The simulator's UDP frame stream (see :mod:`deepflight.autopilot_bridge.camera_stream`)."""
+    """The simulator's UDP frame stream (see :mod:`deepflight.link.camera_stream`)."""
 
     def __init__(self, clock, port=CAMERA_PORT, host=LOOPBACK, size=POLICY_SIZE):
         self.clock = clock

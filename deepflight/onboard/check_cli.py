@@ -208,7 +208,8 @@ def check_link(report, url, args, signing_key=None):
     name = "link"
     clock = MonotonicClock()
     try:
-        from deepflight.autopilot_bridge.client import LinkError, VehicleClient
+        from deepflight.link.client import VehicleClient
+        from deepflight.link.errors import LinkError
     except ImportError as e:
         report.add(FAIL, name, "cannot import the vehicle link (%s): is pymavlink installed?" % _err(e))
         return
@@ -216,7 +217,7 @@ def check_link(report, url, args, signing_key=None):
     if signing_key:
         import time
 
-        from deepflight.autopilot_bridge.signing import LinkSigning, SigningKeyError, load_key
+        from deepflight.link.signing import LinkSigning, SigningKeyError, load_key
 
         try:
             signing = LinkSigning(load_key(signing_key), time.time, link_id=1)
@@ -235,16 +236,16 @@ def check_link(report, url, args, signing_key=None):
     try:
         t0 = clock.now_s()
         try:
-            kind = link.wait_autopilot(args.heartbeat_timeout)
+            kind = link.connection.wait_autopilot(args.heartbeat_timeout)
         except LinkError as e:
             report.add(FAIL, name, str(e))
             return
         except (OSError, ValueError) as e:
             report.add(FAIL, name, "%s: %s" % (url, _err(e)))
             return
-        s = link.state
+        s = link.telemetry.state
         report.add(OK, name, "%s: %s autopilot (system %s), mode %s, %s, heartbeat after %.1f s%s"
-                   % (url, kind, link.target_system, link.mode_name, "armed" if s.armed else "disarmed",
+                   % (url, kind, link.connection.target_system, link.telemetry.mode_name, "armed" if s.armed else "disarmed",
                       clock.now_s() - t0, ", signed" if signing is not None else ""))
     finally:
         link.close()

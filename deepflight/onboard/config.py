@@ -25,7 +25,7 @@ import math
 import os
 from typing import NamedTuple, Optional
 
-from deepflight.autopilot_bridge.camera_stream import parse_size
+from deepflight.link.camera_stream import parse_size
 from deepflight.common.observation import FRAME_SIZE
 from deepflight.common.ports import CAMERA_PORT, OFFBOARD_API_PORT
 from deepflight.onboard.safety import Limits

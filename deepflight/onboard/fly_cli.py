@@ -17,7 +17,7 @@ def _positive(text):
 
 
 def _camera_size(text):
-    from deepflight.autopilot_bridge.camera_stream import parse_size
+    from deepflight.link.camera_stream import parse_size
 
     try:
         return parse_size(text)
@@ -26,7 +26,7 @@ def _camera_size(text):
 
 
 def configure(parser):
-    from deepflight.autopilot_bridge.camera_stream import MAX_SIDE_PX
+    from deepflight.link.camera_stream import MAX_SIDE_PX
     from deepflight.onboard.safety import Limits
 
     lim = Limits()
@@ -106,7 +106,7 @@ def main(args):
     if getattr(args, "signing_key", None):
         import time
 
-        from deepflight.autopilot_bridge.signing import LinkSigning, SigningKeyError, load_key
+        from deepflight.link.signing import LinkSigning, SigningKeyError, load_key
 
         try:
             signing = LinkSigning(load_key(args.signing_key), time.time, link_id=1)
@@ -122,7 +122,7 @@ def main(args):
         return EXIT_REFUSED
     say("model %s, warm (%.2f ms a pass)" % (policy.describe(), policy.warmup_ms))
     clock = MonotonicClock()
-    from deepflight.autopilot_bridge.client import VehicleClient
+    from deepflight.link.client import VehicleClient
     from deepflight.onboard.camera import open_camera
 
     try:

@@ -36,8 +36,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from deepflight.autopilot_bridge.client import CommandError, LinkError, SigningMismatch
-from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.link.errors import CommandError, LinkError, SigningMismatch
+from deepflight.link.modes import Mode
 from deepflight.common.actions import yaw_rate_of
 from deepflight.common.preprocess import to_policy_frame
 from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
@@ -122,7 +122,7 @@ class Runner(object):
     def run(self):
         """Connect, take control, fly; returns the exit code. Summary in :attr:`summary`."""
         self.log.write({"type": "start", "t_s": self.clock.now_s(), "model": self.policy.describe(),
-                        "camera": getattr(self.camera, "description", ""), "link": self.link.url,
+                        "camera": getattr(self.camera, "description", ""), "link": self.link.connection.url,
                         "config": {k: (v._asdict() if hasattr(v, "_asdict") else v)
                                    for k, v in self.cfg._asdict().items() if k != "duration_s"},
                         "duration_s": self.cfg.duration_s if math.isfinite(self.cfg.duration_s) else None,
@@ -135,7 +135,7 @@ class Runner(object):
             code, reason = self._fly()
         except _Stop:
             reason = self._stop_reason
-            if self.link.heartbeat_t_s is not None:
+            if self.link.connection.heartbeat_t_s is not None:
                 self._hold()
         except SigningMismatch as e:  # a configuration error: restarting cannot fix it
             code, reason = EXIT_REFUSED, str(e)
@@ -154,7 +154,7 @@ class Runner(object):
         now = self.clock.now_s()
         if now >= self._next_setpoint:
             self._next_setpoint = now + 1.0 / self.cfg.setpoint_hz
-            self.link.send_velocity(0.0, 0.0)
+            self.link.offboard.set_velocity_body(0.0, 0.0)
             self.setpoints += 1
 
     def _idle(self):
@@ -163,56 +163,56 @@ class Runner(object):
 
     def _take_control(self):
         link, cfg = self.link, self.cfg
-        kind = link.wait_autopilot(cfg.connect_timeout_s)
-        self.say("autopilot: %s (system %s), mode %s, %s" % (kind, link.target_system, link.mode_name,
-                                                              "armed" if link.state.armed else "disarmed"),
+        kind = link.connection.wait_autopilot(cfg.connect_timeout_s)
+        self.say("autopilot: %s (system %s), mode %s, %s" % (kind, link.connection.target_system, link.telemetry.mode_name,
+                                                              "armed" if link.telemetry.state.armed else "disarmed"),
                  autopilot=kind)
         if cfg.arm:
-            if link.takes_off_in_command_mode and link.mode is not Mode.OFFBOARD:
-                link.set_mode(Mode.OFFBOARD, feed=self._idle)  # ArduCopter arms and takes off in GUIDED
-            if not link.state.armed:
-                link.arm(feed=self._idle)
+            if link.connection.autopilot.takes_off_in_command_mode and link.telemetry.mode is not Mode.OFFBOARD:
+                link.action.set_mode(Mode.OFFBOARD, feed=self._idle)  # ArduCopter arms and takes off in GUIDED
+            if not link.telemetry.state.armed:
+                link.action.arm(feed=self._idle)
                 self.say("armed")
             if cfg.takeoff:
                 self.say("taking off to %.1f m" % cfg.takeoff_alt_m)
-                link.takeoff(cfg.takeoff_alt_m, feed=self._idle)
+                link.action.takeoff(cfg.takeoff_alt_m, feed=self._idle)
         else:
             self.say("waiting for the pilot to arm and take off")
-            link.wait_until(lambda: link.state.armed and not link.state.landed, math.inf, self._idle, "airborne")
-        if link.mode is not Mode.OFFBOARD:
-            if link.command_mode_needs_stream:  # PX4's OFFBOARD: a live setpoint stream first (COM_OF_LOSS_T)
+            link.connection.wait_until(lambda: link.telemetry.state.armed and not link.telemetry.state.landed, math.inf, self._idle, "airborne")
+        if link.telemetry.mode is not Mode.OFFBOARD:
+            if link.offboard.needs_stream:  # PX4's OFFBOARD: a live setpoint stream first (COM_OF_LOSS_T)
                 t_end = self.clock.now_s() + 0.3
                 while self.clock.now_s() < t_end:
-                    link.wait_readable(0.01)
-                    link.poll()
+                    link.connection.wait_readable(0.01)
+                    link.connection.poll()
                     self._feed_zero()
-            link.request_command_mode(feed=self._feed_zero)
-        s = link.state
+            link.offboard.start(feed=self._feed_zero)
+        s = link.telemetry.state
         self.setpoints = 0  # the rate counts the stream under the policy only
         self.control_t_s = self.clock.now_s()
         self.safety.took_control(self.control_t_s, s.x_m, s.y_m)
-        self.say("in control: %s at (%.1f, %.1f, %.1f) m" % (link.mode_name, s.x_m, s.y_m, s.z_m),
+        self.say("in control: %s at (%.1f, %.1f, %.1f) m" % (link.telemetry.mode_name, s.x_m, s.y_m, s.z_m),
                  pose={"x": s.x_m, "y": s.y_m, "z": s.z_m})
 
     def _fly(self):
         link, cfg, clock = self.link, self.cfg, self.clock
         period = 1.0 / cfg.setpoint_hz
         t_end = self.control_t_s + cfg.duration_s
-        fds = [fd for fd in (self.camera.fileno(), link.fileno()) if fd is not None]
-        last_hb = link.heartbeat_t_s
+        fds = [fd for fd in (self.camera.fileno(), link.connection.fileno()) if fd is not None]
+        last_hb = link.connection.heartbeat_t_s
         while True:
             if self._stop_reason is not None:
                 self._hold()
                 return EXIT_OK, self._stop_reason
-            link.poll()
+            link.connection.poll()
             now = clock.now_s()
-            if link.heartbeat_t_s is not None:
-                self.safety.heartbeat(link.heartbeat_t_s)
-                if link.heartbeat_t_s != last_hb:  # a fresh heartbeat: its mode is the vehicle's now
-                    last_hb = link.heartbeat_t_s
-                    if not link.in_command_mode:
-                        self.safety.mode_left(link.mode_name)
-            s = link.state
+            if link.connection.heartbeat_t_s is not None:
+                self.safety.heartbeat(link.connection.heartbeat_t_s)
+                if link.connection.heartbeat_t_s != last_hb:  # a fresh heartbeat: its mode is the vehicle's now
+                    last_hb = link.connection.heartbeat_t_s
+                    if not link.telemetry.in_command_mode:
+                        self.safety.mode_left(link.telemetry.mode_name)
+            s = link.telemetry.state
             self.safety.motion(now, s.forward_m_s, s.yaw_rate_rad_s)
             frame = self._take_frame()
             self._log_camera_drops(now)
@@ -291,7 +291,7 @@ class Runner(object):
     def _log_signing_drops(self, now):
         """A ``signing_drops`` record when the link dropped more messages for their signature
         (unsigned, another key, replayed: SPEC §5), at most once a second; the first is said."""
-        drops = getattr(self.link, "signing_drops", lambda: None)()
+        drops = self.link.connection.signing_drops()
         if now < self._next_signing_log_s or not drops or not any(drops.values()) or drops == self._signing_logged:
             return
         self._next_signing_log_s = now + 1.0
@@ -338,21 +338,21 @@ class Runner(object):
         self.log.write(rec)
 
     def _send(self, forward, rate, stamp_s=None):
-        self.link.send_velocity(forward, rate, stamp_s)
+        self.link.offboard.set_velocity_body(forward, rate, stamp_s)
         self.setpoints += 1
         self._next_setpoint = self.clock.now_s() + 1.0 / self.cfg.setpoint_hz
 
     def _hold(self):
         """Zero setpoint, then the autopilot's own hold: the aircraft is the pilot's again."""
-        if not self.safety.pilot_took_over and self.link.in_command_mode:
-            self.link.send_velocity(0.0, 0.0, self.stacker.newest_time_s)
+        if not self.safety.pilot_took_over and self.link.telemetry.in_command_mode:
+            self.link.offboard.set_velocity_body(0.0, 0.0, self.stacker.newest_time_s)
             self.setpoints += 1
             try:
-                self.link.request_hold()
+                self.link.action.hold()
                 answer = "accepted"
             except CommandError as e:
                 answer = "result %s" % e.result
-            self.say("commanded hold (%s): %s" % (self.link.hold_mode_name, answer))
+            self.say("commanded hold (%s): %s" % (self.link.action.hold_mode_name, answer))
         self._command = None
 
     def _summarize(self, code, reason):
@@ -372,4 +372,4 @@ class Runner(object):
                 # datagrams the frame port dropped, by reason (None: a camera without counters)
                 "camera_drops": self._camera_drops(),
                 # messages the link dropped for their signature, by reason (None: not signing)
-                "signing_drops": getattr(self.link, "signing_drops", lambda: None)()}
+                "signing_drops": self.link.connection.signing_drops()}

@@ -11,7 +11,7 @@ import time
 
 from pymavlink.dialects.v20 import common as M
 
-from deepflight.autopilot_bridge.px4_modes import px4_custom_mode
+from deepflight.link.modes import px4_custom_mode
 
 NAN = math.nan
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4

@@ -13,7 +13,7 @@ import re
 import pytest
 
 from deepflight.autopilot_bridge.personality import PERSONALITIES, ArduCopter, PX4, personality_for
-from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.link.modes import Mode
 from deepflight.autopilot_bridge.vehicle import Autopilot, Landed, Result, Setpoint
 from deepflight.common.clock import SimClock
 from deepflight.sim.vehicle import VehicleState

@@ -7,7 +7,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from deepflight.autopilot_bridge.px4_modes import px4_custom_mode
+from deepflight.link.modes import px4_custom_mode
 from deepflight.sim.config import VehicleConfig
 
 LOITER = px4_custom_mode(4, 3)

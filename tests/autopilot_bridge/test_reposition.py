@@ -12,8 +12,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from deepflight.autopilot_bridge import frames
-from deepflight.autopilot_bridge.px4_modes import px4_custom_mode
+from deepflight.link import frames
+from deepflight.link.modes import px4_custom_mode
 from sitl_helpers import Vehicle
 
 pytestmark = pytest.mark.slow

@@ -47,7 +47,7 @@ def test_common_imports_without_pybullet_gymnasium_or_torch():
 
 RUNNER_ENTRY_MODULES = ("deepflight.cli", "deepflight.onboard.fly_cli", "deepflight.onboard.runner",
                         "deepflight.onboard.inference", "deepflight.onboard.camera",
-                        "deepflight.autopilot_bridge.client", "deepflight.common.clock")
+                        "deepflight.link.client", "deepflight.common.clock")
 
 
 def runner_import_chain():
@@ -66,8 +66,8 @@ def test_common_and_onboard_are_python_3_6_compatible():
     assert vermin, "vermin (a test dependency) is not installed"
     chain = runner_import_chain()
     names = {Path(p).relative_to(ROOT).as_posix() for p in chain}
-    for must in ("deepflight/autopilot_bridge/client.py", "deepflight/autopilot_bridge/frames.py",
-                 "deepflight/autopilot_bridge/camera_stream.py", "deepflight/autopilot_bridge/px4_modes.py",
+    for must in ("deepflight/link/client.py", "deepflight/link/frames.py",
+                 "deepflight/link/camera_stream.py", "deepflight/link/modes.py",
                  "deepflight/common/preprocess.py", "deepflight/onboard/runner.py", "deepflight/cli.py"):
         assert must in names, names
     res = subprocess.run([vermin, "--target=3.6-", "--violations", "--no-tips",

@@ -19,7 +19,7 @@ EXEC = "/opt/deepflight/venv/bin/python -m deepflight.cli fly --config /etc/deep
 # What importing the runner and its checks loads (the service's and onboard-check's chain).
 ENTRY_MODULES = ("deepflight.cli", "deepflight.onboard.fly_cli", "deepflight.onboard.check_cli",
                  "deepflight.onboard.config", "deepflight.onboard.runner", "deepflight.onboard.inference",
-                 "deepflight.onboard.camera", "deepflight.autopilot_bridge.client", "deepflight.common.clock")
+                 "deepflight.onboard.camera", "deepflight.link.client", "deepflight.common.clock")
 
 
 def _sources():

@@ -17,7 +17,7 @@ import time
 import pytest
 
 from chromium_helpers import Chromium, find_chromium
-from deepflight.autopilot_bridge import px4_modes
+from deepflight.link import modes
 from runner_helpers import ROOT, Flight
 from sitl_helpers import Client, free_udp_port
 
@@ -60,7 +60,7 @@ def _mode(gcs):
     gcs.drain()
     hb = gcs.recv("HEARTBEAT", timeout=5.0)
     assert hb is not None, "the test's ground station heard no heartbeat"
-    return px4_modes.mode_name(px4_modes.px4_decode(*px4_modes.px4_split(hb.custom_mode)), False)
+    return modes.mode_name(modes.px4_decode(*modes.px4_split(hb.custom_mode)), False)
 
 
 def _until(browser, cond, timeout, what):
@@ -124,7 +124,8 @@ def test_the_live_page_follows_a_sitl_flight_in_chromium(shipped_model, tmp_path
 def test_a_listen_only_client_never_sends():
     from pymavlink import mavutil
 
-    from deepflight.autopilot_bridge.client import LinkError, VehicleClient
+    from deepflight.link.client import VehicleClient
+    from deepflight.link.errors import LinkError
     from deepflight.common.clock import MonotonicClock
 
     M = mavutil.mavlink
@@ -135,16 +136,16 @@ def test_a_listen_only_client_never_sends():
         t_end = time.monotonic() + 1.5  # past the client's own 1 s heartbeat period
         while time.monotonic() < t_end:
             vehicle.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                                       px4_modes.px4_encode(px4_modes.Mode.HOLD), M.MAV_STATE_STANDBY)
+                                       modes.px4_encode(modes.Mode.HOLD), M.MAV_STATE_STANDBY)
             vehicle.mav.attitude_send(0, 0.0, 0.0, 0.5, 0.0, 0.0, 0.0)
-            client.wait_readable(0.1)
-            client.poll()
-        assert client.mode_name == "AUTO.LOITER" and client.yaw_enu_rad == pytest.approx(math.pi / 2 - 0.5)
+            client.connection.wait_readable(0.1)
+            client.connection.poll()
+        assert client.telemetry.mode_name == "AUTO.LOITER" and client.telemetry.yaw_enu_rad == pytest.approx(math.pi / 2 - 0.5)
         heard = vehicle.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
         assert (heard is None) == listen_only
         if listen_only:
             with pytest.raises(LinkError, match="sends nothing"):
-                client.send_velocity(1.0, 0.0)
+                client.offboard.set_velocity_body(1.0, 0.0)
         client.close()
         vehicle.close()
 

@@ -203,7 +203,7 @@ def test_the_first_setpoint_stamped_with_the_held_frame_is_its_answer():
     from pymavlink import mavutil
 
     from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
-    from deepflight.autopilot_bridge.client import VELOCITY_YAW_RATE_MASK
+    from deepflight.link.offboard import VELOCITY_YAW_RATE_MASK
 
     sitl = Sitl(SitlConfig(autopilot="ardupilot", lockstep=True, in_flight=True, camera_rate_hz=10.0, seed=5,
                            listen_host="127.0.0.1", listen_port=0, targets=(("127.0.0.1", free_udp_port()),),

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter
+from deepflight.link.camera_stream import CameraStreamWriter
 from runner_helpers import states
 
 pytestmark = pytest.mark.slow

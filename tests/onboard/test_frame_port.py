@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from deepflight.autopilot_bridge.camera_stream import CHUNK_BYTES, HEADER, MAGIC, RGB8, VERSION
+from deepflight.link.camera_stream import CHUNK_BYTES, HEADER, MAGIC, RGB8, VERSION
 from deepflight.common.clock import MonotonicClock
 from deepflight.onboard import fly_cli
 from deepflight.onboard.camera import open_camera

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter
+from deepflight.link.camera_stream import CameraStreamWriter
 from deepflight.common.clock import SimClock
 from deepflight.onboard.camera import SimStreamCamera, VideoCaptureCamera, open_camera
 from deepflight.onboard.inference import ModelRefused, Policy, resolve
@@ -168,7 +168,7 @@ def test_actions_map_to_the_papers_yaw_rates_in_the_runner_as_in_the_env():
 
 def test_runner_import_chain_has_no_simulator_trainer_or_mavsdk():
     code = ("import sys; import deepflight.cli, deepflight.onboard.fly_cli, deepflight.onboard.runner, "
-            "deepflight.onboard.inference, deepflight.onboard.camera, deepflight.autopilot_bridge.client, "
+            "deepflight.onboard.inference, deepflight.onboard.camera, deepflight.link.client, "
             "deepflight.common.clock; "
             "bad = [m for m in ('pybullet', 'gymnasium', 'mavsdk', 'deepflight.policy', 'deepflight.policy.train', "
             "'deepflight.sim', 'matplotlib') if m in sys.modules]; "
@@ -176,7 +176,7 @@ def test_runner_import_chain_has_no_simulator_trainer_or_mavsdk():
             "sys.exit('imported: %s' % bad if bad else 0)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(ROOT))
     assert res.returncode == 0, res.stdout + res.stderr
-    assert "deepflight.autopilot_bridge.client" in res.stdout.split()
+    assert "deepflight.link.client" in res.stdout.split()
 
 
 def test_a_video_rendered_in_unseen_looks_reaches_the_policy_as_the_envs_frames(tmp_path, shipped_model):

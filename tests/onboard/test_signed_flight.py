@@ -13,8 +13,9 @@ import time
 
 import pytest
 
-from deepflight.autopilot_bridge.client import LinkError, VehicleClient
-from deepflight.autopilot_bridge.signing import LinkSigning
+from deepflight.link.client import VehicleClient
+from deepflight.link.errors import LinkError
+from deepflight.link.signing import LinkSigning
 from deepflight.common.clock import MonotonicClock
 from deepflight.onboard.config import load
 from runner_helpers import ROOT, Vehicle, free_udp_port, states
@@ -80,10 +81,10 @@ def test_signed_runner_against_an_unsigned_vehicle_hears_nothing(tmp_path):
     link = VehicleClient("udpin:127.0.0.1:%d" % v.client_ports[0], MonotonicClock(), signing=signing)
     try:
         with pytest.raises(LinkError) as e:
-            link.wait_autopilot(3.0)
+            link.connection.wait_autopilot(3.0)
         assert "dropped for their signature" in str(e.value) and "unsigned" in str(e.value)
-        assert link.signing_drops()["unsigned"] >= 1
-        print("unsigned vehicle: runner drops", link.signing_drops())
+        assert link.connection.signing_drops()["unsigned"] >= 1
+        print("unsigned vehicle: runner drops", link.connection.signing_drops())
     finally:
         link.close()
         v.stop()

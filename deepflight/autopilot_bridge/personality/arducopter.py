@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from deepflight.autopilot_bridge.params import COPTER_PARAMS
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_WARNING, Landed, Result
 from deepflight.autopilot_bridge.personality.base import Limits, Personality, Transition, int_param
-from deepflight.autopilot_bridge.px4_modes import (COPTER_AUTO, COPTER_GUIDED, COPTER_LAND, COPTER_LOITER,
+from deepflight.link.modes import (COPTER_AUTO, COPTER_GUIDED, COPTER_LAND, COPTER_LOITER,
                                                    COPTER_NOT_SIMULATED, COPTER_RTL, Mode, copter_decode,
                                                    copter_encode, mode_name)
 

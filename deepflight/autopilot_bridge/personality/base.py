@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from deepflight.autopilot_bridge.mav_enums import Result
-from deepflight.autopilot_bridge.px4_modes import Mode
+from deepflight.link.modes import Mode
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from deepflight.autopilot_bridge.params import PX4_PARAMS
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL, Result
 from deepflight.autopilot_bridge.personality.base import Limits, Personality, Transition, int_param
-from deepflight.autopilot_bridge.px4_modes import (PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD, PX4_MAIN_POSCTL,
+from deepflight.link.modes import (PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD, PX4_MAIN_POSCTL,
                                                    PX4_SUB_MISSION, Mode, mode_name, px4_decode, px4_encode,
                                                    px4_not_simulated, px4_split)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from deepflight.autopilot_bridge import frames
+from deepflight.link import frames
 from deepflight.autopilot_bridge.personality.base import int_param
 from deepflight.autopilot_bridge.protocol.wire import M, f, json_num
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_WARNING, Result

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from deepflight.autopilot_bridge import frames
+from deepflight.link import frames
 from deepflight.autopilot_bridge.protocol.commands import Commands
 from deepflight.autopilot_bridge.protocol.parameters import Parameters
 from deepflight.autopilot_bridge.protocol.services import Services
@@ -49,7 +49,7 @@ class VehicleProtocol:
 
     def __init__(self, autopilot: Autopilot, clock, send, broadcast, sysid: int = 1,
                  origin: frames.GeoOrigin = frames.GeoOrigin(), on_event=None, signing=None):
-        """``signing``: a :class:`~deepflight.autopilot_bridge.signing.LinkSigning` (SPEC §5):
+        """``signing``: a :class:`~deepflight.link.signing.LinkSigning` (SPEC §5):
         everything sent is signed and everything decoded must be; None: no signing."""
         self.ap = autopilot
         self.personality = autopilot.personality

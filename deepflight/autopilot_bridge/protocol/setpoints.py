@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from deepflight.autopilot_bridge import frames
+from deepflight.link import frames
 from deepflight.autopilot_bridge.protocol.wire import M, f
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_WARNING
 from deepflight.autopilot_bridge.vehicle import Setpoint

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
-from deepflight.autopilot_bridge import frames
+from deepflight.link import frames
 from deepflight.autopilot_bridge.protocol.setpoints import IGN_PX, IGN_PY, IGN_PZ, IGN_VX, IGN_VY, IGN_VZ, \
     IGN_YAW, IGN_YAW_RATE
 from deepflight.autopilot_bridge.protocol.wire import M, i16

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from deepflight.autopilot_bridge import frames
+from deepflight.link import frames
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
 angle = st.floats(-10.0, 10.0, allow_nan=False)

@@ -15,7 +15,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from deepflight.autopilot_bridge.signing import LinkSigning, SigningKeyError, is_signed, load_key
+from deepflight.link.signing import LinkSigning, SigningKeyError, is_signed, load_key
 from sitl_helpers import Client, Vehicle, free_udp_port
 
 KEY_HEX = "3f" * 8 + "a1b2c3d4e5f60718" * 3  # 64 hex characters

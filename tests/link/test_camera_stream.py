@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from deepflight.autopilot_bridge.camera_stream import (CHUNK_BYTES, HEADER, CameraStreamReader, CameraStreamWriter,
+from deepflight.link.camera_stream import (CHUNK_BYTES, HEADER, CameraStreamReader, CameraStreamWriter,
                                                        encode_frame)
 from sitl_helpers import Client, Vehicle
 

@@ -14,7 +14,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from deepflight.autopilot_bridge.camera_stream import (CHUNK_BYTES, DROP_KINDS, GRAY8, HEADER, MAGIC, MAX_SIDE_PX,
+from deepflight.link.camera_stream import (CHUNK_BYTES, DROP_KINDS, GRAY8, HEADER, MAGIC, MAX_SIDE_PX,
                                                        RGB8, STALE_WINDOW, VERSION, CameraStreamReader, check_size,
                                                        encode_frame, parse_size)
 
