@@ -29,8 +29,8 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from deepflight.autopilot_bridge.camera_stream import CameraStreamWriter  # noqa: E402
-from deepflight.autopilot_bridge.px4_modes import px4_custom_mode  # noqa: E402
+from deepflight.link.camera_stream import CameraStreamWriter  # noqa: E402
+from deepflight.link.modes import px4_custom_mode  # noqa: E402
 from deepflight.harness.sitl_eval import free_udp_port  # noqa: E402
 
 M = mavutil.mavlink

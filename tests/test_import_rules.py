@@ -1,17 +1,16 @@
 """The import rules of docs/ARCHITECTURE.md, enforced: a layer imports only the layers its row
 names, wherever the import stands (top of the module or inside a function).
 
-Command modules (``*_cli.py``, ``cli.py``) sit on top of the layers and may also import the
-command line's shared options (``deepflight.cli``) and the optional ``scale`` layer (``--ray``);
-no library module may. The command modules still live inside their layers (issue 27 moves
-them apart); this test keeps new upward arrows out meanwhile.
+The commands (``deepflight/cli/``) sit on top of every layer and no layer imports them. The
+commands that ship to the aircraft (``deepflight/cli/onboard/`` and the dispatcher
+``deepflight/cli/__init__.py``) import only what ships with them.
 """
 import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "deepflight"
 
-# layer -> the deepflight layers its library modules may import (docs/ARCHITECTURE.md, "may import")
+# layer -> the deepflight layers its modules may import (docs/ARCHITECTURE.md, "may import")
 MAY_IMPORT = {
     "common": set(),
     "link": {"common"},
@@ -22,10 +21,13 @@ MAY_IMPORT = {
     "ground": {"sim", "common", "link", "autopilot_bridge", "onboard"},
     "harness": {"sim", "common", "link", "autopilot_bridge", "onboard", "policy", "ground"},
     "scale": {"policy", "harness", "onboard", "sim", "common"},
+    "cli": {"common", "link", "sim", "autopilot_bridge", "onboard", "policy", "ground", "harness", "scale"},
 }
-COMMANDS_MAY_ALSO = {"cli", "scale"}
-# the companion side of the link, which ships to the Jetson: never the simulator (its own rule)
-COMPANION = tuple(sorted(p.relative_to(PACKAGE).as_posix() for p in (PACKAGE / "link").glob("*.py")))
+# What ships to the aircraft (deployment/jetson/deploy.sh's PACKAGES, with their parents' __init__.py).
+SHIPPED = ("common", "link", "onboard", "cli/onboard")
+SHIPPED_MAY_IMPORT = {"common", "link", "onboard", "cli"}
+NEVER_ON_THE_AIRCRAFT = ("deepflight.sim", "deepflight.policy", "deepflight.autopilot_bridge", "deepflight.harness",
+                         "deepflight.ground", "deepflight.scale", "pybullet", "gymnasium", "mavsdk", "ray")
 
 
 def _imports(path: Path):
@@ -40,7 +42,7 @@ def _layer_imports():
     for path in sorted(PACKAGE.rglob("*.py")):
         rel = path.relative_to(PACKAGE)
         if len(rel.parts) == 1:
-            continue  # deepflight/cli.py and __init__.py: the command line itself, above every layer
+            continue  # deepflight/__init__.py: the package's version, nothing more
         layer = rel.parts[0]
         for module in _imports(path):
             parts = module.split(".")
@@ -49,31 +51,47 @@ def _layer_imports():
 
 
 def test_every_layer_imports_only_what_its_row_allows():
-    wrong = []
-    for rel, layer, target in _layer_imports():
-        allowed = MAY_IMPORT[layer] | (COMMANDS_MAY_ALSO if rel.endswith("_cli.py") else set())
-        if target not in allowed:
-            wrong.append(f"{rel} imports deepflight.{target}")
+    wrong = [f"{rel} imports deepflight.{target}" for rel, layer, target in _layer_imports()
+             if target not in MAY_IMPORT[layer]]
     assert not wrong, wrong
 
 
-def test_no_library_module_imports_a_command_module():
+def test_no_layer_imports_a_command():
     """Library code lives in the layers (``autopilot_bridge/scene.py``'s ``load_scene``,
-    ``policy/train.py``'s ``parse_overrides``), never in a command that others import."""
+    ``policy/train.py``'s ``parse_overrides``, ``onboard/checks.py``), never in a command."""
+    wrong = [f"{rel} imports deepflight.cli" for rel, layer, target in _layer_imports()
+             if target == "cli" and layer != "cli"]
+    assert not wrong, wrong
+    assert not list(PACKAGE.rglob("*_cli.py")), "a command module inside a layer"
+
+
+def _shipped_files():
+    for folder in SHIPPED:
+        yield from sorted((PACKAGE / folder).glob("*.py"))
+    yield PACKAGE / "__init__.py"
+    yield PACKAGE / "cli" / "__init__.py"
+    yield PACKAGE / "cli" / "__main__.py"
+
+
+def test_what_ships_to_the_aircraft_imports_only_what_ships_with_it():
+    """Not even inside a function: the Jetson has no simulator, trainer, MAVSDK or Ray."""
     wrong = []
-    for path in sorted(PACKAGE.rglob("*.py")):
+    for path in _shipped_files():
         rel = path.relative_to(PACKAGE).as_posix()
-        if rel.endswith("_cli.py") or rel == "cli.py":
-            continue
-        wrong += [f"{rel} imports {m}" for m in _imports(path) if m.startswith("deepflight.") and m.endswith("_cli")]
+        for module in _imports(path):
+            parts = module.split(".")
+            if module.startswith(NEVER_ON_THE_AIRCRAFT):
+                wrong.append(f"{rel} imports {module}")
+            elif parts[0] == "deepflight" and len(parts) > 1 and parts[1] not in SHIPPED_MAY_IMPORT:
+                wrong.append(f"{rel} imports {module}")
+            elif module.startswith("deepflight.cli.") and not module.startswith("deepflight.cli.onboard"):
+                wrong.append(f"{rel} imports {module} (a command that does not ship)")
     assert not wrong, wrong
 
 
-def test_the_companion_side_never_imports_the_simulator_or_the_trainer():
-    for rel in COMPANION:
-        for module in _imports(PACKAGE / rel):
-            assert not module.startswith(("deepflight.sim", "deepflight.policy", "pybullet", "gymnasium", "torch")), (
-                rel, module)
+def test_the_link_never_imports_torch():
+    for path in sorted((PACKAGE / "link").glob("*.py")):
+        assert not [m for m in _imports(path) if m.split(".")[0] == "torch"], path.name
 
 
 def test_the_rules_cover_every_layer():

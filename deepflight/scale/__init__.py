@@ -10,5 +10,5 @@ are given ``--ray`` (or run ``deepflight sweep``), so without it nothing changes
 * :mod:`~deepflight.scale.eval` — ``deepflight eval --ray``;
 * :mod:`~deepflight.scale.sitl` — ``deepflight sitl-eval --ray --parallel N``;
 * :mod:`~deepflight.scale.envpool` — ``deepflight train --ray`` (the trainer's lanes in actors);
-* :mod:`~deepflight.scale.sweep` and :mod:`~deepflight.scale.sweep_cli` — ``deepflight sweep``.
+* :mod:`~deepflight.scale.sweep` and :mod:`~deepflight.cli.sweep` — ``deepflight sweep``.
 """

@@ -34,14 +34,6 @@ class RayError(ValueError):
     """Ray is missing, or the address is bad: the command reports it in one line, exit 2."""
 
 
-def add_ray_option(parser, what: str) -> None:
-    """``--ray [ADDRESS]``: ``what`` says what runs on Ray (for the help text)."""
-    parser.add_argument("--ray", nargs="?", const=LOCAL, default=None, metavar="ADDRESS",
-                        help=f"run {what} on Ray: alone, a local Ray on this machine; with HOST:PORT (or "
-                             "ray://HOST:PORT, or auto), the running cluster whose head `ray start --head "
-                             "--port PORT` started (needs the ray extra: pip install -e '.[ray]')")
-
-
 def parse_address(address: str) -> tuple:
     """``(host, port)`` of ``HOST:PORT`` or ``ray://HOST:PORT``; ``auto`` resolved as Ray does."""
     if address == "auto":

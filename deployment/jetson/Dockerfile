@@ -22,21 +22,14 @@ RUN python3 -c "import cv2" 2>/dev/null \
 # hadolint ignore=DL3013
 RUN python3 -m pip install --no-cache-dir ${PIP_PACKAGES}
 
-# The runner's import chain: the same files as deploy.sh's SOURCES (a test compares them).
-COPY deepflight/__init__.py deepflight/cli.py /opt/deepflight/src/deepflight/
-COPY deepflight/common/__init__.py deepflight/common/actions.py deepflight/common/angles.py \
-     deepflight/common/clock.py deepflight/common/modelfile.py deepflight/common/observation.py deepflight/common/ports.py \
-     deepflight/common/preprocess.py \
-     /opt/deepflight/src/deepflight/common/
-COPY deepflight/autopilot_bridge/__init__.py deepflight/autopilot_bridge/camera_stream.py \
-     deepflight/autopilot_bridge/client.py deepflight/autopilot_bridge/frames.py \
-     deepflight/autopilot_bridge/px4_modes.py deepflight/autopilot_bridge/signing.py \
-     /opt/deepflight/src/deepflight/autopilot_bridge/
-COPY deepflight/onboard/__init__.py deepflight/onboard/camera.py deepflight/onboard/check_cli.py \
-     deepflight/onboard/config.py deepflight/onboard/fly_cli.py deepflight/onboard/frame_record.py \
-     deepflight/onboard/inference.py \
-     deepflight/onboard/runner.py deepflight/onboard/safety.py deepflight/onboard/stacker.py \
-     /opt/deepflight/src/deepflight/onboard/
+# The packages that fly: deploy.sh's PACKAGES, with the __init__.py above them (a test compares
+# them; .dockerignore keeps __pycache__ out).
+COPY deepflight/__init__.py /opt/deepflight/src/deepflight/
+COPY deepflight/common /opt/deepflight/src/deepflight/common/
+COPY deepflight/link /opt/deepflight/src/deepflight/link/
+COPY deepflight/onboard /opt/deepflight/src/deepflight/onboard/
+COPY deepflight/cli/__init__.py deepflight/cli/__main__.py /opt/deepflight/src/deepflight/cli/
+COPY deepflight/cli/onboard /opt/deepflight/src/deepflight/cli/onboard/
 COPY deployment/jetson/setup.py /opt/deepflight/src/
 COPY models/dqn.ts models/dqn_int8.ts models/dqn.onnx /opt/deepflight/models/
 COPY deployment/jetson/build_trt_engine.sh deployment/jetson/onnx_float_input.py /opt/deepflight/bin/

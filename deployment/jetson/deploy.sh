@@ -6,8 +6,8 @@
 #   deploy.sh --root DIR [--dry-run] [--signing-key FILE]                        into DIR, not /
 #
 # What it installs (paths under / or under --root DIR):
-#   /opt/deepflight/src/       the runner's import chain (deepflight/__init__.py, cli.py,
-#                              common/, onboard/, the client side of autopilot_bridge/), setup.py
+#   /opt/deepflight/src/       the packages that fly (common/, link/, onboard/, cli/onboard/ and
+#                              the __init__.py above them), setup.py
 #   /opt/deepflight/models/    dqn.ts, dqn_int8.ts, dqn.onnx (from --models, default ./models)
 #   /opt/deepflight/venv/      python3 -m venv --system-site-packages (NVIDIA's torch, JetPack's
 #                              OpenCV and TensorRT come from the system), pymavlink and pyserial
@@ -47,35 +47,29 @@ SIGNING_KEY=""
 MODELS="$REPO/models"
 PYTHON="${PYTHON:-python3}"
 
-# The runner's import chain (tests/deployment checks this list against a real import).
-SOURCES=(
-    deepflight/__init__.py
-    deepflight/cli.py
-    deepflight/common/__init__.py
-    deepflight/common/actions.py
-    deepflight/common/angles.py
-    deepflight/common/clock.py
-    deepflight/common/modelfile.py
-    deepflight/common/observation.py
-    deepflight/common/ports.py
-    deepflight/common/preprocess.py
-    deepflight/autopilot_bridge/__init__.py
-    deepflight/autopilot_bridge/camera_stream.py
-    deepflight/autopilot_bridge/client.py
-    deepflight/autopilot_bridge/frames.py
-    deepflight/autopilot_bridge/px4_modes.py
-    deepflight/autopilot_bridge/signing.py
-    deepflight/onboard/__init__.py
-    deepflight/onboard/camera.py
-    deepflight/onboard/check_cli.py
-    deepflight/onboard/config.py
-    deepflight/onboard/fly_cli.py
-    deepflight/onboard/frame_record.py
-    deepflight/onboard/inference.py
-    deepflight/onboard/runner.py
-    deepflight/onboard/safety.py
-    deepflight/onboard/stacker.py
+# What ships: these packages, each with its own modules (not its sub-packages, as setuptools'
+# packages=) and the __init__.py (and __main__.py, for python -m) of every package above it. Nothing in them imports the
+# simulator, the trainer, MAVSDK or Ray (tests/test_import_rules.py), and they are the runner's
+# and onboard-check's whole import chain (tests/deployment).
+PACKAGES=(
+    deepflight/common
+    deepflight/link
+    deepflight/onboard
+    deepflight/cli/onboard
 )
+SOURCES=()
+for pkg in "${PACKAGES[@]}"; do
+    dir="$pkg"
+    while [[ $dir == */* ]]; do
+        dir="${dir%/*}"
+        for f in "$dir/__init__.py" "$dir/__main__.py"; do
+            [[ ! -f $REPO/$f || " ${SOURCES[*]} " == *" $f "* ]] || SOURCES+=("$f")
+        done
+    done
+    for f in "$REPO/$pkg"/*.py; do
+        SOURCES+=("${f#"$REPO"/}")
+    done
+done
 MODEL_FILES=(dqn.ts dqn_int8.ts dqn.onnx)
 TOOLS=(build_trt_engine.sh onnx_float_input.py)
 PIP_PACKAGES=(pymavlink pyserial)

@@ -45,7 +45,7 @@ def test_common_imports_without_pybullet_gymnasium_or_torch():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
-RUNNER_ENTRY_MODULES = ("deepflight.cli", "deepflight.onboard.fly_cli", "deepflight.onboard.runner",
+RUNNER_ENTRY_MODULES = ("deepflight.cli", "deepflight.cli.onboard.fly", "deepflight.onboard.runner",
                         "deepflight.onboard.inference", "deepflight.onboard.camera",
                         "deepflight.link.client", "deepflight.common.clock")
 
@@ -61,16 +61,17 @@ def runner_import_chain():
 
 
 def test_common_and_onboard_are_python_3_6_compatible():
-    """JetPack 4.6's Python 3.6: common/, onboard/ and every module the runner imports."""
+    """JetPack 4.6's Python 3.6: every package that ships (deploy.sh's) and every module the runner imports."""
     vermin = shutil.which("vermin", path=str(Path(sys.executable).parent)) or shutil.which("vermin")
     assert vermin, "vermin (a test dependency) is not installed"
     chain = runner_import_chain()
     names = {Path(p).relative_to(ROOT).as_posix() for p in chain}
     for must in ("deepflight/link/client.py", "deepflight/link/frames.py",
                  "deepflight/link/camera_stream.py", "deepflight/link/modes.py",
-                 "deepflight/common/preprocess.py", "deepflight/onboard/runner.py", "deepflight/cli.py"):
+                 "deepflight/common/preprocess.py", "deepflight/onboard/runner.py", "deepflight/cli/__init__.py"):
         assert must in names, names
     res = subprocess.run([vermin, "--target=3.6-", "--violations", "--no-tips",
-                          "--eval-annotations", str(ROOT / "deepflight" / "common"), str(ROOT / "deepflight" / "onboard"),
-                          str(ROOT / "deepflight" / "__init__.py")] + chain, capture_output=True, text=True)
+                          "--eval-annotations"] + [str(ROOT / "deepflight" / p) for p in (
+                              "common", "link", "onboard", "cli/onboard", "cli/__init__.py", "__init__.py")] + chain,
+                         capture_output=True, text=True)
     assert res.returncode == 0, res.stdout + res.stderr

@@ -113,7 +113,7 @@ def test_unreadable_and_missing_files(tmp_path):
 def test_command_line_overrides_only_what_it_sets(tmp_path):
     import argparse
 
-    from deepflight.onboard import fly_cli
+    from deepflight.cli.onboard import fly as fly_cli
 
     p = argparse.ArgumentParser()
     fly_cli.configure(p)

@@ -17,15 +17,36 @@ SCRIPTS = ("deploy.sh", "build_trt_engine.sh")
 UNIT = "etc/systemd/system/deepflight-onboard.service"
 EXEC = "/opt/deepflight/venv/bin/python -m deepflight.cli fly --config /etc/deepflight/onboard.conf"
 # What importing the runner and its checks loads (the service's and onboard-check's chain).
-ENTRY_MODULES = ("deepflight.cli", "deepflight.onboard.fly_cli", "deepflight.onboard.check_cli",
+ENTRY_MODULES = ("deepflight.cli", "deepflight.cli.onboard.fly", "deepflight.cli.onboard.check",
                  "deepflight.onboard.config", "deepflight.onboard.runner", "deepflight.onboard.inference",
                  "deepflight.onboard.camera", "deepflight.link.client", "deepflight.common.clock")
 
 
-def _sources():
-    """deploy.sh's SOURCES array."""
+def _packages():
+    """deploy.sh's PACKAGES array."""
     text = (JETSON / "deploy.sh").read_text()
-    return re.search(r"^SOURCES=\(\n(.*?)\n\)", text, re.S | re.M).group(1).split()
+    return re.search(r"^PACKAGES=\(\n(.*?)\n\)", text, re.S | re.M).group(1).split()
+
+
+def _sources():
+    """The files deploy.sh ships: each package's modules and the __init__.py and __main__.py of the
+    packages above it."""
+    out = set()
+    for pkg in _packages():
+        parts = pkg.split("/")
+        out |= {"/".join(parts[:n] + [name]) for n in range(1, len(parts)) for name in ("__init__.py", "__main__.py")
+                if (ROOT.joinpath(*parts[:n]) / name).is_file()}
+        out |= {p.relative_to(ROOT).as_posix() for p in (ROOT / pkg).glob("*.py")}
+    return sorted(out)
+
+
+def test_deploy_ships_packages_and_the_packages_are_whole():
+    """Shipping a package ships all of it: a new module of the link is on the aircraft without
+    anyone adding it to a list."""
+    assert _packages() == ["deepflight/common", "deepflight/link", "deepflight/onboard", "deepflight/cli/onboard"]
+    sources = _sources()
+    assert {"deepflight/link/autopilots.py", "deepflight/cli/__init__.py", "deepflight/cli/__main__.py"} <= set(sources)
+    assert not [s for s in sources if s.startswith(("deepflight/sim/", "deepflight/policy/", "deepflight/cli/train"))]
 
 
 def _unit(path):
@@ -189,7 +210,17 @@ def test_shipped_sources_are_the_runner_import_chain(installed, tmp_path):
     assert res.returncode == 0, res.stderr
     loaded = {os.path.relpath(p, str(src)) for p in res.stdout.split()}
     assert all(not p.startswith("..") for p in loaded), loaded  # every module from the installed tree
-    assert loaded == set(_sources())
+    assert loaded <= set(_sources())
+    # Every shipped module imports there, without the simulator, the trainer or the rest of the repository.
+    shipped = [s[:-len(".py")].replace("/", ".").replace(".__init__", "") for s in _sources()
+               if not s.endswith("__main__.py")]
+    code = "import importlib\nfor m in %r: importlib.import_module(m)\n" % (shipped,)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=str(tmp_path), env=env)
+    assert res.returncode == 0, res.stderr
+    # A command that does not ship says so.
+    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "train", "--help"], capture_output=True, text=True,
+                         cwd=str(tmp_path), env=env)
+    assert res.returncode == 2 and "deepflight train: not installed here" in res.stderr, res.stderr
     # The installed tree runs its commands.
     for cmd in (["fly", "--help"], ["onboard-check", "--help"]):
         res = subprocess.run([sys.executable, "-m", "deepflight.cli"] + cmd, capture_output=True, text=True,
@@ -230,13 +261,19 @@ def test_dockerfile_runs_the_same_runner_with_the_same_config():
             *srcs, dest = ln.split()[1:]
             for s in srcs:
                 copied[s] = dest
-    # The runner's files: deploy.sh's, to the same place.
-    sources = _sources()
-    assert {s for s in copied if s.startswith("deepflight/")} == set(sources)
-    for s in sources:
-        assert copied[s] == "/opt/deepflight/src/" + os.path.dirname(s) + "/"
+    # The runner's packages: deploy.sh's, to the same place.
+    shipped = {}
+    for s, dest in copied.items():
+        if s.startswith("deepflight/"):
+            files = [s] if s.endswith(".py") else [p.relative_to(ROOT).as_posix() for p in (ROOT / s).glob("*.py")]
+            for f in files:
+                shipped[f] = dest if s.endswith(".py") else dest + ("" if dest.endswith("/") else "/")
+    assert set(shipped) == set(_sources())
+    for s in shipped:
+        assert shipped[s] == "/opt/deepflight/src/" + os.path.dirname(s) + "/"
+    assert "**/__pycache__" in (ROOT / ".dockerignore").read_text()
     for s in copied:
-        assert s.startswith("models/") or (ROOT / s).is_file(), s  # models/ comes from deepflight export
+        assert s.startswith("models/") or (ROOT / s).exists(), s  # models/ comes from deepflight export
     assert {s for s in copied if s.startswith("models/")} == {"models/dqn.ts", "models/dqn_int8.ts", "models/dqn.onnx"}
     assert copied["deployment/jetson/onboard.conf"] == "/etc/deepflight/onboard.conf"
     # The unit's command line.

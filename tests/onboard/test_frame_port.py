@@ -21,7 +21,7 @@ import pytest
 
 from deepflight.link.camera_stream import CHUNK_BYTES, HEADER, MAGIC, RGB8, VERSION
 from deepflight.common.clock import MonotonicClock
-from deepflight.onboard import fly_cli
+from deepflight.cli.onboard import fly as fly_cli
 from deepflight.onboard.camera import open_camera
 
 N_HOSTILE = 3000

@@ -167,7 +167,7 @@ def test_actions_map_to_the_papers_yaw_rates_in_the_runner_as_in_the_env():
 
 
 def test_runner_import_chain_has_no_simulator_trainer_or_mavsdk():
-    code = ("import sys; import deepflight.cli, deepflight.onboard.fly_cli, deepflight.onboard.runner, "
+    code = ("import sys; import deepflight.cli, deepflight.cli.onboard.fly, deepflight.onboard.runner, "
             "deepflight.onboard.inference, deepflight.onboard.camera, deepflight.link.client, "
             "deepflight.common.clock; "
             "bad = [m for m in ('pybullet', 'gymnasium', 'mavsdk', 'deepflight.policy', 'deepflight.policy.train', "

@@ -76,7 +76,7 @@ def test_resume_continues_bit_for_bit(tmp_path, ema_decay):
 def test_a_stop_request_mid_round_ends_the_round_saves_and_resumes_bit_for_bit(tmp_path):
     import signal
 
-    from deepflight.policy.train_cli import _stop_handler
+    from deepflight.cli.train import _stop_handler
 
     straight = Trainer(tiny(), str(tmp_path / "a"), progress=False)
     straight.train()
@@ -468,7 +468,7 @@ def test_average_writes_the_mean_network_and_refuses_mismatched_or_bad_files(tmp
 
 def test_sigterm_saves_the_run_like_ctrl_c_and_it_resumes(tmp_path):
     # run as python -m, as a KeyboardInterrupt raised by the signal would once end it by SIGINT
-    # (exit -2) after saving: see train_cli._stop_handler
+    # (exit -2) after saving: see deepflight/cli/train.py, _stop_handler
     import signal
     import subprocess
     import sys

@@ -8,7 +8,7 @@ runner keeping its policy frames).
 import os
 import sys
 
-from deepflight.cli import add_forest_option, add_looks_option
+from deepflight.cli.options import add_forest_option, add_looks_option
 from deepflight.common.seeds import EVAL_SEED_BASE
 
 

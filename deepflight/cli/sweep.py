@@ -6,7 +6,7 @@ import os
 import signal
 import sys
 
-from deepflight.scale.cluster import add_ray_option
+from deepflight.cli.options import add_ray_option
 
 
 def configure(p: argparse.ArgumentParser) -> None:

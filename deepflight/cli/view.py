@@ -1,7 +1,7 @@
 """``deepflight view``: a live page of a flight in the browser, listening as a ground station."""
 import sys
 
-from deepflight.cli import add_forest_option
+from deepflight.cli.options import add_forest_option
 from deepflight.common.ports import GROUND_STATION_PORT, VIEW_CAMERA_PORT
 
 DEFAULT_MAVLINK = "udpin:127.0.0.1:%d" % GROUND_STATION_PORT  # where the vehicle sends ground stations their telemetry (SPEC §4)

@@ -7,10 +7,9 @@ import contextlib
 import os
 import sys
 
-from deepflight.cli import add_forest_option, add_looks_option
+from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
 
 from deepflight.common.seeds import EVAL_SEED_BASE
-from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
 
 
 def configure(parser):

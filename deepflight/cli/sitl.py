@@ -6,7 +6,7 @@ import math
 import sys
 
 from deepflight.autopilot_bridge.scene import load_scene
-from deepflight.cli import add_forest_option, add_looks_option
+from deepflight.cli.options import add_forest_option, add_looks_option
 from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, VEHICLE_PORT
 
 

@@ -7,8 +7,7 @@ import functools
 import os
 import sys
 
-from deepflight.cli import add_forest_option, add_looks_option
-from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
+from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
 from deepflight.common.seeds import EVAL_SEED_BASE  # training draws its forests below it
 
 

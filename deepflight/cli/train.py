@@ -7,8 +7,7 @@ import os
 import signal
 import sys
 
-from deepflight.cli import add_forest_option, add_looks_option
-from deepflight.scale.cluster import add_ray_option  # imports no Ray: only the option
+from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
 
 
 def configure(p: argparse.ArgumentParser) -> None:
