@@ -28,6 +28,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from deepflight.onboard.records import DecisionRecord
+
 # the runner's verdicts worth a mark on the map (deepflight.onboard.safety's names)
 MARKED_VERDICTS = ("hover", "pause", "hand_back")
 
@@ -195,12 +197,17 @@ def _forest(path: str, records: list, obstacles_path: str | None):
 
 
 def _decisions(path: str, records: list) -> list:
-    try:
-        return [Decision(float(r["frame_t_s"]), int(r["action"]), float(r["yaw_rate_rad_s"]),
-                         float(r.get("latency_ms", math.nan)), r.get("frame_index"))
-                for r in records if r["type"] == "decision"]
-    except (KeyError, TypeError, ValueError) as e:
-        raise LogError(f"{path}: a decision record lacks {e}: not a runner log of this version") from None
+    out = []
+    for r in records:
+        if r["type"] != "decision":
+            continue
+        try:
+            d = DecisionRecord.from_json(r)
+            out.append(Decision(float(d.frame_t_s), int(d.action), float(d.yaw_rate_rad_s), float(d.latency_ms),
+                                d.frame_index))
+        except (TypeError, ValueError) as e:
+            raise LogError(f"{path}: {e}: not a runner log of this version") from None
+    return out
 
 
 def runner_to_vehicle_time(records: list):

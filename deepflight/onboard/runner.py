@@ -40,6 +40,7 @@ from deepflight.link.errors import CommandError, LinkError, SigningMismatch
 from deepflight.link.modes import Mode
 from deepflight.common.actions import yaw_rate_of
 from deepflight.common.preprocess import to_policy_frame
+from deepflight.onboard.records import Command, DecisionRecord, SafetyRecord
 from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
 from deepflight.onboard.stacker import FrameStacker
 
@@ -90,7 +91,7 @@ class Runner(object):
         self.stacker = FrameStacker(period_s=config.policy_period_s)
         self.recorder = recorder  # a FrameRecorder, or None: frames are not kept
         self._stop_reason = None
-        self._command = None  # (forward, yaw_rate, frame capture time or None) being streamed, or None
+        self._command = None  # the Command being streamed, or None
         self._next_setpoint = 0.0
         self._next_decision_t = None
         self.latencies_ms = []
@@ -220,7 +221,7 @@ class Runner(object):
             verdict = self.safety.check(now, s.x_m, s.y_m)
             if verdict != self._verdict:
                 self._verdict = verdict
-                self.log.write({"type": "safety", "t_s": now, "action": verdict.action, "reason": verdict.reason})
+                self.log.write(SafetyRecord(now, verdict.action, verdict.reason).as_json())
                 if verdict.reason:
                     self._say(verdict.reason)
             if verdict.action == HAND_BACK:
@@ -233,12 +234,12 @@ class Runner(object):
                 if cfg.on_link_loss == "exit":
                     return EXIT_LINK_LOST, verdict.reason
             elif verdict.action == HOVER:
-                self._command = (0.0, 0.0, self.stacker.newest_time_s)
+                self._command = Command(0.0, 0.0, self.stacker.newest_time_s)
                 self._next_decision_t = None
             elif verdict.action == FLY and frame is not None and self._decision_due(frame.t_s):
                 self._decide(frame)
             if self._command is not None and clock.now_s() >= self._next_setpoint:
-                self._send(*self._command)
+                self._send(self._command)
             if clock.now_s() >= t_end:
                 self._hold()
                 return EXIT_OK, "flight duration %.0f s done" % cfg.duration_s
@@ -320,8 +321,8 @@ class Runner(object):
         infer_ms = (time.perf_counter() - t0) * 1e3
         action = int(np.argmax(q))
         forward, rate = self.safety.clamp(self.cfg.forward_m_s, yaw_rate_of(action))
-        self._command = (forward, rate, frame.t_s)
-        self._send(forward, rate, frame.t_s)
+        self._command = Command(forward, rate, frame.t_s)
+        self._send(self._command)
         latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
         kept = self.recorder.write(obs[-1]) if self.recorder is not None else None  # after the setpoint
         self.decisions += 1
@@ -330,15 +331,12 @@ class Runner(object):
             self._first_decision_t = frame.t_s
         self._last_decision_t = frame.t_s
         self.infer_ms.append(infer_ms)
-        rec = {"type": "decision", "t_s": self.clock.now_s(), "frame_t_s": frame.t_s, "seq": frame.seq,
-               "action": action, "yaw_rate_rad_s": rate, "forward_m_s": forward,
-               "latency_ms": round(latency_ms, 3), "infer_ms": round(infer_ms, 3)}
-        if kept is not None:
-            rec["frame_index"] = kept
-        self.log.write(rec)
+        self.log.write(DecisionRecord(self.clock.now_s(), frame.t_s, action, rate, seq=frame.seq, forward_m_s=forward,
+                                      latency_ms=round(latency_ms, 3), infer_ms=round(infer_ms, 3),
+                                      frame_index=kept).as_json())
 
-    def _send(self, forward, rate, stamp_s=None):
-        self.link.offboard.set_velocity_body(forward, rate, stamp_s)
+    def _send(self, command):
+        self.link.offboard.set_velocity_body(command.forward_m_s, command.yaw_rate_rad_s, command.frame_t_s)
         self.setpoints += 1
         self._next_setpoint = self.clock.now_s() + 1.0 / self.cfg.setpoint_hz
 
