@@ -1,7 +1,8 @@
-"""Model files, for the evaluator and the onboard runner alike: which format a file holds
-(read from its content, not its name), loading TorchScript and ONNX on one CPU thread, and
-the check every loaded model must pass (``uint8 (1, 4, 84, 84)`` in, finite ``float32
-(1, 9)`` Q-values out).
+"""Model files, for the exporter, the evaluator and the onboard runner alike: the one home of
+the model formats (their names, the file names ``deepflight export`` writes, the runtimes),
+which format a file holds (read from its content, not its name), loading TorchScript and
+ONNX on one CPU thread, and the check every loaded model must pass (``uint8 (1, 4, 84, 84)``
+in, finite ``float32 (1, 9)`` Q-values out).
 
 Python 3.6 compatible; imports torch or onnxruntime only when a file needs it.
 """
@@ -13,7 +14,23 @@ import numpy as np
 from deepflight.common.actions import N_ACTIONS  # noqa: F401  (the Q-values a model must give)
 from deepflight.common.observation import SHAPE as INPUT_SHAPE  # noqa: F401 (the input a model must take)
 
-FORMATS = ("checkpoint", "ts", "int8", "onnx")
+# The formats: told apart by content (FORMATS), plus TensorRT engines, which only the runner
+# flies and only a name marks (ENGINE_SUFFIXES).
+CHECKPOINT = "checkpoint"  # a training checkpoint (torch.save dict; policy/checkpoint.py)
+TS = "ts"  # float32 TorchScript
+INT8 = "int8"  # int8 TorchScript (quantized, qnnpack)
+ONNX = "onnx"
+TRT = "trt"  # a TensorRT engine, built on the aircraft from the ONNX file
+TORCHSCRIPT = "torchscript"  # TS or INT8, where the two load alike (the evaluator's name)
+FORMATS = (CHECKPOINT, TS, INT8, ONNX)
+RUNNER_FORMATS = (TS, INT8, ONNX, TRT)  # what the onboard runner flies
+EVAL_FORMATS = (CHECKPOINT, TORCHSCRIPT, ONNX)  # what the evaluator tells apart (policy/model_policy.py)
+FILE_NAMES = {TS: "dqn.ts", INT8: "dqn_int8.ts", ONNX: "dqn.onnx",  # what `deepflight export` writes
+              TRT: "dqn_fp16.engine"}  # what deployment/jetson/build_trt_engine.sh writes
+EXPORTED = (TS, INT8, ONNX)  # the formats `deepflight export` writes, in its order
+RUNTIMES = {TS: "torch", INT8: "torch", ONNX: "onnxruntime", TRT: "tensorrt"}  # the module each needs
+ENGINE_SUFFIXES = (".engine", ".plan")
+SUFFIXES = (".pt", ".pth", ".ts", ".onnx")  # what model files' names end in (their content decides the format)
 
 
 class ModelFileError(ValueError):
@@ -34,16 +51,16 @@ def file_format(path):
                 names = z.namelist()
                 code = [n for n in names if "/code/" in n and n.endswith(".py")]
                 if code:
-                    return "int8" if any(b"quantized" in z.read(n) for n in code) else "ts"
+                    return INT8 if any(b"quantized" in z.read(n) for n in code) else TS
         except (zipfile.BadZipFile, OSError) as e:
             raise ModelFileError("%s: truncated or damaged archive (%s)" % (path, e))
         if any(n.endswith("/data.pkl") for n in names):
-            return "checkpoint"
+            return CHECKPOINT
         raise ModelFileError("%s: a zip archive, but neither TorchScript nor a torch checkpoint" % path)
     if head[:1] == b"\x80":  # a pickle: torch.save's legacy format
-        return "checkpoint"
+        return CHECKPOINT
     if head[:1] == b"\x08" and _is_onnx(path):  # a ModelProto starts with field 1 (ir_version)
-        return "onnx"
+        return ONNX
     raise ModelFileError("%s: not a checkpoint, TorchScript or ONNX model file" % path)
 
 

@@ -26,13 +26,15 @@ import os
 from typing import NamedTuple, Optional
 
 from deepflight.autopilot_bridge.camera_stream import parse_size
+from deepflight.common.modelfile import FILE_NAMES, TS
 from deepflight.common.observation import FRAME_SIZE
 from deepflight.common.ports import CAMERA_PORT, OFFBOARD_API_PORT
+from deepflight.onboard.inference import AUTO, BACKENDS
 from deepflight.onboard.safety import Limits
 
 DEFAULT_PATH = "/etc/deepflight/onboard.conf"
 # The defaults of `deepflight fly` and of every key left out of the file.
-DEFAULT_MODEL = "models/dqn.ts"
+DEFAULT_MODEL = "models/" + FILE_NAMES[TS]
 # Where `deepflight sitl` (and PX4 SITL) send the offboard link and the camera frames. Both
 # listen on loopback only unless an address is given: a runner's ports are open to whoever
 # can reach them, so another machine (a hardware-in-the-loop simulator) must be named, e.g.
@@ -40,8 +42,6 @@ DEFAULT_MODEL = "models/dqn.ts"
 DEFAULT_MAVLINK = "udpin:127.0.0.1:%d" % OFFBOARD_API_PORT
 DEFAULT_CAMERA = "udp:%d" % CAMERA_PORT
 DEFAULT_CAMERA_SIZE = "%dx%d" % (FRAME_SIZE, FRAME_SIZE)  # the policy's render size (SPEC §1): what `deepflight sitl` sends
-
-BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
 
 # key -> (Limits field, lowest allowed (exclusive), highest allowed (inclusive), unit)
 LIMIT_KEYS = {
@@ -212,7 +212,7 @@ def from_parser(parser, path, check_model=True):
         model = os.path.join(os.path.dirname(os.path.abspath(path)), model)
     if check_model and not os.path.isfile(model):
         raise ConfigError("%s: no such model file" % where("model", "path"))
-    backend = choice("model", "backend", BACKENDS, "auto")
+    backend = choice("model", "backend", BACKENDS, AUTO)
     lim = Limits()
     values = {}
     for key, (field, low, high, unit) in LIMIT_KEYS.items():

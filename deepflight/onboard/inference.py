@@ -17,7 +17,8 @@ Backends (``--backend``):
 A backend names a format: asked for ``int8`` with ``models/dqn.ts``, the runner flies
 ``models/dqn_int8.ts`` (and says so). Every model is checked before anything is armed: a
 dummy ``uint8 (1, 4, 84, 84)`` pass must give ``float32 (1, 9)`` finite Q-values, or
-:class:`ModelRefused` is raised. Then a few passes warm the runtime up. One thread.
+:class:`ModelRefused` is raised. Then a few passes warm the runtime up. One thread. The
+formats, their file names and runtimes have their home in :mod:`deepflight.common.modelfile`.
 
 Python 3.6 compatible; imports torch or onnxruntime only when a backend needs it, never
 the trainer.
@@ -29,13 +30,13 @@ import numpy as np
 
 from deepflight.common import modelfile
 from deepflight.common.actions import N_ACTIONS  # noqa: F401  (check_cli reads it from here)
-from deepflight.common.modelfile import ModelFileError, first_line, quantized_engine
+from deepflight.common.modelfile import (CHECKPOINT, ENGINE_SUFFIXES, FILE_NAMES, INT8, ONNX, RUNNER_FORMATS,
+                                         RUNTIMES, TRT, TS, ModelFileError, first_line, quantized_engine)
 from deepflight.common.observation import SHAPE
 
 ONE_SAMPLE = (1,) + SHAPE  # a batch of one observation
-BACKENDS = ("auto", "ts", "int8", "onnx", "trt")
-_FILE_NAMES = {"ts": "dqn.ts", "int8": "dqn_int8.ts", "onnx": "dqn.onnx", "trt": "dqn_fp16.engine"}
-ENGINE_SUFFIXES = (".engine", ".plan")
+AUTO = "auto"
+BACKENDS = (AUTO,) + RUNNER_FORMATS
 __all__ = ["BACKENDS", "ModelRefused", "Policy", "available", "file_format", "quantized_engine", "resolve"]
 
 
@@ -46,12 +47,12 @@ class ModelRefused(ModelFileError):
 def file_format(path):
     """``ts``, ``int8``, ``onnx`` or ``trt`` (an engine, by its name); ModelRefused otherwise."""
     if path.endswith(ENGINE_SUFFIXES) and os.path.isfile(path):
-        return "trt"
+        return TRT
     try:
         fmt = modelfile.file_format(path)
     except ModelFileError as e:
         raise ModelRefused(str(e))
-    if fmt == "checkpoint":
+    if fmt == CHECKPOINT:
         raise ModelRefused("%s: a training checkpoint, not a model the runner flies: run `deepflight export` "
                            "first" % path)
     return fmt
@@ -65,16 +66,13 @@ def _have(module):
         return False
 
 
-_RUNTIMES = {"onnx": "onnxruntime", "trt": "tensorrt", "ts": "torch", "int8": "torch"}
-
-
 def _runtime(fmt):
-    return _RUNTIMES[fmt]
+    return RUNTIMES[fmt]
 
 
 def available(fmt):
     """Whether this machine has the runtime for format ``fmt`` (TensorRT: and CUDA through torch)."""
-    if fmt == "trt":
+    if fmt == TRT:
         if not (_have("tensorrt") and _have("torch")):
             return False
         import torch
@@ -85,18 +83,18 @@ def available(fmt):
 
 def sibling(path, fmt):
     """The file of format ``fmt`` exported beside ``path`` (``deepflight export`` names)."""
-    return os.path.join(os.path.dirname(os.path.abspath(path)), _FILE_NAMES[fmt])
+    return os.path.join(os.path.dirname(os.path.abspath(path)), FILE_NAMES[fmt])
 
 
-def resolve(path, backend="auto"):
+def resolve(path, backend=AUTO):
     """(file, format) the runner will fly for ``--model path --backend backend``."""
     if backend not in BACKENDS:
         raise ModelRefused("unknown backend %r (choose from %s)" % (backend, ", ".join(BACKENDS)))
     fmt = file_format(path)
-    if backend == "auto":
+    if backend == AUTO:
         if available(fmt):
             return path, fmt
-        for other in ("onnx", "ts", "int8"):
+        for other in (ONNX, TS, INT8):
             alt = sibling(path, other)
             if other != fmt and available(other) and os.path.isfile(alt):
                 return alt, file_format(alt)
@@ -112,7 +110,7 @@ def resolve(path, backend="auto"):
             raise ModelRefused("%s holds a %s model, not %s" % (path, fmt, backend))
     if not _have(_runtime(fmt)):
         raise ModelRefused("backend %s needs %s, which is not installed" % (backend, _runtime(fmt)))
-    if fmt == "trt" and not available("trt"):
+    if fmt == TRT and not available(TRT):
         raise ModelRefused("backend trt needs CUDA, which torch does not see here")
     return path, fmt
 
@@ -177,14 +175,14 @@ def _load_trt(path):
     return run
 
 
-_LOADERS = {"onnx": modelfile.load_onnx, "trt": _load_trt, "ts": modelfile.load_torchscript,
-            "int8": modelfile.load_torchscript}
+_LOADERS = {ONNX: modelfile.load_onnx, TRT: _load_trt, TS: modelfile.load_torchscript,
+            INT8: modelfile.load_torchscript}
 
 
 class Policy(object):
     """``q_values(obs)`` and ``act(obs)`` for a ``uint8 (4, 84, 84)`` observation stack."""
 
-    def __init__(self, path, backend="auto", warmup=20):
+    def __init__(self, path, backend=AUTO, warmup=20):
         self.requested = path
         self.path, self.format = resolve(path, backend)
         try:
@@ -196,7 +194,7 @@ class Policy(object):
             raise ModelRefused(str(e))
         except Exception as e:
             raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, first_line(e)))
-        self.engine = quantized_engine() if self.format == "int8" else None
+        self.engine = quantized_engine() if self.format == INT8 else None
         t0 = time.perf_counter()
         dummy = np.zeros(ONE_SAMPLE, np.uint8)
         for _ in range(warmup):

@@ -7,6 +7,8 @@ import os
 
 import numpy as np
 
+from deepflight.common.modelfile import SUFFIXES
+
 STRAIGHT_ACTION = 4  # yaw rate 0
 
 
@@ -76,12 +78,9 @@ BASELINES = {"straight": StraightPolicy, "random": RandomPolicy, "expert": Exper
              "expert-fov": ExpertFovPolicy}
 
 
-MODEL_SUFFIXES = (".pt", ".pth", ".ts", ".onnx")
-
-
 def is_model_path(name: str) -> bool:
     """Whether a ``--policy`` argument names a model file rather than a baseline."""
-    return name not in BASELINES and (name.endswith(MODEL_SUFFIXES) or "/" in name or os.path.exists(name))
+    return name not in BASELINES and (name.endswith(SUFFIXES) or "/" in name or os.path.exists(name))
 
 
 def policy_label(name: str) -> str:

@@ -54,6 +54,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from deepflight.common.looks import LOOKS, TRAINING_LOOKS
+from deepflight.common.modelfile import EXPORTED, FILE_NAMES
 from deepflight.common.seeds import CALIBRATION_SEED_BASE, HELDOUT_SEED_BASE
 from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
 from deepflight.policy.network import FRAME_SIZE, IN_CHANNELS, N_ACTIONS, QNetwork
@@ -66,7 +67,9 @@ ONNX_MAX_ABS_DIFF = 1e-4
 TS_MAX_ABS_DIFF = 1e-5  # scripted copy against the eager network: the same arithmetic
 ONNX_BATCHES = (1, 8)
 
-FILES = ("dqn.ts", "dqn_int8.ts", "dqn.onnx", "export.json")
+TS_FILE, INT8_FILE, ONNX_FILE = (FILE_NAMES[f] for f in EXPORTED)
+REPORT_FILE = "export.json"
+FILES = (TS_FILE, INT8_FILE, ONNX_FILE, REPORT_FILE)
 
 
 class ExportError(RuntimeError):
@@ -418,7 +421,7 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
                               int8_float_hidden or int8_float_conv3, int8_float_conv3,
                               adaround_iterations, log)
         report["checkpoint"] = os.path.abspath(checkpoint)
-        with open(os.path.join(tmp, "export.json"), "w") as f:
+        with open(os.path.join(tmp, REPORT_FILE), "w") as f:
             json.dump(report, f, indent=1)
         for name in FILES:
             os.replace(os.path.join(tmp, name), os.path.join(out_dir, name))
@@ -445,25 +448,25 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
     by_forest = heldout_frames(net, n_heldout)
     held = np.concatenate(list(by_forest.values()))
     q_float = _q(net, held)
-    report = {"torch": torch.__version__, "onnx": onnx.__version__, "onnxruntime": onnxruntime.__version__,
+    report = {**{m.__name__: m.__version__ for m in (torch, onnx, onnxruntime)},
               "calibration_frames": n_calib, "calibration_seed_base": CALIBRATION_SEED_BASE,
               "heldout_frames": n_heldout, "heldout_seed_base": HELDOUT_SEED_BASE,
               "heldout_groups": {name: len(f) for name, f in by_forest.items()},
               "frames_policy": "the network flies with 30 % random actions (epsilon 0.3)"}
 
     # float32 TorchScript
-    ts_path = os.path.join(tmp, "dqn.ts")
+    ts_path = os.path.join(tmp, TS_FILE)
     torch.jit.script(copy.deepcopy(net)).save(ts_path)
-    report["dqn.ts"] = {"file_version": check_torchscript_version(ts_path)}
+    report[TS_FILE] = {"file_version": check_torchscript_version(ts_path)}
     ts = load_model(ts_path)
     diff = float(np.abs(ts(held) - q_float).max())
     if not diff <= TS_MAX_ABS_DIFF:
         raise ExportError(f"dqn.ts differs from the network by {diff:.3g} (> {TS_MAX_ABS_DIFF})")
-    report["dqn.ts"]["max_abs_diff_vs_network"] = diff
-    log(f"dqn.ts: file version {report['dqn.ts']['file_version']}, max |diff| vs network {diff:.2g}")
+    report[TS_FILE]["max_abs_diff_vs_network"] = diff
+    log(f"dqn.ts: file version {report[TS_FILE]['file_version']}, max |diff| vs network {diff:.2g}")
 
     # int8 TorchScript, checked as a loaded file under both engines
-    int8_path = os.path.join(tmp, "dqn_int8.ts")
+    int8_path = os.path.join(tmp, INT8_FILE)
     if adaround_iterations:
         log(f"rounding the int8 weights with AdaRound ({adaround_iterations} steps per layer)")
     quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations,
@@ -499,10 +502,10 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
                               f"{100 * entry[f'argmax_agreement_{engine}_{worst_look}']:.2f} % of the held-out "
                               f"frames in {worst_look} looks (need {100 * min_agreement:.1f} % in every look)")
     entry["argmax_agreement"] = entry[f"argmax_agreement_{INT8_ENGINE}"]
-    report["dqn_int8.ts"] = entry
+    report[INT8_FILE] = entry
 
     # ONNX, against the TorchScript file
-    onnx_path = os.path.join(tmp, "dqn.onnx")
+    onnx_path = os.path.join(tmp, ONNX_FILE)
     _export_onnx(net, onnx_path)
     model = onnx.load(onnx_path)
     onnx.checker.check_model(model)
@@ -518,7 +521,7 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
             worst = max(worst, d)
     if not worst <= ONNX_MAX_ABS_DIFF:
         raise ExportError(f"dqn.onnx differs from dqn.ts by {worst:.3g} under onnxruntime (> {ONNX_MAX_ABS_DIFF})")
-    report["dqn.onnx"] = {"opset": opset, "max_abs_diff_vs_torchscript": worst, "batches": list(ONNX_BATCHES)}
+    report[ONNX_FILE] = {"opset": opset, "max_abs_diff_vs_torchscript": worst, "batches": list(ONNX_BATCHES)}
     log(f"dqn.onnx: opset {opset}, max |diff| vs dqn.ts {worst:.2g} at batch sizes {list(ONNX_BATCHES)}")
     return report
 

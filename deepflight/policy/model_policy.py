@@ -12,15 +12,13 @@ import os
 import numpy as np
 
 from deepflight.common import modelfile
-from deepflight.common.modelfile import INPUT_SHAPE, ModelFileError
-
-FORMATS = ("checkpoint", "torchscript", "onnx")
+from deepflight.common.modelfile import INPUT_SHAPE, INT8, ONNX, TORCHSCRIPT, TS, ModelFileError
 
 
 def detect_format(path: str) -> str:
-    """One of FORMATS, from the file's content (float32 and int8 TorchScript alike)."""
+    """One of ``modelfile.EVAL_FORMATS``, from the file's content (float32 and int8 TorchScript alike)."""
     kind = modelfile.file_format(path)
-    return "torchscript" if kind in ("ts", "int8") else kind
+    return TORCHSCRIPT if kind in (TS, INT8) else kind
 
 
 def load_model(path: str, engine: str | None = None):
@@ -31,9 +29,9 @@ def load_model(path: str, engine: str | None = None):
     """
     kind = detect_format(path)
     try:
-        if kind == "onnx":
+        if kind == ONNX:
             run = modelfile.load_onnx(path)
-        elif kind == "torchscript":
+        elif kind == TORCHSCRIPT:
             run = modelfile.load_torchscript(path, engine)
         else:
             import torch

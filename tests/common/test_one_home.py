@@ -1,7 +1,9 @@
 """Each shared fact has one home that the others import (STYLE: one home for each fact):
-the action set, the forest seed ranges, the angle wrap, the observation's shape and the looks'
-names are defined once in the package (None: defined nowhere, only imported under that name)."""
+the action set, the forest seed ranges, the angle wrap, the observation's shape, the looks'
+names and the model formats are defined once in the package (None: defined nowhere, only
+imported under that name)."""
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -17,7 +19,22 @@ HOMES = {
     "OFFBOARD_API_PORT": "common/ports.py", "GROUND_STATION_PORT": "common/ports.py", "VEHICLE_PORT": "common/ports.py",
     "CAMERA_PORT": "common/ports.py", "VIEW_CAMERA_PORT": "common/ports.py",
     "LOOKS": "common/looks.py", "TRAINING_LOOKS": "common/looks.py", "DEFAULT_LOOKS": "common/looks.py",
+    "FORMATS": "common/modelfile.py", "RUNNER_FORMATS": "common/modelfile.py", "EVAL_FORMATS": "common/modelfile.py",
+    "EXPORTED": "common/modelfile.py", "FILE_NAMES": "common/modelfile.py", "RUNTIMES": "common/modelfile.py",
+    "ENGINE_SUFFIXES": "common/modelfile.py", "SUFFIXES": "common/modelfile.py",
+    "MODEL_SUFFIXES": None, "_FILE_NAMES": None, "_RUNTIMES": None,
 }
+# The model formats' names, and what exported model files' names end in (the trainer's own
+# checkpoint.pt, best.pt and step_N.pt are its run folder's layout, not a format's).
+FORMAT_NAMES = {"ts", "int8", "onnx", "trt", "torchscript"}
+MODEL_FILE = re.compile(r"^\S*\.(ts|onnx|engine|plan)$")
+NOT_MODEL_FILES = {"ai.onnx"}  # ONNX's operator domain
+# Command modules that still spell formats (--backend choices, --model defaults); they are
+# being moved into a package of their own (issue 27) and take the names from
+# common/modelfile.py (``inference.BACKENDS``, ``config.DEFAULT_MODEL``) when they do. The
+# list only shrinks: nothing may join it, and what a module stops spelling leaves it.
+PENDING = {"demo_cli": {"models/dqn.ts", "ts", "int8", "onnx"}, "sitl_eval_cli": {"models/dqn.ts", "ts", "int8", "onnx"},
+           "fly_cli": {"ts", "int8", "onnx", "trt"}, "check_cli": {"ts", "int8", "onnx", "trt"}}
 
 
 def _module_level_definitions():
@@ -54,6 +71,46 @@ def test_no_module_spells_a_port_of_spec_4_as_a_number():
             if isinstance(node, ast.Constant) and type(node.value) is int and node.value in ports:
                 found.append(f"{path.relative_to(PACKAGE)}:{node.lineno} {node.value}")
     assert not found, found
+
+
+def _docstrings(tree):
+    bodies = [n.body for n in ast.walk(tree) if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef))]
+    return {id(b[0].value) for b in bodies if b and isinstance(b[0], ast.Expr) and isinstance(b[0].value, ast.Constant)}
+
+
+def test_no_module_spells_a_model_format_or_an_exported_file_name():
+    """The formats' names (ts, int8, onnx, trt, torchscript), the exported files' names and
+    their suffixes live in common/modelfile.py; code elsewhere names them (docstrings, comments
+    and sentences in messages may say them)."""
+    found, pending = [], {}
+    for path in PACKAGE.rglob("*.py"):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel == "common/modelfile.py":
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        docs = _docstrings(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and type(node.value) is str and id(node) not in docs:
+                text = node.value
+                if text in FORMAT_NAMES or (MODEL_FILE.match(text) and text not in NOT_MODEL_FILES):
+                    if text in PENDING.get(path.stem, ()):
+                        pending.setdefault(path.stem, set()).add(text)
+                    else:
+                        found.append(f"{rel}:{node.lineno} {text!r}")
+    assert not found, found
+    assert pending == PENDING, ("PENDING lists what a command module no longer spells: drop it", pending)
+
+
+def test_the_model_formats_home_names_what_export_writes_and_the_runner_flies():
+    from deepflight.common import modelfile
+    from deepflight.onboard import config, inference
+    from deepflight.policy import export
+
+    assert export.FILES[:3] == tuple(modelfile.FILE_NAMES[f] for f in modelfile.EXPORTED) == (
+        "dqn.ts", "dqn_int8.ts", "dqn.onnx")
+    assert inference.BACKENDS == ("auto",) + modelfile.RUNNER_FORMATS and config.DEFAULT_MODEL == "models/dqn.ts"
+    assert set(modelfile.RUNTIMES) == set(modelfile.RUNNER_FORMATS)
+    assert all(modelfile.FILE_NAMES[f].endswith(modelfile.SUFFIXES) for f in modelfile.EXPORTED)
 
 
 def test_the_homes_give_the_papers_values():
