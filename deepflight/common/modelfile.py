@@ -1,18 +1,37 @@
 """Model files, for the exporter, the evaluator and the onboard runner alike: the one home of
 the model formats (their names, the file names ``deepflight export`` writes, the runtimes),
 which format a file holds (read from its content, not its name), loading TorchScript and
-ONNX on one CPU thread, and the check every loaded model must pass (``uint8 (1, 4, 84, 84)``
-in, finite ``float32 (1, 9)`` Q-values out).
+ONNX on one CPU thread, each file's record of what it was built for, and the checks every
+loaded model must pass.
 
-Python 3.6 compatible; imports torch or onnxruntime only when a file needs it.
+The record (:func:`model_record`) is a small JSON object every exported file and every
+training checkpoint carries: the observation the model takes and the action set its outputs
+stand for, in order::
+
+    {"format_version": 1,
+     "observation": {"stack": 4, "height": 84, "width": 84, "dtype": "uint8"},
+     "actions": {"n": 9, "yaw_rates_rad_s": [-0.800000011920929, ..., 0.800000011920929],
+                 "forward_m_s": 1.0}}
+
+TorchScript keeps it as the extra file ``deepflight.json`` (``torch.jit.load(path,
+_extra_files=...)`` reads it back), ONNX as the metadata entry ``deepflight``, a checkpoint
+under its ``record`` key. A model is flown only if its record is this build's
+(:func:`check_model`): a network trained for another action table gives nine Q-values as
+well, and only the record tells its actions apart from ours. A checkpoint written before
+records is read by its ``n_actions`` and ``in_channels`` at the paper's rates and speed (the
+only ones the trainer flew); an exported file without a record is refused, to be exported
+again.
+
+Python 3.6 compatible; imports torch, onnx or onnxruntime only when a file needs it.
 """
+import json
 import os
 import zipfile
 
 import numpy as np
 
-from deepflight.common.actions import N_ACTIONS  # noqa: F401  (the Q-values a model must give)
-from deepflight.common.observation import SHAPE as INPUT_SHAPE  # noqa: F401 (the input a model must take)
+from deepflight.common.actions import FORWARD_SPEED_M_S, N_ACTIONS, yaw_rate_of
+from deepflight.common.observation import FRAME_SIZE, SHAPE as INPUT_SHAPE, STACK
 
 # The formats: told apart by content (FORMATS), plus TensorRT engines, which only the runner
 # flies and only a name marks (ENGINE_SUFFIXES).
@@ -31,6 +50,14 @@ EXPORTED = (TS, INT8, ONNX)  # the formats `deepflight export` writes, in its or
 RUNTIMES = {TS: "torch", INT8: "torch", ONNX: "onnxruntime", TRT: "tensorrt"}  # the module each needs
 ENGINE_SUFFIXES = (".engine", ".plan")
 SUFFIXES = (".pt", ".pth", ".ts", ".onnx")  # what model files' names end in (their content decides the format)
+
+# The record: its keys in each format, and the version of its layout.
+RECORD_VERSION = 1
+RECORD_FILE = "deepflight.json"  # TorchScript: the archive's extra file
+RECORD_KEY = "deepflight"  # ONNX: the metadata_props entry
+CHECKPOINT_RECORD_KEY = "record"  # a checkpoint: the dict's key
+OBSERVATION_DTYPE = "uint8"
+_RATE_TOLERANCE = 1e-6  # rad/s: a float32 rate and its float64 neighbours are the same action
 
 
 class ModelFileError(ValueError):
@@ -138,7 +165,8 @@ def first_line(e):
 
 
 def check_io(path, run, fills=(0, 255)):
-    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation to finite float32 (1, 9)."""
+    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation to finite float32
+    (1, 9). Every model passes it, whatever its record says (:func:`check_model`)."""
     for fill in fills:
         try:
             out = np.asarray(run(np.full((1,) + INPUT_SHAPE, fill, np.uint8)))
@@ -150,3 +178,217 @@ def check_io(path, run, fills=(0, 255)):
                                  % (path, out.dtype, out.shape, N_ACTIONS))
         if not np.all(np.isfinite(out)):
             raise ModelFileError("%s: the model gives non-finite Q-values" % path)
+
+
+# -- the record ------------------------------------------------------------------------------
+def model_record(yaw_rates_rad_s=None, forward_m_s=FORWARD_SPEED_M_S, stack=STACK, height=FRAME_SIZE,
+                 width=FRAME_SIZE):
+    """What a model expects, as a JSON-ready dict; the defaults are this build's: the action
+    table of common/actions.py (output ``i`` is the Q-value of yaw rate ``yaw_rates_rad_s[i]``)
+    and the observation of common/observation.py."""
+    if yaw_rates_rad_s is None:
+        yaw_rates_rad_s = [yaw_rate_of(a) for a in range(N_ACTIONS)]
+    return {"format_version": RECORD_VERSION,
+            "observation": {"stack": int(stack), "height": int(height), "width": int(width),
+                            "dtype": OBSERVATION_DTYPE},
+            "actions": {"n": len(yaw_rates_rad_s), "yaw_rates_rad_s": [float(r) for r in yaw_rates_rad_s],
+                        "forward_m_s": float(forward_m_s)}}
+
+
+def record_json(record):
+    return json.dumps(record, sort_keys=True)
+
+
+def checkpoint_record(state):
+    """The record of a loaded checkpoint dict: its own, or, for one written before records,
+    the one its ``n_actions`` and ``in_channels`` give at the paper's rates and speed."""
+    if not isinstance(state, dict):
+        return None
+    if CHECKPOINT_RECORD_KEY in state:
+        return state[CHECKPOINT_RECORD_KEY]
+    n = int(state.get("n_actions", N_ACTIONS))
+    return model_record([yaw_rate_of(a, n_actions=n) for a in range(n)], stack=int(state.get("in_channels", STACK)))
+
+
+def _parse(path, text):
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", "replace")
+    try:
+        return json.loads(text)
+    except ValueError as e:
+        raise ModelFileError("%s: its deepflight record is not JSON (%s)" % (path, e))
+
+
+def _torchscript_record(path):
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [n for n in z.namelist() if n.endswith("/extra/" + RECORD_FILE)]
+            return _parse(path, z.read(names[0])) if names else None
+    except (zipfile.BadZipFile, OSError) as e:
+        raise ModelFileError("%s: truncated or damaged archive (%s)" % (path, e))
+
+
+def _onnx_record(path):
+    try:
+        import onnx
+    except ImportError:  # onboard images may carry onnxruntime without onnx
+        onnx = None
+    try:
+        if onnx is not None:
+            meta = {p.key: p.value for p in onnx.load(path, load_external_data=False).metadata_props}
+        else:
+            import onnxruntime as ort
+
+            session = ort.InferenceSession(path, providers=["CPUExecutionProvider"])
+            meta = session.get_modelmeta().custom_metadata_map
+    except Exception as e:
+        raise ModelFileError("%s: cannot read the ONNX model (%s)" % (path, first_line(e)))
+    return _parse(path, meta[RECORD_KEY]) if RECORD_KEY in meta else None
+
+
+def _checkpoint_record(path):
+    import torch
+
+    try:
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=False)
+        except TypeError:  # torch before 1.13 has no weights_only (and loads everything)
+            state = torch.load(path, map_location="cpu")
+    except Exception as e:
+        raise ModelFileError("%s: not a readable checkpoint (%s)" % (path, first_line(e)))
+    if not isinstance(state, dict):
+        raise ModelFileError("%s: not a deepflight DQN checkpoint" % path)
+    return checkpoint_record(state)
+
+
+def read_record(path, fmt=None):
+    """The record a model file of any format carries (``fmt``: its format, read from the file
+    when None), or None for an exported file written before records."""
+    fmt = fmt or file_format(path)
+    if fmt in (TS, INT8, TORCHSCRIPT):
+        return _torchscript_record(path)
+    if fmt == ONNX:
+        return _onnx_record(path)
+    if fmt == CHECKPOINT:
+        return _checkpoint_record(path)
+    raise ModelFileError("%s: a %s file carries no deepflight record" % (path, fmt))
+
+
+def _rates(rates):
+    return "[%s]" % ", ".join("%.3g" % r for r in rates)
+
+
+def _shape(obs):
+    return "%s (%d, %d, %d)" % (obs["dtype"], obs["stack"], obs["height"], obs["width"])
+
+
+def record_differences(record, expected=None, by="this build"):
+    """What differs between a model's record and ``expected`` (default: this build's), one
+    phrase each (empty: nothing). Raises ValueError (KeyError, TypeError) on a damaged record."""
+    expected = expected or model_record()
+    found = []
+    act, want = record["actions"], expected["actions"]
+    rates = [float(r) for r in act["yaw_rates_rad_s"]]
+    if int(act["n"]) != len(rates):
+        raise ValueError("n is %s but %d yaw rates are listed" % (act["n"], len(rates)))
+    if len(rates) != want["n"] or any(abs(a - b) > _RATE_TOLERANCE for a, b in zip(rates, want["yaw_rates_rad_s"])):
+        found.append("the model flies %d actions %s rad/s, %s flies %d %s rad/s"
+                     % (len(rates), _rates(rates), by, want["n"], _rates(want["yaw_rates_rad_s"])))
+    if abs(float(act["forward_m_s"]) - want["forward_m_s"]) > _RATE_TOLERANCE:
+        found.append("the model was trained at %g m/s forward, %s flies %g m/s"
+                     % (float(act["forward_m_s"]), by, want["forward_m_s"]))
+    obs, want_obs = record["observation"], expected["observation"]
+    if any(obs[k] != want_obs[k] for k in ("stack", "height", "width", "dtype")):
+        found.append("the model takes %s observations (%s frames of %sx%s), %s gives %s"
+                     % (_shape(obs), obs["stack"], obs["height"], obs["width"], by, _shape(want_obs)))
+    return found
+
+
+def check_record(path, record, by="this build", expected=None):
+    """Raise ModelFileError unless ``record`` (a model file's, from :func:`read_record`) is
+    ``expected`` (default: this build's action table and observation); the message names the
+    file, what differs and what to do."""
+    if record is None:
+        raise ModelFileError("%s: the file carries no record of the action set and observation it was built for "
+                             "(exported before deepflight wrote one); export it again with `deepflight export "
+                             "CHECKPOINT`" % path)
+    try:
+        version = int(record.get("format_version", 0))
+        if version > RECORD_VERSION:
+            raise ModelFileError("%s: its record is of format version %d, newer than this deepflight reads (%d): "
+                                 "update deepflight here" % (path, version, RECORD_VERSION))
+        found = record_differences(record, expected, by)
+    except ModelFileError:
+        raise
+    except (AttributeError, KeyError, TypeError, ValueError) as e:
+        raise ModelFileError("%s: its deepflight record is damaged (%s: %s); export it again with `deepflight "
+                             "export CHECKPOINT`" % (path, type(e).__name__, e))
+    if found:
+        raise ModelFileError("%s: %s; fly a model trained and exported for this action table and observation "
+                             "(common/actions.py, common/observation.py), or this one with the deepflight it was "
+                             "built for" % (path, "; ".join(found)))
+
+
+def check_model(path, run, record, by="this build"):
+    """The checks a loaded model passes before it flies or is evaluated, in this order: a
+    record that differs from this build's (what the model was built for explains a wrong
+    shape best), the I/O (:func:`check_io`), then that there is a record at all."""
+    if record is not None:
+        check_record(path, record, by)
+    check_io(path, run)
+    check_record(path, record, by)
+
+
+# -- writing the record ----------------------------------------------------------------------
+def save_torchscript(module, path, record):
+    """``torch.jit.save`` with ``record`` as the archive's extra file."""
+    import torch
+
+    torch.jit.save(module, path, _extra_files={RECORD_FILE: record_json(record)})
+
+
+def set_onnx_record(model, record):
+    """Put ``record`` into an ``onnx.ModelProto``'s metadata, replacing an earlier one."""
+    keep = [(p.key, p.value) for p in model.metadata_props if p.key != RECORD_KEY]
+    del model.metadata_props[:]
+    for key, value in keep + [(RECORD_KEY, record_json(record))]:
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+
+
+def write_record(path, record):
+    """Add ``record`` to a model file of any format in place, its weights untouched: TorchScript
+    is loaded and saved again with the extra file (the archive's tensors and code are written
+    as they were read), ONNX gets the metadata entry, a checkpoint the key. For files exported
+    before records (tests/policy/test_model_record.py shows the outputs unchanged)."""
+    import shutil
+    import tempfile
+
+    fmt = file_format(path)
+    folder = tempfile.mkdtemp(prefix=".record-", dir=os.path.dirname(os.path.abspath(path)))
+    tmp = os.path.join(folder, os.path.basename(path))  # the same name: TorchScript names its archive by it
+    try:
+        if fmt in (TS, INT8):
+            import torch
+
+            old = torch.backends.quantized.engine
+            torch.backends.quantized.engine = quantized_engine()  # int8 weights are packed for it on load
+            try:
+                save_torchscript(torch.jit.load(path, map_location="cpu"), tmp, record)
+            finally:
+                torch.backends.quantized.engine = old
+        elif fmt == ONNX:
+            import onnx
+
+            model = onnx.load(path)
+            set_onnx_record(model, record)
+            onnx.save(model, tmp)
+        else:
+            import torch
+
+            state = torch.load(path, map_location="cpu", weights_only=False)
+            state[CHECKPOINT_RECORD_KEY] = record
+            torch.save(state, tmp)
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)

@@ -15,10 +15,13 @@ Backends (``--backend``):
   the sibling file of another format that it can run.
 
 A backend names a format: asked for ``int8`` with ``models/dqn.ts``, the runner flies
-``models/dqn_int8.ts`` (and says so). Every model is checked before anything is armed: a
-dummy ``uint8 (1, 4, 84, 84)`` pass must give ``float32 (1, 9)`` finite Q-values, or
-:class:`ModelRefused` is raised. Then a few passes warm the runtime up. One thread. The
-formats, their file names and runtimes have their home in :mod:`deepflight.common.modelfile`.
+``models/dqn_int8.ts`` (and says so). Every model is checked before anything is armed
+(:func:`deepflight.common.modelfile.check_model`), or :class:`ModelRefused` is raised: its
+record must hold this runner's action table and observation (a TensorRT engine's is the
+record of the ``dqn.onnx`` it was built from, beside it), and a dummy ``uint8 (1, 4, 84,
+84)`` pass must give ``float32 (1, 9)`` finite Q-values. Then a few passes warm the runtime
+up. One thread. The formats, their file names and runtimes have their home in
+:mod:`deepflight.common.modelfile`.
 
 Python 3.6 compatible; imports torch or onnxruntime only when a backend needs it, never
 the trainer.
@@ -37,6 +40,7 @@ from deepflight.common.observation import SHAPE
 ONE_SAMPLE = (1,) + SHAPE  # a batch of one observation
 AUTO = "auto"
 BACKENDS = (AUTO,) + RUNNER_FORMATS
+BY = "this runner"  # who flies, in the record check's messages
 __all__ = ["BACKENDS", "ModelRefused", "Policy", "available", "file_format", "quantized_engine", "resolve"]
 
 
@@ -179,6 +183,19 @@ _LOADERS = {ONNX: modelfile.load_onnx, TRT: _load_trt, TS: modelfile.load_torchs
             INT8: modelfile.load_torchscript}
 
 
+def record_of(path, fmt):
+    """The record of the model file ``path`` of format ``fmt``; an engine's is that of the
+    ``dqn.onnx`` beside it (build_trt_engine.sh builds it from that file, into its folder)."""
+    if fmt != TRT:
+        return modelfile.read_record(path, fmt)
+    onnx_path = sibling(path, ONNX)
+    if not os.path.isfile(onnx_path):
+        raise ModelRefused("%s: a TensorRT engine carries no record of the action set and observation it was "
+                           "built for; the runner reads it from the %s it was built from, which is not beside "
+                           "it (keep them together, as build_trt_engine.sh leaves them)" % (path, onnx_path))
+    return modelfile.read_record(onnx_path, modelfile.file_format(onnx_path))
+
+
 class Policy(object):
     """``q_values(obs)`` and ``act(obs)`` for a ``uint8 (4, 84, 84)`` observation stack."""
 
@@ -186,14 +203,18 @@ class Policy(object):
         self.requested = path
         self.path, self.format = resolve(path, backend)
         try:
-            self._run = _LOADERS[self.format](self.path)
-            modelfile.check_io(self.path, self._run)
+            self.record = record_of(self.path, self.format)
+            try:
+                self._run = _LOADERS[self.format](self.path)
+            except ModelFileError:
+                raise
+            except Exception as e:
+                raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, first_line(e)))
+            modelfile.check_model(self.path, self._run, self.record, BY)
         except ModelRefused:
             raise
         except ModelFileError as e:
             raise ModelRefused(str(e))
-        except Exception as e:
-            raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, first_line(e)))
         self.engine = quantized_engine() if self.format == INT8 else None
         t0 = time.perf_counter()
         dummy = np.zeros(ONE_SAMPLE, np.uint8)

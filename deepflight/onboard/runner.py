@@ -38,7 +38,7 @@ import numpy as np
 
 from deepflight.autopilot_bridge.client import CommandError, LinkError, SigningMismatch
 from deepflight.autopilot_bridge.px4_modes import Mode
-from deepflight.common.actions import yaw_rate_of
+from deepflight.common.actions import FORWARD_SPEED_M_S, yaw_rate_of
 from deepflight.common.preprocess import to_policy_frame
 from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
 from deepflight.onboard.stacker import FrameStacker
@@ -47,7 +47,7 @@ EXIT_OK, EXIT_REFUSED, EXIT_LINK_LOST, EXIT_LINK_ERROR = 0, 2, 3, 4
 
 
 class RunnerConfig(NamedTuple):
-    forward_m_s: float = 1.0  # (paper) constant forward speed
+    forward_m_s: float = FORWARD_SPEED_M_S  # (paper) constant forward speed
     policy_period_s: float = 0.1  # (paper) 10 Hz decisions, in camera time
     setpoint_hz: float = 20.0  # the stream between decisions (PX4 needs > 2 Hz, ArduPilot < 3 s)
     duration_s: float = math.inf  # flight under the policy, runner clock; then hold and exit

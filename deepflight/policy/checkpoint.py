@@ -2,7 +2,9 @@
 
 A checkpoint is a ``torch.save`` dict with ``format == CHECKPOINT_FORMAT`` and at least
 ``model`` (the online network's state dict), ``n_actions`` and ``in_channels``; the trainer
-adds the target network, optimiser, schedule position, counters and RNG states. Writes are
+adds the model record (``record``: the action table and observation it trained for,
+:func:`deepflight.common.modelfile.model_record`, which export copies into every file it
+writes), the target network, optimiser, schedule position, counters and RNG states. Writes are
 atomic (temporary file, then rename), so a crash mid-save never leaves a broken checkpoint.
 """
 from __future__ import annotations
@@ -11,7 +13,7 @@ import os
 
 import torch
 
-from deepflight.common.modelfile import ModelFileError
+from deepflight.common.modelfile import CHECKPOINT_RECORD_KEY, ModelFileError, checkpoint_record
 from deepflight.policy.network import QNetwork
 
 __all__ = ["ModelFileError", "average_checkpoints", "load_checkpoint", "load_qnetwork", "save_checkpoint",
@@ -62,15 +64,15 @@ def load_qnetwork(path: str) -> QNetwork:
 def weights_only(state: dict) -> dict:
     """What re-export and fine-tuning need of a training checkpoint: the online network, its
     shape, and where it came from (settings, step, counters); no optimiser, target or RNG."""
-    return {k: state[k] for k in ("model", "n_actions", "in_channels", "config", "step", "updates", "episodes",
-                                   "averaged_from") if k in state}
+    return {k: state[k] for k in ("model", "n_actions", "in_channels", CHECKPOINT_RECORD_KEY, "config", "step",
+                                   "updates", "episodes", "averaged_from") if k in state}
 
 
 def average_checkpoints(paths: list) -> dict:
     """One weights-only checkpoint whose network is the mean of the networks of ``paths``
     (snapshots of one training run: averaging the weights along a run's late trajectory, as
     stochastic weight averaging does, smooths the step-to-step swings of DQN's greedy policy).
-    Raises ModelFileError if a file is not a checkpoint or the networks differ in shape."""
+    Raises ModelFileError if a file is not a checkpoint or the networks differ in shape or record."""
     if not paths:
         raise ModelFileError("no checkpoints to average")
     states = [load_checkpoint(p) for p in paths]
@@ -79,6 +81,9 @@ def average_checkpoints(paths: list) -> dict:
         if set(st["model"]) != set(first) or any(st["model"][k].shape != first[k].shape for k in first):
             raise ModelFileError(f"{p}: its network differs in shape from {paths[0]}'s; only snapshots of one "
                                  "network can be averaged")
+        if checkpoint_record(st) != checkpoint_record(states[0]):
+            raise ModelFileError(f"{p}: its record (action table and observation) differs from {paths[0]}'s; only "
+                                 "snapshots of one training run can be averaged")
     model = {k: sum(st["model"][k].double() for st in states).div(len(states)).to(first[k].dtype) for k in first}
     out = weights_only(states[-1])
     out.update(model=model, averaged_from=[{"path": os.path.abspath(p), "step": st.get("step")}

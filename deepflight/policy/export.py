@@ -36,6 +36,11 @@ with 30 % random actions: both apart from training seeds (below 1 000 000) and
 evaluation seeds (from 1 000 000). Everything is written into a temporary folder inside the
 output folder and moved into place only when every check passed, so a failed export leaves
 no partial files. ``export.json`` records the verification figures.
+
+Each file carries the checkpoint's model record (the action table and observation the
+network was trained for; :mod:`deepflight.common.modelfile`): TorchScript as the extra file
+``deepflight.json``, ONNX in its metadata. A checkpoint whose record is not this build's is
+refused, as the runner and the evaluator would refuse its files.
 """
 from __future__ import annotations
 
@@ -54,7 +59,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from deepflight.common.looks import LOOKS, TRAINING_LOOKS
-from deepflight.common.modelfile import EXPORTED, FILE_NAMES
+from deepflight.common.modelfile import (CHECKPOINT, EXPORTED, FILE_NAMES, check_record, read_record,
+                                         save_torchscript, set_onnx_record)
 from deepflight.common.seeds import CALIBRATION_SEED_BASE, HELDOUT_SEED_BASE
 from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
 from deepflight.policy.network import FRAME_SIZE, IN_CHANNELS, N_ACTIONS, QNetwork
@@ -70,6 +76,7 @@ ONNX_BATCHES = (1, 8)
 TS_FILE, INT8_FILE, ONNX_FILE = (FILE_NAMES[f] for f in EXPORTED)
 REPORT_FILE = "export.json"
 FILES = (TS_FILE, INT8_FILE, ONNX_FILE, REPORT_FILE)
+BY = "this deepflight"  # who flies, in the record check's messages
 
 
 class ExportError(RuntimeError):
@@ -388,19 +395,22 @@ def _check_output_dir(out_dir: str) -> bool:
 
 
 def load_exportable(checkpoint: str) -> QNetwork:
-    """The checkpoint's network, refused unless it has the exported shape (4 frames in, 9 out)."""
+    """The checkpoint's network, refused unless it has the exported shape (4 frames in, 9 out)
+    and its record is this build's action table and observation."""
     net = load_qnetwork(checkpoint)
     if net.head[2].out_features != N_ACTIONS or net.features[0].in_channels != IN_CHANNELS:
         raise ModelFileError(f"{checkpoint}: network has {net.features[0].in_channels} input frames and "
                              f"{net.head[2].out_features} actions; the exported model must take "
                              f"{IN_CHANNELS} frames of {FRAME_SIZE}x{FRAME_SIZE} and give {N_ACTIONS} Q-values")
+    check_record(checkpoint, read_record(checkpoint, CHECKPOINT), BY)
     return net
 
 
 def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, heldout_frames: int = 500,
            min_int8_agreement: float = INT8_MIN_AGREEMENT, int8_float_hidden: bool = False,
            adaround_iterations: int = ADAROUND_ITERATIONS, int8_float_conv3: bool = False, log=print) -> dict:
-    """Write and verify ``dqn.ts``, ``dqn_int8.ts``, ``dqn.onnx`` and ``export.json`` into ``out_dir``.
+    """Write and verify ``dqn.ts``, ``dqn_int8.ts``, ``dqn.onnx`` (each with the checkpoint's
+    record) and ``export.json`` into ``out_dir``.
 
     Returns the report written to ``export.json``. Raises ModelFileError for a bad checkpoint
     and ExportError for an unwritable folder or a failed verification; either way no file is
@@ -411,13 +421,14 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
     if not 0 <= adaround_iterations <= 100_000:
         raise ExportError(f"AdaRound iterations {adaround_iterations}: must be in [0, 100000] (0: nearest rounding)")
     net = load_exportable(checkpoint)  # before touching the disk
+    record = read_record(checkpoint, CHECKPOINT)
     created = _check_output_dir(out_dir)
     try:
         tmp = tempfile.mkdtemp(prefix=".export-", dir=out_dir)
     except OSError as e:
         raise ExportError(f"cannot write to {out_dir}: {e.strerror}") from None
     try:
-        report = _export_into(net, tmp, calibration_frames, heldout_frames, min_int8_agreement,
+        report = _export_into(net, record, tmp, calibration_frames, heldout_frames, min_int8_agreement,
                               int8_float_hidden or int8_float_conv3, int8_float_conv3,
                               adaround_iterations, log)
         report["checkpoint"] = os.path.abspath(checkpoint)
@@ -434,8 +445,8 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agreement: float, float_hidden: bool,
-                 float_conv3: bool, adaround_iterations: int, log) -> dict:
+def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout: int, min_agreement: float,
+                 float_hidden: bool, float_conv3: bool, adaround_iterations: int, log) -> dict:
     import onnx
     import onnxruntime
 
@@ -456,7 +467,7 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
 
     # float32 TorchScript
     ts_path = os.path.join(tmp, TS_FILE)
-    torch.jit.script(copy.deepcopy(net)).save(ts_path)
+    save_torchscript(torch.jit.script(copy.deepcopy(net)), ts_path, record)
     report[TS_FILE] = {"file_version": check_torchscript_version(ts_path)}
     ts = load_model(ts_path)
     diff = float(np.abs(ts(held) - q_float).max())
@@ -469,8 +480,8 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
     int8_path = os.path.join(tmp, INT8_FILE)
     if adaround_iterations:
         log(f"rounding the int8 weights with AdaRound ({adaround_iterations} steps per layer)")
-    quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations,
-                  float_conv3=float_conv3).save(int8_path)
+    save_torchscript(quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations,
+                                   float_conv3=float_conv3), int8_path, record)
     float_layers = (["conv3"] if float_conv3 else []) + (["hidden"] if float_hidden else []) + ["out"]
     entry = {"file_version": check_torchscript_version(int8_path), "qconfig": INT8_ENGINE,
              "float_layers": float_layers, "min_agreement": min_agreement,
@@ -508,6 +519,8 @@ def _export_into(net: QNetwork, tmp: str, n_calib: int, n_heldout: int, min_agre
     onnx_path = os.path.join(tmp, ONNX_FILE)
     _export_onnx(net, onnx_path)
     model = onnx.load(onnx_path)
+    set_onnx_record(model, record)
+    onnx.save(model, onnx_path)
     onnx.checker.check_model(model)
     opset = max(o.version for o in model.opset_import if o.domain in ("", "ai.onnx"))
     if opset > ONNX_OPSET:

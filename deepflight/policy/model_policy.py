@@ -1,9 +1,11 @@
 """A policy that flies a trained Q-network from a file: checkpoint, TorchScript or ONNX.
 
 The format is read from the content, not the name (:mod:`deepflight.common.modelfile`, which
-the onboard runner shares). Every model is checked once on load with dummy ``uint8 (1, 4,
-84, 84)`` forward passes that must give finite ``float32 (1, 9)``; any failure is a
-``ModelFileError`` naming the file. Inference runs on one CPU thread, as onboard.
+the onboard runner shares). Every model is checked once on load as the runner checks it
+(:func:`~deepflight.common.modelfile.check_model`): its record must hold this build's action
+table and observation, and dummy ``uint8 (1, 4, 84, 84)`` forward passes must give finite
+``float32 (1, 9)``; any failure is a ``ModelFileError`` naming the file. Inference runs on
+one CPU thread, as onboard.
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ import numpy as np
 
 from deepflight.common import modelfile
 from deepflight.common.modelfile import INPUT_SHAPE, INT8, ONNX, TORCHSCRIPT, TS, ModelFileError
+
+BY = "this evaluator"  # who flies, in the record check's messages
 
 
 def detect_format(path: str) -> str:
@@ -28,6 +32,7 @@ def load_model(path: str, engine: str | None = None):
     :func:`deepflight.common.modelfile.quantized_engine`); float models ignore it.
     """
     kind = detect_format(path)
+    record = modelfile.read_record(path, kind)
     try:
         if kind == ONNX:
             run = modelfile.load_onnx(path)
@@ -44,7 +49,7 @@ def load_model(path: str, engine: str | None = None):
         raise
     except Exception as e:
         raise ModelFileError(f"{path}: cannot load as {kind} ({modelfile.first_line(e)})") from None
-    modelfile.check_io(path, run)
+    modelfile.check_model(path, run, record, BY)
     return run
 
 

@@ -59,6 +59,7 @@ import torch
 import torch.nn.functional as F
 
 from deepflight.common.looks import TRAINING_LOOKS
+from deepflight.common.modelfile import CHECKPOINT_RECORD_KEY, model_record
 from deepflight.common.seeds import TRAIN_SEED_LIMIT, VALIDATION_SEED_BASE
 from deepflight.policy.checkpoint import load_checkpoint, save_checkpoint
 from deepflight.policy.network import QNetwork
@@ -561,12 +562,18 @@ class Trainer:
         return {
             "model": self.network.state_dict(), **online, "target": self.target.state_dict(), "optimizer": self.opt.state_dict(),
             "n_actions": self.env_config.n_actions, "in_channels": self.env_config.stack,
+            CHECKPOINT_RECORD_KEY: self.model_record(),
             "config": asdict(self.cfg), "step": self.step, "updates": self.updates, "episodes": self.episodes,
             "demonstrations": self.demonstrations,
             "lanes": [asdict(lane) for lane in self.lanes], "recent": self.recent, "last_loss": self.last_loss,
             "best_validation": self.best_validation, "rng": self.rng.bit_generator.state,
             "torch_rng": torch.get_rng_state(),
         }
+
+    def model_record(self) -> dict:
+        """What the network is trained for (the env's action table and observation), for export."""
+        env = self.env_config
+        return model_record([env.yaw_rate_of(a) for a in range(env.n_actions)], env.forward_speed_m_s, env.stack)
 
     def save(self, path: str | None = None) -> None:
         path = path or os.path.join(self.out_dir, "checkpoint.pt")

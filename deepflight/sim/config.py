@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields
 
-from deepflight.common.actions import N_ACTIONS, YAW_RATE_STEP_RAD_S, yaw_rate_of
+from deepflight.common.actions import FORWARD_SPEED_M_S, N_ACTIONS, YAW_RATE_STEP_RAD_S, yaw_rate_of
 from deepflight.common.looks import LOOKS
 from deepflight.common.observation import STACK
 
@@ -210,7 +210,7 @@ class EnvConfig:
     laser: LaserConfig = field(default_factory=LaserConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     policy_hz: float = 10.0  # (paper) one action per 0.1 s
-    forward_speed_m_s: float = 1.0  # (paper)
+    forward_speed_m_s: float = FORWARD_SPEED_M_S  # (paper)
     altitude_m: float = 2.0  # (code)
     yaw_rate_step_rad_s: float = YAW_RATE_STEP_RAD_S  # (paper) action i -> 0.2 * (i - 4) rad/s
     n_actions: int = N_ACTIONS  # (paper)

@@ -11,6 +11,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[2] / "deepflight"
 HOMES = {
     "N_ACTIONS": "common/actions.py", "YAW_RATE_STEP_RAD_S": "common/actions.py", "yaw_rate_of": "common/actions.py",
+    "FORWARD_SPEED_M_S": "common/actions.py",
     "TRAIN_SEED_LIMIT": "common/seeds.py", "EVAL_SEED_BASE": "common/seeds.py", "VALIDATION_SEED_BASE": "common/seeds.py",
     "CALIBRATION_SEED_BASE": "common/seeds.py", "HELDOUT_SEED_BASE": "common/seeds.py",
     "wrap_pi": "common/angles.py", "wrap_angle": None,
@@ -23,6 +24,8 @@ HOMES = {
     "EXPORTED": "common/modelfile.py", "FILE_NAMES": "common/modelfile.py", "RUNTIMES": "common/modelfile.py",
     "ENGINE_SUFFIXES": "common/modelfile.py", "SUFFIXES": "common/modelfile.py",
     "MODEL_SUFFIXES": None, "_FILE_NAMES": None, "_RUNTIMES": None,
+    "RECORD_FILE": "common/modelfile.py", "RECORD_KEY": "common/modelfile.py", "model_record": "common/modelfile.py",
+    "read_record": "common/modelfile.py", "check_record": "common/modelfile.py", "check_model": "common/modelfile.py",
 }
 # The model formats' names, and what exported model files' names end in (the trainer's own
 # checkpoint.pt, best.pt and step_N.pt are its run folder's layout, not a format's).
@@ -118,6 +121,7 @@ def test_the_homes_give_the_papers_values():
     from deepflight.common.angles import wrap_pi
 
     assert actions.N_ACTIONS == 9 and [actions.yaw_rate_of(a) for a in (0, 4, 8)] == pytest.approx([-0.8, 0, 0.8])
+    assert actions.FORWARD_SPEED_M_S == 1.0  # SPEC §1
     assert seeds.TRAIN_SEED_LIMIT <= seeds.EVAL_SEED_BASE < seeds.VALIDATION_SEED_BASE < seeds.CALIBRATION_SEED_BASE
     assert observation.SHAPE == (4, 84, 84)  # SPEC §1
     assert wrap_pi(3.5) == pytest.approx(3.5 - 2 * 3.141592653589793) and wrap_pi(-3.141592653589793) < 0

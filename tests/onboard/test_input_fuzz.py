@@ -4,8 +4,8 @@ Every key of onboard.conf with values of the wrong type and out of range, unknow
 sections, and a few thousand random mutations of a good file: :func:`config.load` either
 returns a configuration whose every value is in range or raises one-line
 :class:`ConfigError` naming the file, never anything else. Model files truncated at many
-lengths, random bytes behind each format's magic, and models of the wrong shape: the
-:class:`Policy` refuses each with :class:`ModelRefused` naming the file. And through
+lengths, random bytes behind each format's magic, and models of the wrong shape or action
+table: the :class:`Policy` refuses each with :class:`ModelRefused` naming the file. And through
 ``deepflight fly``: exit 2 with "refusing to start", before anything is sent to the link.
 """
 import math
@@ -322,7 +322,7 @@ def _nothing(sock, seconds=0.3):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["bad_limit", "unknown_key", "bad_url", "binary_conf", "bad_log_folder",
-                                  "truncated_model", "wrong_shape_model"])
+                                  "truncated_model", "wrong_shape_model", "other_action_table_model"])
 def test_fly_refuses_before_anything_is_sent(models, tmp_path, case):
     sink = _sink()
     model = models / "dqn.ts"
@@ -341,6 +341,16 @@ def test_fly_refuses_before_anything_is_sent(models, tmp_path, case):
         bad = tmp_path / "cut" / "dqn.ts"
         bad.parent.mkdir()
         bad.write_bytes(model.read_bytes()[:5000])
+        conf_text = conf_text.replace("path = %s" % model, "path = %s" % bad)
+    elif case == "other_action_table_model":  # nine Q-values, for actions 0.1 rad/s apart: only its record tells
+        import torch
+
+        from deepflight.common.actions import yaw_rate_of
+        from deepflight.common.modelfile import model_record, save_torchscript
+
+        bad = tmp_path / "narrow.ts"
+        save_torchscript(torch.jit.load(str(model)), str(bad),
+                         model_record([yaw_rate_of(a, step_rad_s=0.1) for a in range(9)]))
         conf_text = conf_text.replace("path = %s" % model, "path = %s" % bad)
     else:
         import torch
@@ -361,6 +371,8 @@ def test_fly_refuses_before_anything_is_sent(models, tmp_path, case):
                              timeout=120, cwd=str(ROOT))
         assert res.returncode == 2, res.stderr
         assert "refusing to start" in res.stderr and "Traceback" not in res.stderr, res.stderr
+        if case == "other_action_table_model":
+            assert "the model flies 9 actions [-0.4, -0.3" in res.stderr and "this runner flies 9" in res.stderr
         assert _nothing(sink)
     finally:
         sink.close()

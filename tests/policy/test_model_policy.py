@@ -62,7 +62,7 @@ def _bad_files(tmp_path, paths):
     ("truncated.onnx", "not a checkpoint, TorchScript or ONNX"),
     ("random.onnx", "not a checkpoint, TorchScript or ONNX"),
     ("empty.ts", "empty file"),
-    ("five.pt", "expected float32 (1, 9)"),
+    ("five.pt", "the model flies 5 actions"),  # its record (read from n_actions) says so before its output does
     ("five.ts", "expected float32 (1, 9)"),
 ])
 def test_bad_model_files_raise_model_file_error(files, tmp_path, name, match):

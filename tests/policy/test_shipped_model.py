@@ -1,8 +1,10 @@
 """The shipped model (models/): its evaluation record is what the files fly, in both forests,
-and its exports passed their checks."""
+its exports passed their checks, and each file carries this build's model record, added
+without changing what the file computes."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from deepflight.sim.config import FORESTS
@@ -47,3 +49,22 @@ def test_shipped_exports_passed_their_checks_in_both_forests():
         assert 0 <= int8[f"argmax_agreement_fbgemm_{forest}"] <= 1  # reported, not required (README)
     assert report["heldout_forests"] == {"paper": 1000, "dense": 1000}
     assert report["dqn.onnx"]["max_abs_diff_vs_torchscript"] <= 1e-4
+
+
+def test_shipped_files_carry_the_record_and_give_the_q_values_they_gave_before_it():
+    """The records were added to files exported before records (common/modelfile.py
+    write_record); shipped_q_values.json holds what those files gave, on frames made again here."""
+    from deepflight.common.modelfile import model_record, read_record
+    from deepflight.policy.model_policy import load_model
+
+    golden = json.loads((Path(__file__).parent / "shipped_q_values.json").read_text())
+    frames = np.random.default_rng(0).integers(0, 256, (16, 4, 84, 84), dtype=np.uint8)
+    frames = np.concatenate([frames, np.zeros((1, 4, 84, 84), np.uint8), np.full((1, 4, 84, 84), 255, np.uint8)])
+    assert golden["int8_engine"] == "qnnpack" and sorted(golden["q_values"]) == [
+        "checkpoint.pt", "dqn.onnx", "dqn.ts", "dqn_int8.ts"]
+    for name, q in golden["q_values"].items():
+        assert read_record(str(MODELS / name)) == model_record(), name
+        run = load_model(str(MODELS / name), engine="qnnpack")  # checks the record as eval and the runner do
+        got = np.concatenate([run(f[None]) for f in frames])
+        np.testing.assert_allclose(got, np.asarray(q, np.float32), rtol=1e-5, atol=1e-5, err_msg=name)
+        assert (got.argmax(1) == np.asarray(q).argmax(1)).all(), name

@@ -172,6 +172,10 @@ def test_train_command_logs_checkpoints_and_resume(tmp_path, capsys):
     small = ["--buffer", "2000", "--no-progress"]
     assert main(["train", "--preset", "fast", "--steps", "40", "--out", out, *small]) == 0
     assert os.path.exists(os.path.join(out, "checkpoint.pt"))
+    from deepflight.common.modelfile import model_record, read_record
+
+    assert read_record(os.path.join(out, "checkpoint.pt")) == model_record()  # what export copies into its files
+    assert torch.load(os.path.join(out, "checkpoint.pt"), weights_only=False)["record"] == model_record()
     rows = [json.loads(line) for line in open(os.path.join(out, "metrics.jsonl"))]
     assert rows[-1]["step"] == 40 and rows[-1]["kind"] == "train"
     assert os.listdir(os.path.join(out, "tb"))  # TensorBoard event files
@@ -458,7 +462,13 @@ def test_average_writes_the_mean_network_and_refuses_mismatched_or_bad_files(tmp
     other = tmp_path / "other.pt"
     save_checkpoint(str(other), {"model": QNetwork(n_actions=5).state_dict(), "n_actions": 5, "in_channels": 4})
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    from deepflight.common.modelfile import model_record
+
+    faster = tmp_path / "faster.pt"  # the same network, trained for another forward speed
+    save_checkpoint(str(faster), {"model": QNetwork().state_dict(), "n_actions": 9, "in_channels": 4,
+                                  "record": model_record(forward_m_s=2.0)})
     for bad, why in (([paths[0], str(other)], "differs in shape"), ([str(tmp_path / "junk.pt")], "not a readable"),
+                     ([paths[0], str(faster)], "its record (action table and observation) differs"),
                      ([paths[0], str(out)], "one of the checkpoints")):
         target = str(out) if why == "one of the checkpoints" else str(tmp_path / "never.pt")
         assert main(["average", *bad, "--out", target]) == 2
