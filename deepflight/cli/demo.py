@@ -9,12 +9,15 @@ import os
 import sys
 
 from deepflight.cli.options import add_forest_option, add_looks_option
+from deepflight.common.modelfile import EXPORTED
 from deepflight.common.seeds import EVAL_SEED_BASE
+from deepflight.onboard.config import DEFAULT_MODEL
+from deepflight.onboard.inference import AUTO
 
 
 def configure(parser):
-    parser.add_argument("--model", default="models/dqn.ts", help="exported model (default: the shipped models/dqn.ts)")
-    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto")
+    parser.add_argument("--model", default=DEFAULT_MODEL, help="exported model (default: the shipped %s)" % DEFAULT_MODEL)
+    parser.add_argument("--backend", choices=(AUTO,) + EXPORTED, default=AUTO)
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
                         help="forest seed, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of flight under the policy (default 60)")

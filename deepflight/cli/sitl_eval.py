@@ -9,12 +9,15 @@ import sys
 
 from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
 
+from deepflight.common.modelfile import EXPORTED
 from deepflight.common.seeds import EVAL_SEED_BASE
+from deepflight.onboard.config import DEFAULT_MODEL
+from deepflight.onboard.inference import AUTO
 
 
 def configure(parser):
-    parser.add_argument("--model", default="models/dqn.ts", help="exported model (default models/dqn.ts)")
-    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx"), default="auto")
+    parser.add_argument("--model", default=DEFAULT_MODEL, help="exported model (default %s)" % DEFAULT_MODEL)
+    parser.add_argument("--backend", choices=(AUTO,) + EXPORTED, default=AUTO)
     parser.add_argument("--episodes", type=int, default=10, help="episodes (default 10)")
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
                         help="episode i flies forest seed+i, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)

@@ -9,9 +9,10 @@ import os
 import sys
 import time
 
+from deepflight.common.modelfile import INT8, ONNX, RUNNER_FORMATS, TRT, TS
 from deepflight.onboard.config import DEFAULT_PATH
 
-ALL_BACKENDS = ("ts", "int8", "onnx", "trt")
+ALL_BACKENDS = RUNNER_FORMATS
 OK, SKIP, FAIL = "ok", "skip", "FAIL"
 
 
@@ -90,12 +91,12 @@ def check_backend(report, backend, model, configured, args):
         return
     path = model if fmt == backend else inference.sibling(model, backend)
     if not inference.available(backend):
-        why = {"onnx": "onnxruntime is not installed", "trt": "TensorRT (the tensorrt module) or CUDA is absent",
-               "ts": "torch is not installed", "int8": "torch is not installed"}[backend]
+        why = {ONNX: "onnxruntime is not installed", TRT: "TensorRT (the tensorrt module) or CUDA is absent",
+               TS: "torch is not installed", INT8: "torch is not installed"}[backend]
         report.add(FAIL if must else SKIP, name, why)
         return
     if not os.path.isfile(path):
-        hint = " (deployment/jetson/build_trt_engine.sh builds it)" if backend == "trt" else ""
+        hint = " (deployment/jetson/build_trt_engine.sh builds it)" if backend == TRT else ""
         report.add(FAIL if must else SKIP, name, "%s: no such file%s" % (path, hint))
         return
     try:

@@ -7,6 +7,7 @@ import math
 
 from deepflight.onboard.config import DEFAULT_CAMERA, DEFAULT_CAMERA_SIZE, DEFAULT_MAVLINK, DEFAULT_MODEL
 from deepflight.onboard.frame_record import FrameRecorder  # --record-frames; numpy only, and shipped (deploy.sh)
+from deepflight.onboard.inference import AUTO, BACKENDS
 
 
 def _positive(text):
@@ -34,7 +35,7 @@ def configure(parser):
     parser.add_argument("--config", metavar="FILE",
                         help="settings from an onboard.conf (INI, see deployment/jetson); options given here "
                              "with a value other than their default override the file's")
-    parser.add_argument("--backend", choices=("auto", "ts", "int8", "onnx", "trt"), default="auto",
+    parser.add_argument("--backend", choices=BACKENDS, default=AUTO,
                         help="inference runtime; a format other than --model's flies its sibling file "
                              "(dqn.ts, dqn_int8.ts, dqn.onnx, dqn_fp16.engine) (default auto)")
     parser.add_argument("--mavlink", default=DEFAULT_MAVLINK, metavar="URL",
