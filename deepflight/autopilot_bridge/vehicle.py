@@ -18,13 +18,13 @@ Every mode change, with its COMMAND_ACK result and STATUSTEXT, is tabled in docs
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from deepflight.link.frames import heading_to_world, world_to_heading, wrap_pi
 from deepflight.autopilot_bridge.mav_enums import (MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING,
                                                    Landed, Result)
 from deepflight.autopilot_bridge.params import ParamStore
+from deepflight.autopilot_bridge.topics import MAX_ALT_M, MAX_RANGE_M, TOUCHDOWN_M, Setpoint, Status
 from deepflight.link.modes import Mode
 from deepflight.sim.vehicle import ControlCommand, VehicleState
 
@@ -32,40 +32,6 @@ if TYPE_CHECKING:
     from deepflight.autopilot_bridge.personality import Personality
 
 FORCE_MAGIC = 21196.0  # COMPONENT_ARM_DISARM param2 that forces (dis)arming
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """One offboard / guided setpoint, already in the simulator's frames.
-
-    ``frame`` "world": ``velocity`` is (east, north) m/s; "heading": (forward, left) m/s
-    in the heading frame (yaw only, as PX4's and ArduPilot's body frames are). ``position``
-    is world (x, y) m; ``altitude_m`` above the ground plane; ``climb_m_s`` > 0 climbs;
-    ``yaw_enu`` absolute; ``yaw_rate_rad_s`` FLU (> 0 counter-clockwise seen from above).
-    A field left None is not controlled by this setpoint.
-    """
-
-    t_s: float
-    frame: str = "heading"
-    velocity: tuple | None = None
-    position: tuple | None = None
-    climb_m_s: float | None = None
-    altitude_m: float | None = None
-    yaw_enu: float | None = None
-    yaw_rate_rad_s: float | None = None
-
-
-@dataclass(frozen=True)
-class Status:
-    """What telemetry reports about the autopilot."""
-
-    armed: bool
-    mode: Mode
-    landed: Landed
-    home: tuple  # (x, y, z, yaw) ENU
-    setpoint: Setpoint | None
-    offboard_live: bool
-    crashed: bool
 
 
 # Guidance gains of the position-holding outer loops (the inner loops are the sim's).
@@ -76,10 +42,7 @@ _KP_YAW = 1.5  # 1/s
 _HOLD_YAW_RATE = 1.0  # rad/s
 _KP_ALT = 2.0  # 1/s
 _LIFTOFF_M = 0.15  # above resting height: airborne
-_TOUCHDOWN_M = 0.05
-_MAX_ALT_M = 50.0
 _MIN_TAKEOFF_ALT_M = 0.5
-_MAX_RANGE_M = 10000.0
 TAKEOFF_DONE_TOLERANCE_M = 0.05  # the climb is over this close below the takeoff altitude
 RESTING_MAX_VZ_M_S = 0.2  # disarmed: on the ground when this still
 TOUCHDOWN_MAX_VZ_M_S = 0.15  # landing: touched down when this still ...
@@ -264,9 +227,9 @@ class Autopilot:
             return self.refuse(why)
         if altitude_m is None:
             altitude_m = self.personality.default_takeoff_altitude_m(self.p)
-        if altitude_m is None or not math.isfinite(altitude_m) or not _MIN_TAKEOFF_ALT_M <= altitude_m <= _MAX_ALT_M:
+        if altitude_m is None or not math.isfinite(altitude_m) or not _MIN_TAKEOFF_ALT_M <= altitude_m <= MAX_ALT_M:
             return self.refuse(f"Takeoff denied: altitude {altitude_m!r} m outside "
-                               f"[{_MIN_TAKEOFF_ALT_M:g}, {_MAX_ALT_M:g}]")
+                               f"[{_MIN_TAKEOFF_ALT_M:g}, {MAX_ALT_M:g}]")
         s = self._state
         if self.landed != Landed.ON_GROUND and s is not None and s.z >= altitude_m:
             self.say(MAV_SEVERITY_INFO, "Already higher than takeoff altitude")
@@ -319,7 +282,7 @@ class Autopilot:
         self._end_takeoff_or_landing()
         s = self._state
         self.mode = Mode.RTL
-        self._rtl_alt = _clip(self._return_altitude(s), self.rest_z_m, _MAX_ALT_M)
+        self._rtl_alt = _clip(self._return_altitude(s), self.rest_z_m, MAX_ALT_M)
         self._rtl_phase = "climb"
         self._rtl_wait_since = None
         if s is not None:
@@ -380,12 +343,12 @@ class Autopilot:
         the change-mode flag it is DENIED.
         """
         if target_xy is not None and math.hypot(target_xy[0] - self.home[0],
-                                                target_xy[1] - self.home[1]) > _MAX_RANGE_M:
+                                                target_xy[1] - self.home[1]) > MAX_RANGE_M:
             self.say(MAV_SEVERITY_WARNING, "Reposition denied: beyond 10 km of home")
             return Result.DENIED
-        if altitude_m is not None and not self.rest_z_m <= altitude_m <= _MAX_ALT_M:
+        if altitude_m is not None and not self.rest_z_m <= altitude_m <= MAX_ALT_M:
             self.say(MAV_SEVERITY_WARNING,
-                     f"Reposition denied: altitude {altitude_m:.1f} m outside [0, {_MAX_ALT_M:g}]")
+                     f"Reposition denied: altitude {altitude_m:.1f} m outside [0, {MAX_ALT_M:g}]")
             return Result.DENIED
         guided = self.personality.GUIDED_MODE
         refused = self.personality.reposition_refusal(self, change_mode)
@@ -441,7 +404,7 @@ class Autopilot:
             self.say(MAV_SEVERITY_WARNING, "Setpoint rejected: nothing this vehicle can track", kind="sp_empty")
             return False
         if sp.position is not None and math.hypot(sp.position[0] - self.home[0],
-                                                  sp.position[1] - self.home[1]) > _MAX_RANGE_M:
+                                                  sp.position[1] - self.home[1]) > MAX_RANGE_M:
             self.say(MAV_SEVERITY_WARNING, "Setpoint rejected: position beyond 10 km of home", kind="sp_range")
             return False
         lim = self.limits
@@ -458,9 +421,9 @@ class Autopilot:
             clamped.append(f"climb {climb:.1f} m/s")
             climb = _clip(climb, -dn_max, up_max)
         alt = sp.altitude_m
-        if alt is not None and not self.rest_z_m <= alt <= _MAX_ALT_M:
+        if alt is not None and not self.rest_z_m <= alt <= MAX_ALT_M:
             clamped.append(f"altitude {alt:.1f} m")
-            alt = _clip(alt, self.rest_z_m, _MAX_ALT_M)
+            alt = _clip(alt, self.rest_z_m, MAX_ALT_M)
         rate = sp.yaw_rate_rad_s
         if rate is not None and abs(rate) > yaw_max:
             clamped.append(f"yaw rate {math.degrees(rate):.0f} deg/s")
@@ -496,7 +459,7 @@ class Autopilot:
             self.say(MAV_SEVERITY_WARNING, "Failsafe: no offboard setpoints, holding")
             self._enter_hold(Mode.HOLD)
         if not self.armed:
-            self.landed = Landed.ON_GROUND if (s.z < self.rest_z_m + _TOUCHDOWN_M and abs(s.vz) < RESTING_MAX_VZ_M_S) \
+            self.landed = Landed.ON_GROUND if (s.z < self.rest_z_m + TOUCHDOWN_M and abs(s.vz) < RESTING_MAX_VZ_M_S) \
                 else Landed.IN_AIR
             return None
         if self.landed == Landed.ON_GROUND:
@@ -522,7 +485,7 @@ class Autopilot:
                 return self._goto(s, hx, hy, hyaw, up=_clip(_KP_ALT * (hz - s.z), -tko, tko))
         if self.landed == Landed.LANDING or (self.mode is Mode.LAND and self.landed == Landed.IN_AIR):
             self.landed = Landed.LANDING
-            if s.z < self.rest_z_m + _TOUCHDOWN_M and abs(s.vz) < TOUCHDOWN_MAX_VZ_M_S:
+            if s.z < self.rest_z_m + TOUCHDOWN_M and abs(s.vz) < TOUCHDOWN_MAX_VZ_M_S:
                 self._touchdown_since = now if self._touchdown_since is None else self._touchdown_since
                 if now - self._touchdown_since > TOUCHDOWN_TIME_S:
                     self.landed = Landed.ON_GROUND
@@ -612,7 +575,7 @@ class Autopilot:
                 return None
             self.landed = Landed.IN_AIR
             self._took_off = True
-        elif s.z < self.rest_z_m + _TOUCHDOWN_M and not climbing and sp is not None and \
+        elif s.z < self.rest_z_m + TOUCHDOWN_M and not climbing and sp is not None and \
                 (sp.climb_m_s or 0.0) < 0 and abs(s.vz) < TOUCHDOWN_MAX_VZ_M_S:
             self.landed = Landed.ON_GROUND
             self._landed_t = now

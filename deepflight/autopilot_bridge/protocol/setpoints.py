@@ -1,6 +1,6 @@
 """SET_POSITION_TARGET_LOCAL_NED in: offboard (PX4) and GUIDED (ArduCopter) setpoints.
 
-Decoded into the simulator's frames as a :class:`~deepflight.autopilot_bridge.vehicle.Setpoint`
+Decoded into the simulator's frames as a :class:`~deepflight.autopilot_bridge.topics.Setpoint`
 (MAV_FRAME_LOCAL_NED / LOCAL_OFFSET_NED: world; the body frames: heading-relative, as PX4's and
 ArduPilot's body frames are). Its reflection, POSITION_TARGET_LOCAL_NED, is a stream
 (``streams.position_target_local_ned``), sent at once after each accepted setpoint.
@@ -12,7 +12,7 @@ import math
 from deepflight.link import frames
 from deepflight.autopilot_bridge.protocol.wire import M, f
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_WARNING
-from deepflight.autopilot_bridge.vehicle import Setpoint
+from deepflight.autopilot_bridge.topics import Setpoint
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (POSITION_TARGET_TYPEMASK)
 IGN_PX, IGN_PY, IGN_PZ, IGN_VX, IGN_VY, IGN_VZ = 1, 2, 4, 8, 16, 32
