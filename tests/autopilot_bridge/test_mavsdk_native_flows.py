@@ -244,7 +244,7 @@ def test_native_refusals_come_back_as_errors(empty_scene):
 def test_native_hold_in_motion_stops_ahead_as_px4():
     """PX4 multicopters entering Hold while moving hold at the point where braking brings them
     to rest (navigator Loiter::set_loiter_position, setLoiterItemFromCurrentPositionWithBreaking):
-    they never fly back against their motion. So does this vehicle (vehicle.py _enter_hold)."""
+    they never fly back against their motion. So does this vehicle (navigator.py Loiter.activate)."""
     import tempfile
     with tempfile.TemporaryDirectory() as tmp:
         scene = f"{tmp}/empty.json"
