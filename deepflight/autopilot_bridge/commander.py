@@ -177,8 +177,9 @@ class Commander:
         the personality's ``no_such_mode`` for the others."""
         if mode is self.mode and mode is not Mode.RTL:
             return Result.ACCEPTED
-        if mode is Mode.MISSION:
-            return self.refuse(self.ap.personality.MISSION_REFUSAL)
+        if mode is Mode.MISSION:  # stored missions are not flown yet (issue 28): refused either way
+            pers = self.ap.personality
+            return self.refuse(pers.MISSION_NOT_FLOWN if self.ap.plan.mission else pers.MISSION_REFUSAL)
         if mode is Mode.OFFBOARD:
             if self.ap.personality.OFFBOARD_NEEDS_STREAM and not self.offboard_live():
                 # PX4 answers TEMPORARILY_REJECTED here; SPEC §4 fixes DENIED for this vehicle.

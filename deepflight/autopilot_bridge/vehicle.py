@@ -34,6 +34,7 @@ from deepflight.autopilot_bridge.commander import Commander
 from deepflight.autopilot_bridge.mav_enums import Landed, Result
 from deepflight.autopilot_bridge.navigator import Navigator
 from deepflight.autopilot_bridge.params import ParamStore
+from deepflight.autopilot_bridge.plan import Plan
 from deepflight.autopilot_bridge.topics import Setpoint, Status
 from deepflight.link.modes import Mode
 from deepflight.sim.vehicle import VehicleState
@@ -60,6 +61,7 @@ class Autopilot:
         self._notify = notify or (lambda severity, text: None)
         self._clock = clock
         self.state: VehicleState | None = None  # the last one seen
+        self.plan = Plan()  # the mission, fence and rally points uploaded (protocol/missions.py)
         self._said: dict = {}  # statustext kind -> last time said
         self.navigator = Navigator(self)
         self.commander = Commander(self, self.navigator)

@@ -43,6 +43,7 @@ class ArduCopter(Personality):
     ARM_MODE_NOT_ARMABLE = "Mode not armable"
     DISARM_DENIED_FLYING = "Disarm denied: flying"
     MISSION_REFUSAL = "Mode change to AUTO failed: no mission"
+    MISSION_NOT_FLOWN = "Mode change to AUTO failed: mission not flown here"
     GUIDED_STOPS_WITHOUT_VELOCITY = True
 
     TRANSITIONS = (

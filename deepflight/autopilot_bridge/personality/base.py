@@ -76,6 +76,7 @@ class Personality(abc.ABC):
     ARM_MODE_NOT_ARMABLE: str
     DISARM_DENIED_FLYING: str
     MISSION_REFUSAL: str
+    MISSION_NOT_FLOWN: str  # a mission is stored (protocol/missions.py), but the vehicle does not fly one
     RTL_ON_GROUND_REFUSAL: str | None = None  # None: RTL is entered on the ground too
     LAND_COMMAND_TEXT: str | None = None  # what NAV_LAND says (DO_SET_MODE Land says nothing)
     RTL_COMMAND_TEXT: str | None = None

@@ -41,6 +41,7 @@ class PX4(Personality):
     ARM_MODE_NOT_ARMABLE = "mode not suitable for arming"
     DISARM_DENIED_FLYING = "Disarming denied: not landed"
     MISSION_REFUSAL = "Switching to Mission is currently not possible: no mission"
+    MISSION_NOT_FLOWN = "Mission stored, but this vehicle does not fly it"
     RTL_ON_GROUND_REFUSAL = "Switching to Return is currently not possible"
     LAND_COMMAND_TEXT = "Landing at current position"
     RTL_COMMAND_TEXT = "Returning to launch"

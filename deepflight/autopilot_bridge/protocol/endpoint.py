@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from deepflight.link import frames
 from deepflight.autopilot_bridge.protocol.commands import Commands
 from deepflight.autopilot_bridge.protocol.parameters import Parameters
+from deepflight.autopilot_bridge.protocol.missions import Missions
 from deepflight.autopilot_bridge.protocol.services import Services
 from deepflight.autopilot_bridge.protocol.setpoints import Setpoints
 from deepflight.autopilot_bridge.protocol.streams import StreamSchedule
@@ -72,8 +73,9 @@ class VehicleProtocol:
         self.setpoints = Setpoints(self)
         self.parameters = Parameters(self)
         self.services = Services(self)
+        self.missions = Missions(self)
         self._handlers = {"HEARTBEAT": lambda msg, addr: None}  # clients' heartbeats only keep the peer alive
-        for part in (self.commands, self.setpoints, self.parameters, self.services):
+        for part in (self.commands, self.setpoints, self.parameters, self.services, self.missions):
             self._handlers.update(part.handlers())
 
     # -- time ---------------------------------------------------------------------------
@@ -164,6 +166,7 @@ class VehicleProtocol:
             self.setpoints.dirty = False
             self.broadcast(self.message(M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED))
         self.streams.send_due(now)
+        self.missions.tick(now)
         if len(self.peers) > 0 and int(now * 10) % 10 == 0:
             for addr in [a for a, t in self.peers.items() if now - t > PEER_TIMEOUT_S]:
                 del self.peers[addr]

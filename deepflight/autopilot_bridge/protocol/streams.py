@@ -170,6 +170,15 @@ def battery_status(v: Snapshot):
                                        [CELL_MV] * 4 + [NO_CELL] * 6, -1, -1, -1, BATTERY_PCT)
 
 
+@stream(M.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0)
+def mission_current(v: Snapshot):
+    """The mission item flown next, of how many (PX4 sends it at 1 Hz as well)."""
+    plan = v.proto.ap.plan
+    n = len(plan.mission)
+    state = M.MISSION_STATE_NO_MISSION if n == 0 else M.MISSION_STATE_NOT_STARTED
+    return v.enc.mission_current_encode(plan.current_seq, n, state, 0)
+
+
 @stream(M.MAVLINK_MSG_ID_HOME_POSITION, 0.5)
 def home_position(v: Snapshot):
     home = v.st.home
