@@ -102,6 +102,22 @@ class Client:
 
 
 
+@contextlib.contextmanager
+def mavsdk_autopilot(vehicle, timeout_s=20.0):
+    """MAVSDK's native binding as a ground station on ``vehicle``'s first target port: yields
+    the System of the autopilot it found, and destroys the Mavsdk instance after."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
+        system = sdk.first_autopilot(timeout_s)
+        assert system is not None, "MAVSDK found no autopilot"
+        yield system
+    finally:
+        sdk.destroy()
+
+
 def wait_for(pred, timeout, what):
     """``pred()``'s first truthy value within ``timeout`` wall seconds, else AssertionError naming ``what``."""
     deadline = time.monotonic() + timeout

@@ -5,12 +5,11 @@ import json
 import math
 
 import pytest
-from mavsdk import ComponentType, Configuration, Mavsdk  # a test dependency: never skipped
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
 from mavsdk.plugins.mission_raw import MissionRaw
 from mavsdk.plugins.mission_raw import MissionItem as RawItem
 
-from sitl_helpers import Vehicle
+from sitl_helpers import Vehicle, mavsdk_autopilot
 
 pytestmark = pytest.mark.slow
 
@@ -28,14 +27,10 @@ def _item(n_m, e_m, speed=NAN, radius=NAN):
 @pytest.fixture
 def system(empty_scene):
     vehicle = Vehicle("--obstacles", empty_scene, speed=2.0)
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
-        system = sdk.first_autopilot(20.0)
-        assert system is not None, "MAVSDK found no autopilot"
-        yield system
+        with mavsdk_autopilot(vehicle) as system:
+            yield system
     finally:
-        sdk.destroy()
         out, err = vehicle.stop()
         assert "Traceback" not in err, err
 
