@@ -201,6 +201,41 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class GoalConfig:
+    """The goal task (SPEC §1 "goal task"), off unless ``EnvConfig.goal`` holds one.
+
+    Each episode gets a goal point ``distance_m`` from the start, at a bearing from the start
+    heading drawn uniformly in ±``bearing_spread_rad`` from the episode's seed on a stream of
+    its own (:mod:`deepflight.sim.goal`), so the forest and the start of a seed are the same
+    with and without a goal. The episode terminates on arrival within ``arrival_radius_m``
+    (``info["reached"]``) as well as on a crash, and is truncated at ``time_factor`` times
+    the straight flight's time (instead of ``EnvConfig.max_steps``).
+    """
+
+    distance_m: float = 100.0  # from the start; SPEC §1's example, the paper's 100 m of forest
+    bearing_spread_rad: float = math.pi  # from the start heading, uniform in ±this; π: any direction
+    arrival_radius_m: float = 2.0  # reached within this of the goal: the reward's safe distance
+    # Time limit = time_factor × the start-to-goal distance / forward speed: 200 s for 100 m,
+    # room for a path of twice the straight line (the target is at most 1.3 times).
+    time_factor: float = 2.0
+    # Opt-in shaping: this much reward per metre flown toward the goal (less away), added to
+    # the paper's reward; 0 (the default) leaves the paper's reward alone.
+    progress_reward: float = 0.0
+
+    def __post_init__(self):
+        _finite(self)
+        _check(self.distance_m > 0, "distance_m", self.distance_m, "must be > 0 (metres from the start)")
+        _check(self.arrival_radius_m > 0, "arrival_radius_m", self.arrival_radius_m, "must be > 0")
+        _check(self.arrival_radius_m < self.distance_m, "arrival_radius_m", self.arrival_radius_m,
+               f"must be below distance_m ({self.distance_m:g} m): the start would already be there")
+        _check(0 <= self.bearing_spread_rad <= math.pi, "bearing_spread_rad", self.bearing_spread_rad,
+               "must be in [0, π]")
+        _check(self.time_factor >= 1, "time_factor", self.time_factor,
+               "must be >= 1 (below, even the straight line times out)")
+        _check(self.progress_reward >= 0, "progress_reward", self.progress_reward, "must be >= 0")
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """The MDP around the world (SPEC §1)."""
 
@@ -222,6 +257,8 @@ class EnvConfig:
     # randomized only: this share of episodes (drawn from the seed) is flown in plain looks,
     # so a policy trained in randomized looks keeps seeing the paper's world too
     plain_share: float = 0.0
+    # The goal task (SPEC §1): None (the default) is the paper's MDP, with no goal.
+    goal: GoalConfig | None = None
 
     def __post_init__(self):
         _finite(self)
@@ -249,6 +286,18 @@ class EnvConfig:
         _check(0 <= self.plain_share <= 1, "plain_share", self.plain_share, "must be in [0, 1]")
         _check(self.plain_share == 0 or self.looks == "randomized", "plain_share", self.plain_share,
                "only randomized looks mix in plain episodes")
+        if self.goal is not None:
+            _check(isinstance(self.goal, GoalConfig), "goal", self.goal, "must be a GoalConfig or None")
+            _check(self.forward_speed_m_s > 0, "forward_speed_m_s", self.forward_speed_m_s,
+                   "must be > 0 with a goal (the time limit is the straight flight's time)")
+            reach = self.forest.half_extent_m - self.laser.range_m
+            _check(self.goal.distance_m <= reach, "goal.distance_m", self.goal.distance_m,
+                   f"the forest reaches {self.forest.half_extent_m:g} m from the start and the sensors "
+                   f"{self.laser.range_m:g} m: a goal farther than {reach:g} m sees the forest end")
+
+    def goal_time_limit_steps(self, distance_m: float) -> int:
+        """Policy steps a goal ``distance_m`` away is given (``goal.time_factor`` times the straight flight)."""
+        return int(math.ceil(self.goal.time_factor * distance_m / self.forward_speed_m_s * self.policy_hz - 1e-9))
 
     def yaw_rate_of(self, action: int) -> float:
         """Yaw rate (rad/s, FLU: > 0 turns counter-clockwise seen from above) of an action."""

@@ -42,16 +42,34 @@ and texture families ``randomized`` never draws (evaluation only). Looks change 
 the forest of a seed is the same in every look. ``info["looks"]`` names the look,
 ``env.look`` holds the drawn parameters.
 
+## Goal task (optional, SPEC §1)
+``gym.make("deepflight/Forest-v0", goal=100.0)`` (or ``EnvConfig(goal=GoalConfig(...))``,
+:class:`deepflight.sim.config.GoalConfig`): each episode gets a goal point 100 m from the
+start at a bearing from the start heading drawn from the seed on a stream of its own
+(:mod:`deepflight.sim.goal`: the forest and the start of a seed stay the same). The
+observation stays the camera's; the goal is in ``info``. Off by default: then nothing of this
+section applies and every episode is the paper's.
+
 ## Episode end
-Terminated on a crash (``d_obs < 0.75`` m); truncated after 1000 steps (100 s).
+Terminated on a crash (``d_obs < 0.75`` m); truncated after 1000 steps (100 s). With a goal:
+also terminated on arrival within ``GoalConfig.arrival_radius_m`` (2 m), and truncated at
+``GoalConfig.time_factor`` times the straight flight's time (200 s for 100 m) instead of
+after 1000 steps.
 
 ## Options of ``reset``
 ``{"obstacles": [(x, y, radius), ...], "start": (x, y, yaw)}`` (ENU, metres, radians)
-builds a scripted scene instead of a random one; either key may be given alone.
+builds a scripted scene instead of a random one; either key may be given alone. With a goal
+configured, ``"goal": (x, y)`` places it instead of the draw.
 
 ## Info
 ``d_obs_m``, ``crashed``, ``distance_m`` (path flown this episode),
-``obstacles_encountered``, ``pose`` (x, y, yaw), ``t_s`` and ``step``.
+``obstacles_encountered``, ``pose`` (x, y, yaw), ``t_s`` and ``step``. With a goal also
+``goal_distance_m``, ``goal_bearing_rad`` (FLU: from the heading, > 0 to the left, in
+[-π, π)), ``goal`` (x, y) and ``reached`` (arrived without a crash).
+
+## Rewards with a goal
+The paper's, unchanged, unless ``GoalConfig.progress_reward`` (opt-in) adds that much per
+metre of distance to the goal gained this step (negative when it grows).
 """
 from __future__ import annotations
 
@@ -62,10 +80,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from deepflight.common.goal import goal_relative
 from deepflight.common.observation import FRAME_SIZE
 from deepflight.common.preprocess import to_policy_frame
-from deepflight.sim.config import EnvConfig, forest_config
+from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
 from deepflight.sim.forest import Forest, scripted_forest, start_yaw_and_forest
+from deepflight.sim.goal import draw_goal, parse_goal
 from deepflight.sim.looks import PLAIN, draw_look
 from deepflight.sim.metrics import EncounterTracker
 from deepflight.sim.reward import is_crash, reward
@@ -86,7 +106,8 @@ def _parse_start(start):
 class ForestEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, forest=None, looks=None):
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, forest=None, looks=None,
+                 goal=None):
         self.config = config if config is not None else EnvConfig()
         if not isinstance(self.config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(self.config).__name__}")
@@ -94,6 +115,12 @@ class ForestEnv(gym.Env):
             self.config = replace(self.config, forest=forest_config(forest))
         if looks is not None:  # "plain", "randomized" or "unseen" (SPEC §1)
             self.config = replace(self.config, looks=looks)
+        if goal is not None:  # a GoalConfig, or the goal's distance in metres (SPEC §1 goal task)
+            if not isinstance(goal, GoalConfig):
+                if isinstance(goal, bool) or not isinstance(goal, (int, float)):
+                    raise ValueError(f"goal={goal!r} must be a GoalConfig or a distance in metres")
+                goal = GoalConfig(distance_m=float(goal))
+            self.config = replace(self.config, goal=goal)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
                              f"{self.metadata['render_modes']} or None")
@@ -112,16 +139,22 @@ class ForestEnv(gym.Env):
         self._steps = 0
         self._distance_m = 0.0
         self._done = True
+        self.goal: tuple | None = None  # this episode's goal (x, y), with EnvConfig.goal
+        self._goal_steps = 0  # the goal's time limit, in policy steps
+        self._goal_distance_m = 0.0
 
     # -- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         cfg = self.config
         options = dict(options or {})
-        unknown = set(options) - {"obstacles", "start"}
+        unknown = set(options) - {"obstacles", "start", "goal"}
         if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: 'obstacles', 'start'")
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: 'obstacles', 'start', 'goal'")
+        if "goal" in options and cfg.goal is None:
+            raise ValueError("options['goal'] needs the goal task: EnvConfig(goal=GoalConfig(...)) or goal= at make")
         start = _parse_start(options["start"]) if "start" in options else None
+        scripted_goal = parse_goal(options["goal"]) if "goal" in options else None
         x, y = start[:2] if start else (0.0, 0.0)
         if "obstacles" in options:
             yaw = float(self.np_random.uniform(0.0, 2 * math.pi))
@@ -136,6 +169,17 @@ class ForestEnv(gym.Env):
         else:  # drawn on a stream of its own, after the forest: the forest is the same in every look
             look_seed = seed if seed is not None else int(self.np_random.integers(2 ** 62))
             self.look = draw_look(cfg.looks, look_seed, cfg.plain_share)
+        self.goal = None
+        if cfg.goal is not None:  # on a stream of its own too, after the forest and the look
+            if scripted_goal is None:
+                goal_seed = seed if seed is not None else int(self.np_random.integers(2 ** 62))
+                scripted_goal = draw_goal(cfg.goal, goal_seed, (x, y, yaw))
+            self.goal = scripted_goal
+            straight_m = math.hypot(self.goal[0] - x, self.goal[1] - y)
+            if straight_m <= cfg.goal.arrival_radius_m:
+                raise ValueError(f"options['goal']={self.goal!r} is within the arrival radius "
+                                 f"({cfg.goal.arrival_radius_m:g} m) of the start")
+            self._goal_steps = cfg.goal_time_limit_steps(straight_m)
         self.world.reset(forest, x, y, cfg.altitude_m, yaw, cfg.forward_speed_m_s, look=self.look)
         self._tracker.reset()
         self._steps = 0
@@ -147,7 +191,10 @@ class ForestEnv(gym.Env):
         d_obs, idx, ranges = self._laser(s)
         self._tracker.update(idx, ranges)
         self._done = False
-        return self._stack.copy(), self._info(s, d_obs, False)
+        info = self._info(s, d_obs, False)
+        if self.goal is not None:
+            self._goal_distance_m = info["goal_distance_m"]
+        return self._stack.copy(), info
 
     def step(self, action):
         if self._done:
@@ -166,12 +213,20 @@ class ForestEnv(gym.Env):
         self._tracker.update(idx, ranges)
         crashed = is_crash(d_obs, cfg.reward)
         r = reward(d_obs, cfg.reward)
-        truncated = (not crashed) and self._steps >= cfg.max_steps
         frame = self._capture(s)
         self._stack[:-1] = self._stack[1:]
         self._stack[-1] = frame
-        self._done = crashed or truncated
-        return self._stack.copy(), r, crashed, truncated, self._info(s, d_obs, crashed)
+        info = self._info(s, d_obs, crashed)
+        if self.goal is None:
+            terminated = crashed
+            truncated = (not crashed) and self._steps >= cfg.max_steps
+        else:
+            terminated = crashed or info["reached"]
+            truncated = (not terminated) and self._steps >= self._goal_steps
+            r += cfg.goal.progress_reward * (self._goal_distance_m - info["goal_distance_m"])
+            self._goal_distance_m = info["goal_distance_m"]
+        self._done = terminated or truncated
+        return self._stack.copy(), r, terminated, truncated, info
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -203,7 +258,7 @@ class ForestEnv(gym.Env):
         return d_obs, idx, ranges
 
     def _info(self, s, d_obs: float, crashed: bool) -> dict:
-        return {
+        info = {
             "d_obs_m": d_obs,
             "crashed": bool(crashed),
             "distance_m": self._distance_m,  # path length flown
@@ -214,3 +269,8 @@ class ForestEnv(gym.Env):
             "step": self._steps,
             "looks": self.look.name,
         }
+        if self.goal is not None:
+            dist, bearing = goal_relative(s.x, s.y, s.yaw, *self.goal)
+            info.update(goal_distance_m=dist, goal_bearing_rad=bearing, goal=self.goal,
+                        reached=(not crashed) and dist <= self.config.goal.arrival_radius_m)
+        return info

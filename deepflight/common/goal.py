@@ -1,0 +1,69 @@
+"""Flying toward a goal point: its distance and bearing from a pose, the autopilot's turn
+toward it, and the fixed rule by which a Q-network's choice leans toward it.
+
+One home for the goal task's math (SPEC §1 "goal task"): the simulator's ``info``, the
+straight-to-goal baseline and the learned policy with a goal all use it, and so can the
+onboard runner when it flies a mission's legs. Pure numpy, Python 3.6.
+
+The rule over Q-values. Each action ``a`` (yaw rate ``ω_a``) held for ``TURN_HORIZON_S``
+would turn the heading by ``ω_a · T``; the heading error it removes is
+``|β| − |wrap(β − ω_a · T)|`` (radians, ``β`` the goal's bearing, FLU: > 0 left). The policy
+with a goal flies ``argmax_a Q(a) + w · removed(a)``: with ``w = 0`` the network alone, with
+``w`` large the straight-to-goal turn. ``T = 1 s`` makes the turn proportional (it aims to
+put the goal ahead within a second: full rate from 0.8 rad off). ``w`` is in Q units per
+radian, so it depends on the network's scale; docs/missions.md gives the weights measured
+for the shipped model.
+"""
+import math
+
+import numpy as np
+
+from deepflight.common.actions import N_ACTIONS, yaw_rate_of
+from deepflight.common.angles import wrap_pi
+
+TURN_HORIZON_S = 1.0  # the turn an action is credited with: its yaw rate held this long
+# The rule's weight for the shipped model (models/dqn.ts), Q units per radian: measured in
+# docs/missions.md (benchmarks/missions.py --weights).
+DEFAULT_WEIGHT = 4.0
+# A tie between two actions (equal error removed) goes to the gentler turn: a bonus smaller
+# than any difference the rule is meant to make.
+_GENTLE = 1e-6
+
+YAW_RATES_RAD_S = np.array([yaw_rate_of(a) for a in range(N_ACTIONS)])
+
+
+def goal_relative(x, y, yaw, goal_x, goal_y):
+    """(distance in metres, bearing in radians) of the goal from pose (x, y, yaw) (ENU world,
+    yaw from +x counter-clockwise); the bearing is FLU, relative to the heading, > 0 to the
+    left, in [-π, π)."""
+    dx, dy = goal_x - x, goal_y - y
+    return math.hypot(dx, dy), float(wrap_pi(math.atan2(dy, dx) - yaw))
+
+
+def heading_error_removed(bearing_rad, yaw_rates_rad_s=YAW_RATES_RAD_S, horizon_s=TURN_HORIZON_S):
+    """Per action, how much of the goal's bearing error (radians) its yaw rate held for
+    ``horizon_s`` removes; negative for a turn away."""
+    turn = np.asarray(yaw_rates_rad_s, dtype=float) * horizon_s
+    return abs(bearing_rad) - np.abs(wrap_pi(bearing_rad - turn)) - _GENTLE * np.abs(turn)
+
+
+def check_weight(weight):
+    """``weight`` as a float, or ValueError: it must be finite and >= 0."""
+    w = float(weight)
+    if not math.isfinite(w) or w < 0:
+        raise ValueError("goal weight {!r} must be a finite number >= 0 (Q units per radian)".format(weight))
+    return w
+
+
+def goal_action(q_values, bearing_rad, weight):
+    """The action of the rule above: ``argmax_a q_values[a] + weight · removed(a)``."""
+    q = np.asarray(q_values, dtype=float)
+    if q.shape != YAW_RATES_RAD_S.shape:
+        raise ValueError("q_values must hold {} values, got shape {}".format(N_ACTIONS, q.shape))
+    return int(np.argmax(q + check_weight(weight) * heading_error_removed(bearing_rad)))
+
+
+def toward_goal_action(bearing_rad):
+    """The straight-to-goal autopilot's action: the turn that removes the most bearing error in
+    ``TURN_HORIZON_S``, blind to obstacles (the rule with no Q-values)."""
+    return int(np.argmax(heading_error_removed(bearing_rad)))
