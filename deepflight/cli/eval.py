@@ -1,4 +1,5 @@
-"""``deepflight eval``: evaluate policies and print the paper's Table I beside ours."""
+"""``deepflight eval``: evaluate policies and print the paper's Table I beside ours; with
+``--goal``, missions to a goal point and their table (SPEC §1 goal task)."""
 from __future__ import annotations
 
 import argparse
@@ -12,6 +13,8 @@ from deepflight.common.seeds import EVAL_SEED_BASE  # training draws its forests
 
 
 def configure(p: argparse.ArgumentParser) -> None:
+    from deepflight.common.goal import DEFAULT_WEIGHT
+
     p.add_argument("--policy", nargs="+", default=None, metavar="POLICY",
                    help="one or more of: straight, random, expert and expert-fov (a privileged planner that reads "
                         "the map, or only what the camera saw: upper bounds), or a model file: a checkpoint (.pt), "
@@ -38,6 +41,19 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "one after the other; alone, without --policy, evaluates nothing")
     p.add_argument("--curves-out", metavar="OUT.png",
                    help="where --curves draws (default: the last RUN_DIR/curves.png)")
+    g = p.add_argument_group("missions (the goal task, SPEC §1)")
+    g.add_argument("--goal", type=float, nargs="?", const=100.0, default=None, metavar="DISTANCE_M",
+                   help="every episode a mission to a goal this far from the start (alone: 100 m) at a bearing "
+                        "drawn from the seed; prints the mission table (reached, collided, timed out, mean time, "
+                        "path over the straight line) instead of Table I. Policies: straight-to-goal (the "
+                        "autopilot: turns toward the goal, blind to trees), a model file (its Q-values and the "
+                        "goal, --goal-weight), expert (the planner steering to the goal: an upper bound)")
+    g.add_argument("--goal-radius", type=float, default=None, metavar="M",
+                   help="arrival within this of the goal ends a mission (default: 2 m)")
+    g.add_argument("--goal-weight", type=float, nargs="+", default=None, metavar="W",
+                   help="a model's lean toward the goal: argmax Q(a) + W x (bearing error action a removes in 1 s), "
+                        f"W in Q units per radian (default: {DEFAULT_WEIGHT:g}, measured for models/dqn.ts); several: "
+                        "each model flown with each")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -45,11 +61,14 @@ def main(args) -> int:
     from dataclasses import replace
 
     from deepflight.policy import evaluate as ev
-    from deepflight.policy.baselines import is_model_path, make_policy, policy_label
     from deepflight.sim.config import EnvConfig, forest_config
 
+    from deepflight.common.goal import DEFAULT_WEIGHT, check_weight
+    from deepflight.policy.baselines import GOAL_ONLY
+    from deepflight.policy.baselines import is_model_path, make_policy, policy_label
+
     curves_only = args.curves is not None and args.policy is None
-    args.policy = args.policy or ["straight"]
+    args.policy = args.policy or (["straight-to-goal"] if args.goal is not None else ["straight"])
     try:
         for run_dir in args.curves or []:
             if not os.path.isfile(os.path.join(run_dir, "metrics.jsonl")):
@@ -62,10 +81,25 @@ def main(args) -> int:
             raise ValueError(f"--workers {args.workers}: must be in 1..{4096 if args.ray else 64}")
         if args.trajectory_count < 1:
             raise ValueError(f"--trajectory-count {args.trajectory_count}: must be >= 1")
-        for name in args.policy:
-            make_policy(name)  # a bad name or model file fails here, before any episode
-        labels = [policy_label(name) for name in args.policy]
+        if args.goal is None:
+            for flag, given in (("--goal-radius", args.goal_radius), ("--goal-weight", args.goal_weight)):
+                if given is not None:
+                    raise ValueError(f"{flag} applies to missions: add --goal")
+            needs = [n for n in args.policy if n in GOAL_ONLY]
+            if needs:
+                raise ValueError(f"--policy {needs[0]} flies to a goal: add --goal")
+        weights = [None]
+        if args.goal is not None:
+            weights = [check_weight(w) for w in (args.goal_weight or [DEFAULT_WEIGHT])]
+        # (name, goal weight, label): a model is flown once per weight, a baseline once
+        runs = [(name, w, policy_label(name, w)) for name in args.policy
+                for w in (weights if is_model_path(name) else [None])]
+        for name, w, _ in runs:
+            make_policy(name, w)  # a bad name or model file fails here, before any episode
+        labels = [label for _, _, label in runs]
         config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")
+        if args.goal is not None:
+            config = replace(config, goal=_goal_config(args))
         if args.density is not None:
             if config.forest.layout != "poisson":
                 raise ValueError(f"--density applies to a uniform forest (--forest dense), not to {config.forest.name!r}")
@@ -91,7 +125,7 @@ def main(args) -> int:
             return 0
     summaries, first_results = [], None
     with contextlib.ExitStack() as ray_up:
-        run, factory, workers = ev.evaluate, (lambda name: functools.partial(make_policy, name)), args.workers or 1
+        run, factory, workers = ev.evaluate, (lambda name, w: functools.partial(make_policy, name, w)), args.workers or 1
         if args.ray is not None:
             from deepflight.scale.cluster import RayError, ray_session
 
@@ -103,18 +137,20 @@ def main(args) -> int:
             from deepflight.scale.eval import ShippedPolicy, evaluate as run
 
             factory, workers = ShippedPolicy, args.workers
-        for i, (name, label) in enumerate(zip(args.policy, labels)):
+        for i, (name, weight, label) in enumerate(runs):
             keep = args.trajectory_count if (args.trajectories and i == 0) else 0
-            results = run(factory(name), args.episodes, args.seed, config, workers=workers,
+            results = run(factory(name, weight), args.episodes, args.seed, config, workers=workers,
                           progress=not args.no_progress, keep_paths=keep, label=label)
             summary = ev.summarize(label, results, args.seed, config)
             if is_model_path(name):
                 summary["model_path"] = os.path.abspath(name)
                 summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
+            if weight is not None:
+                summary["goal_weight"] = weight
             summaries.append(summary)
             if i == 0:
                 first_results = results
-    print(ev.format_table(summaries))
+    print(ev.format_mission_table(summaries) if config.goal is not None else ev.format_table(summaries))
     if args.json:
         ev.write_json(summaries[0] if len(summaries) == 1 else summaries, args.json)
         print(f"wrote {args.json}")
@@ -125,3 +161,18 @@ def main(args) -> int:
         ev.plot_trajectories(config, first_results, args.trajectories, title=f"{labels[0]} policy")
         print(f"wrote {args.trajectories}")
     return 0
+
+
+def _goal_config(args):
+    """The GoalConfig of ``--goal``/``--goal-radius``; ValueError naming the option."""
+    from deepflight.sim.config import GoalConfig
+
+    if not args.goal > 0:
+        raise ValueError(f"--goal {args.goal:g}: the goal's distance must be > 0 m")
+    if args.goal_radius is not None and not args.goal_radius > 0:
+        raise ValueError(f"--goal-radius {args.goal_radius:g}: must be > 0 m")
+    kw = {} if args.goal_radius is None else {"arrival_radius_m": args.goal_radius}
+    try:
+        return GoalConfig(distance_m=args.goal, **kw)
+    except ValueError as e:
+        raise ValueError(f"--goal {args.goal:g}: {e}") from None

@@ -1,12 +1,19 @@
 """The paper's two baselines (paper IV-B): fly straight, or pick a uniformly random yaw rate;
-beside them the privileged ``expert`` (an upper bound that reads the map). ``make_policy``
-also builds a trained model's policy from its file."""
+beside them the privileged ``expert`` (an upper bound that reads the map), and for the goal
+task (SPEC §1) ``straight-to-goal``, what an autopilot's mission does: turn toward the goal,
+blind to the trees. ``make_policy`` also builds a trained model's policy from its file.
+
+A policy that flies to a goal says so with ``reads_goal = True``; :func:`run_episode
+<deepflight.policy.evaluate.run_episode>` then calls ``act(obs, info)`` with the env's
+``info`` (``goal_distance_m``, ``goal_bearing_rad``). The expert needs no flag: it reads the
+goal from the env it is attached to, as it reads the map."""
 from __future__ import annotations
 
 import os
 
 import numpy as np
 
+from deepflight.common.goal import toward_goal_action
 from deepflight.common.modelfile import SUFFIXES
 
 STRAIGHT_ACTION = 4  # yaw rate 0
@@ -74,8 +81,30 @@ class ExpertFovPolicy(ExpertPolicy):
         super().__init__(seen_frames=4)
 
 
+class StraightToGoalPolicy:
+    """The autopilot's mission leg: the turn toward the goal (:func:`deepflight.common.goal.toward_goal_action`),
+    blind to obstacles. Needs an env with a goal."""
+
+    name = "straight-to-goal"
+    reads_goal = True
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, obs: np.ndarray, info: dict) -> int:
+        return toward_goal_action(goal_bearing(info, self.name))
+
+
+def goal_bearing(info: dict, who: str) -> float:
+    """``info["goal_bearing_rad"]``, or ValueError saying that ``who`` needs an env with a goal."""
+    if info is None or "goal_bearing_rad" not in info:
+        raise ValueError(f"{who} flies to a goal: the env has none (EnvConfig(goal=GoalConfig()), eval --goal)")
+    return info["goal_bearing_rad"]
+
+
 BASELINES = {"straight": StraightPolicy, "random": RandomPolicy, "expert": ExpertPolicy,
-             "expert-fov": ExpertFovPolicy}
+             "expert-fov": ExpertFovPolicy, "straight-to-goal": StraightToGoalPolicy}
+GOAL_ONLY = ("straight-to-goal",)  # baselines that need the goal task
 
 
 def is_model_path(name: str) -> bool:
@@ -83,21 +112,27 @@ def is_model_path(name: str) -> bool:
     return name not in BASELINES and (name.endswith(SUFFIXES) or "/" in name or os.path.exists(name))
 
 
-def policy_label(name: str) -> str:
-    """The name a policy goes by in tables and JSON: a baseline's name, a model's file name."""
-    return os.path.basename(name) if is_model_path(name) else name
+def policy_label(name: str, goal_weight: float | None = None) -> str:
+    """The name a policy goes by in tables and JSON: a baseline's name, a model's file name
+    (with ``goal_weight``, the goal rule's weight after it: ``dqn.ts w=4``)."""
+    if not is_model_path(name):
+        return name
+    base = os.path.basename(name)
+    return base if goal_weight is None else f"{base} w={goal_weight:g}"
 
 
-def make_policy(name: str):
-    """A baseline by name, or a QPolicy for a model file (checkpoint, TorchScript or ONNX).
+def make_policy(name: str, goal_weight: float | None = None):
+    """A baseline by name, or a QPolicy for a model file (checkpoint, TorchScript or ONNX);
+    with ``goal_weight``, a model file's :class:`~deepflight.policy.model_policy.GoalQPolicy`
+    (baselines ignore it: the expert reads the goal from its env).
 
     Raises ValueError listing the known names, or ModelFileError (a ValueError) for a bad file.
     """
     if name in BASELINES:
         return BASELINES[name]()
     if is_model_path(name):
-        from deepflight.policy.model_policy import QPolicy
+        from deepflight.policy.model_policy import GoalQPolicy, QPolicy
 
-        return QPolicy(name)
+        return QPolicy(name) if goal_weight is None else GoalQPolicy(name, goal_weight)
     raise ValueError(f"unknown policy {name!r}: known policies are {', '.join(BASELINES)}, "
                      f"or a model file (.pt checkpoint, .ts TorchScript, .onnx)")

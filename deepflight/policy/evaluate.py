@@ -4,6 +4,12 @@ Fig. 8 (Kaplan–Meier collision-free probability against distance flown).
 Episode ``i`` of an evaluation with seed ``S`` runs the forest of seed ``S + i``, so an
 evaluation is reproducible and two policies evaluated with the same seed fly the same
 forests from the same starts.
+
+With the goal task (``EnvConfig.goal``, SPEC §1) every episode is a mission, and the summary
+gets a ``mission`` block: reached without a collision, collided, timed out, the mean time of
+the missions reached and their mean path length over the straight line (start to the
+arrival circle: the goal's distance less the arrival radius, so a straight flight scores
+1.00) — :func:`mission_summary`, :func:`format_mission_table`.
 """
 from __future__ import annotations
 
@@ -34,6 +40,9 @@ class EpisodeResult:
     path: list = field(default_factory=list, repr=False)  # [(x, y), ...] per step
     cylinders: list = field(default_factory=list, repr=False)  # [(x, y, r)] near the path
     look: dict | None = None  # a drawn look's parameters (deepflight.sim.looks.Look.to_json); None: plain
+    # with a goal: reached, timed_out, time_s, path_over_straight, straight_m, goal (x, y), goal_distance_m
+    # (left at the end); None without (and then not in the JSON)
+    mission: dict | None = None
 
 
 def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResult:
@@ -42,17 +51,19 @@ def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResul
     if getattr(policy, "needs_env", False):
         policy.attach(env.unwrapped)
     policy.reset(seed)
+    reads_goal = getattr(policy, "reads_goal", False)  # act(obs, info): flies to info's goal
     total, steps = 0.0, 0
     while True:
-        obs, r, terminated, truncated, info = env.step(policy.act(obs))
+        obs, r, terminated, truncated, info = env.step(policy.act(obs, info) if reads_goal else policy.act(obs))
         total += r
         steps += 1
         if terminated or truncated:
             break
+    mission = _mission(env.unwrapped, info, truncated) if "goal_distance_m" in info else None
     path, cylinders = [], []
     if keep_path:
         path = [(x, y) for x, y, _ in env.unwrapped.trajectory]
-        xy = np.asarray(path)
+        xy = np.asarray(path + ([tuple(mission["goal"])] if mission else []))
         lo, hi = xy.min(axis=0) - _PLOT_MARGIN_M, xy.max(axis=0) + _PLOT_MARGIN_M
         f = env.unwrapped.forest
         sel = (f.x > lo[0]) & (f.x < hi[0]) & (f.y > lo[1]) & (f.y < hi[1])
@@ -60,7 +71,18 @@ def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResul
     look = env.unwrapped.look
     return EpisodeResult(seed, steps, float(info["distance_m"]), bool(info["crashed"]),
                          int(info["obstacles_encountered"]), float(total), float(info["displacement_m"]), path,
-                         cylinders, None if look.plain else look.to_json())
+                         cylinders, None if look.plain else look.to_json(), mission)
+
+
+def _mission(env, info: dict, truncated: bool) -> dict:
+    """One mission's record from the env at the episode's end."""
+    x0, y0, _ = env.trajectory[0]
+    gx, gy = info["goal"]
+    straight_m = float(np.hypot(gx - x0, gy - y0))
+    line_m = straight_m - env.config.goal.arrival_radius_m  # to the arrival circle
+    return {"reached": bool(info["reached"]), "timed_out": bool(truncated), "time_s": float(info["t_s"]),
+            "path_over_straight": float(info["distance_m"]) / line_m, "straight_m": straight_m,
+            "goal": [float(gx), float(gy)], "goal_distance_m": float(info["goal_distance_m"])}
 
 
 def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | None = None) -> dict:
@@ -70,7 +92,7 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
     encountered = sum(r.obstacles_encountered for r in results)
     km = kaplan_meier([r.distance_m for r in results], [r.crashed for r in results], DISTANCES_M)
     path_m = sum(r.distance_m for r in results)
-    return {
+    summary = {
         "policy": policy_name,
         "episodes": len(results),
         "seed": seed,
@@ -88,8 +110,38 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
         "density_per_m2": config.forest.mean_density_per_m2,
         "looks": config.looks,  # each episode's drawn look is in episodes_detail (SPEC §1)
         "paper": _paper_row(policy_name),
-        "episodes_detail": [{k: v for k, v in asdict(r).items() if k not in ("path", "cylinders")}
+        "episodes_detail": [{k: v for k, v in asdict(r).items()
+                             if k not in ("path", "cylinders") and not (k == "mission" and v is None)}
                             for r in results],
+    }
+    if config.goal is not None:
+        summary["mission"] = mission_summary(results, config)
+    return summary
+
+
+def mission_summary(results: list, config: EnvConfig) -> dict:
+    """The mission table's row of one policy (SPEC §1 goal task): counts and shares of missions
+    reached without a collision, collided and timed out; the mean time (s) and the mean, median
+    and worst path length over the straight line of the missions reached (None if none was)."""
+    if any(r.mission is None for r in results):
+        raise ValueError("an episode without a goal in a mission summary: evaluate with EnvConfig(goal=...)")
+    n = len(results)
+    reached = [r for r in results if r.mission["reached"]]
+    collided = sum(r.crashed for r in results)
+    timed_out = sum(r.mission["timed_out"] for r in results)
+    ratios = [r.mission["path_over_straight"] for r in reached]
+    goal = config.goal
+    return {
+        "goal_distance_m": goal.distance_m, "arrival_radius_m": goal.arrival_radius_m,
+        "bearing_spread_rad": goal.bearing_spread_rad,
+        "time_limit_s": config.goal_time_limit_steps(goal.distance_m) / config.policy_hz,
+        "episodes": n, "reached": len(reached), "collided": int(collided), "timed_out": int(timed_out),
+        "reached_rate": len(reached) / n if n else 0.0, "collided_rate": collided / n if n else 0.0,
+        "timed_out_rate": timed_out / n if n else 0.0,
+        "mean_time_s": float(np.mean([r.mission["time_s"] for r in reached])) if reached else None,
+        "path_over_straight": float(np.mean(ratios)) if ratios else None,
+        "path_over_straight_median": float(np.median(ratios)) if ratios else None,
+        "path_over_straight_max": float(np.max(ratios)) if ratios else None,
     }
 
 
@@ -190,6 +242,24 @@ def format_table(summaries: list) -> str:
     return "\n".join(lines)
 
 
+def format_mission_table(summaries: list) -> str:
+    """The mission table (SPEC §1 goal task): one row per policy; time and path over the
+    straight line are means over the missions reached."""
+    m0 = summaries[0]["mission"] if summaries else None
+    title = "" if m0 is None else (f"missions: goal {m0['goal_distance_m']:g} m, arrival within "
+                                   f"{m0['arrival_radius_m']:g} m, time limit {m0['time_limit_s']:g} s, "
+                                   f"forest {summaries[0]['forest']}")
+    head = f"{'policy':<20}{'missions':>9}{'reached':>10}{'collided':>10}{'timed out':>11}"            f"{'mean time':>11}{'path/line':>11}"
+    lines = [title, head, "-" * len(head)]
+    for s in summaries:
+        m = s["mission"]
+        t = f"{m['mean_time_s']:.1f}s" if m["mean_time_s"] is not None else "-"
+        ratio = f"{m['path_over_straight']:.3f}" if m["path_over_straight"] is not None else "-"
+        lines.append(f"{s['policy']:<20}{m['episodes']:>9}{100 * m['reached_rate']:>9.1f}%"
+                     f"{100 * m['collided_rate']:>9.1f}%{100 * m['timed_out_rate']:>10.1f}%{t:>11}{ratio:>11}")
+    return "\n".join(lines)
+
+
 def write_json(summary, path: str) -> None:
     """Write atomically: a crash mid-write never leaves a truncated JSON behind."""
     tmp = f"{path}.tmp{os.getpid()}"
@@ -243,9 +313,15 @@ def plot_trajectories(env_config: EnvConfig, results: list, path: str, title: st
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), squeeze=False)
     for ax, r in zip(axes.ravel(), kept):
         forest = scripted_forest(r.cylinders, env_config.forest.cylinder_height_m)
+        m = r.mission
         draw_topdown(ax, forest, [r.path], margin_m=_PLOT_MARGIN_M, crashed=[r.crashed],
-                     zone_m=env_config.reward.safe_distance_m)
-        ax.set_title(f"seed {r.seed}: {r.distance_m:.0f} m, {'crash' if r.crashed else 'no crash'}", fontsize=9)
+                     zone_m=env_config.reward.safe_distance_m, goal=m["goal"] if m else None,
+                     arrival_radius_m=env_config.goal.arrival_radius_m if m else 0.0)
+        if m:
+            end = "reached" if m["reached"] else ("crash" if r.crashed else "timed out")
+            ax.set_title(f"seed {r.seed}: {end}, {r.distance_m:.0f} m, {m['time_s']:.0f} s", fontsize=9)
+        else:
+            ax.set_title(f"seed {r.seed}: {r.distance_m:.0f} m, {'crash' if r.crashed else 'no crash'}", fontsize=9)
     for ax in axes.ravel()[n:]:
         ax.axis("off")
     if title:

@@ -14,7 +14,9 @@ import os
 import numpy as np
 
 from deepflight.common import modelfile
+from deepflight.common.goal import check_weight, goal_action
 from deepflight.common.modelfile import INPUT_SHAPE, INT8, ONNX, TORCHSCRIPT, TS, ModelFileError
+from deepflight.policy.baselines import goal_bearing
 
 BY = "this evaluator"  # who flies, in the record check's messages
 
@@ -66,7 +68,26 @@ class QPolicy:
         pass  # greedy and stateless: the env supplies the frame stack
 
     def act(self, obs: np.ndarray) -> int:
+        return int(np.argmax(self.q_values(obs)))
+
+    def q_values(self, obs: np.ndarray) -> np.ndarray:
+        """The network's nine Q-values for one observation."""
         obs = np.asarray(obs)
         if obs.shape != INPUT_SHAPE or obs.dtype != np.uint8:
             raise ValueError(f"observation must be uint8 {INPUT_SHAPE}, got {obs.dtype} {obs.shape}")
-        return int(np.argmax(self._run(obs[None])[0]))
+        return self._run(obs[None])[0]
+
+
+class GoalQPolicy(QPolicy):
+    """The model flown to a goal (SPEC §1 goal task) by a fixed rule over its Q-values:
+    ``argmax Q(a) + weight · (bearing error action a removes in 1 s)``
+    (:func:`deepflight.common.goal.goal_action`); ``weight`` in Q units per radian."""
+
+    reads_goal = True
+
+    def __init__(self, path: str, weight: float, engine: str | None = None):
+        self.weight = check_weight(weight)
+        super().__init__(path, engine)
+
+    def act(self, obs: np.ndarray, info: dict) -> int:
+        return goal_action(self.q_values(obs), goal_bearing(info, self.name), self.weight)

@@ -29,16 +29,16 @@ _built: dict = {}  # in a worker process: {evaluation key: (env, policy)}, the l
 class ShippedPolicy:
     """A ``make_policy`` factory that carries a model file's bytes to the worker (baselines: the name)."""
 
-    def __init__(self, name: str):
+    def __init__(self, name: str, goal_weight: float | None = None):
         from deepflight.policy.baselines import is_model_path
 
-        self.name = name
+        self.name, self.goal_weight = name, goal_weight
         self.file = ShippedFile(name) if is_model_path(name) else None
 
     def __call__(self):
         from deepflight.policy.baselines import make_policy
 
-        return make_policy(self.file.path() if self.file else self.name)
+        return make_policy(self.file.path() if self.file else self.name, self.goal_weight)
 
 
 @ray.remote(max_retries=EPISODE_RETRIES, num_cpus=1)

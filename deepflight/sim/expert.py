@@ -16,6 +16,13 @@ cylinder surface inside the laser's field of view, then by its smallest clearanc
 the reward's safe distance, then (given the episode's start) by how far the plan ends from
 the start — without it a planner learns to circle in a clearing, where nothing is ever
 hit — and then by the gentlest first turn. It returns the first action of the best plan.
+
+With a goal (the goal task, SPEC §1: ``act(goal=)``, or an env with a goal in ``act_in``) a
+plan that arrives within the arrival radius before its first hit counts as surviving the whole
+horizon (arrival ends the episode), clearance weighs half as much (``GOAL_CLEARANCE_WEIGHT``),
+and the progress term is how much nearer the goal a plan comes before its first hit, over the
+horizon's length, times ``goal_weight`` (0.7: with the clearance's 0.25 still less than one
+step of survival, so the goal never outranks a longer collision-free look-ahead).
 """
 from __future__ import annotations
 
@@ -23,13 +30,19 @@ import math
 
 import numpy as np
 
-from deepflight.sim.config import EnvConfig
+from deepflight.sim.config import EnvConfig, GoalConfig
 from deepflight.common.angles import wrap_pi
+
+
+# With a goal, clearance counts for less than without (0.5): passing a tree at 1 m rather than
+# 2 m is safe (the margin is 0.9 m) and shortens a mission; with the goal's weight (at most
+# 0.74) and the gentle turn's 0.004 it stays below one step of survival.
+GOAL_CLEARANCE_WEIGHT = 0.25
 
 
 class PrivilegedPlanner:
     def __init__(self, config: EnvConfig | None = None, horizon_steps: int = 30, hold_steps: int = 5,
-                 margin_m: float = 0.9, seen_frames: int = 0):
+                 margin_m: float = 0.9, seen_frames: int = 0, goal_weight: float = 0.7):
         cfg = config if config is not None else EnvConfig()
         if seen_frames < 0:
             raise ValueError(f"seen_frames={seen_frames} must be >= 0 (0: the whole map)")
@@ -37,7 +50,10 @@ class PrivilegedPlanner:
             raise ValueError(f"hold_steps={hold_steps} must be in 1..horizon_steps ({horizon_steps})")
         if margin_m < cfg.reward.crash_distance_m:
             raise ValueError(f"margin_m={margin_m} is below the crash distance ({cfg.reward.crash_distance_m} m)")
+        if not 0 <= goal_weight <= 0.74:  # with GOAL_CLEARANCE_WEIGHT and the gentle turn's 0.004: below one step
+            raise ValueError(f"goal_weight={goal_weight} must be in [0, 0.74] (above, progress outweighs a step of survival)")
         self.horizon, self.margin_m, self.seen_frames = horizon_steps, margin_m, seen_frames
+        self.goal_weight = goal_weight
         self.half_hfov = math.radians(cfg.camera.hfov_deg) / 2
         self.camera_range_m = cfg.camera.range_m
         self.dt_s = 1.0 / cfg.policy_hz
@@ -53,44 +69,68 @@ class PrivilegedPlanner:
         self._rates = np.where(t < hold_steps, rates[self.first][:, None], rates[second][:, None])
         self._reach_m = horizon_steps * self.step_m + margin_m + 1.0
 
-    def act(self, x: float, y: float, yaw: float, forest, origin=None, idx=None) -> int:
+    def act(self, x: float, y: float, yaw: float, forest, origin=None, idx=None, goal=None,
+            arrival_m: float | None = None) -> int:
         """The action (index) to fly now from pose (x, y, yaw) in ``forest``; with ``origin``
-        (x, y), plans that end farther from it are preferred among equally safe ones. ``idx``
-        limits the cylinders it knows of."""
+        (x, y), plans that end farther from it are preferred among equally safe ones, with
+        ``goal`` (x, y) plans that come nearer it or arrive within ``arrival_m`` (default: the
+        goal task's 2 m; ``origin`` is then ignored). ``idx`` limits the cylinders it knows of."""
+        if arrival_m is None:
+            arrival_m = GoalConfig().arrival_radius_m
         near = forest.near(x, y, self._reach_m)
         idx = near if idx is None else np.intersect1d(near, idx)
-        if idx.size == 0 and origin is None:
+        if idx.size == 0 and origin is None and goal is None:
             return self.straight
-        cx, cy, cr = forest.x[idx][None], forest.y[idx][None], forest.radius[idx][None]
+        cx, cy, cr = forest.x[idx], forest.y[idx], forest.radius[idx]
         heading = yaw + np.cumsum(self._rates, axis=1) * self.dt_s  # (plans, horizon)
         px = x + np.cumsum(np.cos(heading), axis=1) * self.step_m
         py = y + np.cumsum(np.sin(heading), axis=1) * self.step_m
         clear = np.full(self._rates.shape, np.inf)
-        for t in range(self.horizon if idx.size else 0):
-            dx, dy = cx - px[:, t:t + 1], cy - py[:, t:t + 1]
+        if idx.size:  # (plans, horizon, cylinders) at once: the same numbers as step by step, faster
+            dx, dy = cx - px[:, :, None], cy - py[:, :, None]
             d = np.hypot(dx, dy) - cr
-            rel = wrap_pi(np.arctan2(dy, dx) - heading[:, t:t + 1])
-            clear[:, t] = np.where(np.abs(rel) <= self.half_fov, d, np.inf).min(axis=1)
+            rel = wrap_pi(np.arctan2(dy, dx) - heading[:, :, None])
+            clear = np.where(np.abs(rel) <= self.half_fov, d, np.inf).min(axis=2)
         hit = clear < self.margin_m
         survive = np.where(hit.any(axis=1), hit.argmax(axis=1), self.horizon)
         before = np.where(np.arange(self.horizon)[None, :] < survive[:, None], clear, np.inf).min(axis=1)
-        # Ties (nothing in reach of several plans) go to the gentlest turn.
-        # Survival steps first: clearance adds at most 0.5 and progress +-0.25, less than a step.
-        score = (survive + 0.5 * np.minimum(before, self.safe_m) / self.safe_m
-                 - 1e-3 * np.abs(self.first - self.straight))
+        gentle = 1e-3 * np.abs(self.first - self.straight)  # ties (nothing in reach) go to the gentlest turn
+        if goal is not None:
+            return int(self.first[int(np.argmax(self._goal_score(x, y, px, py, survive, before, goal, arrival_m)
+                                                 - gentle))])
+        # Survival steps first: clearance adds at most 0.5 and progress +-0.2, less than a step.
+        score = survive + 0.5 * np.minimum(before, self.safe_m) / self.safe_m - gentle
         if origin is not None:
             gain = np.hypot(px[:, -1] - origin[0], py[:, -1] - origin[1]) - math.hypot(x - origin[0], y - origin[1])
             score = score + 0.2 * gain / (self.horizon * self.step_m)
         return int(self.first[int(np.argmax(score))])
 
+    def _goal_score(self, x, y, px, py, survive, before, goal, arrival_m):
+        """Each plan's score with a goal: survival steps (a plan that arrives before its first hit
+        survives: arrival ends the episode), then clearance (at most GOAL_CLEARANCE_WEIGHT), then
+        the progress toward the goal before the first hit (at most ``goal_weight``)."""
+        d_now = math.hypot(x - goal[0], y - goal[1])
+        d_goal = np.hypot(px - goal[0], py - goal[1])  # (plans, horizon)
+        flown = np.arange(self.horizon)[None, :] < survive[:, None]
+        arrives = ((d_goal <= arrival_m) & flown).any(axis=1)
+        closest = np.minimum(np.where(flown, d_goal, np.inf).min(axis=1), d_now)
+        gain = d_now - np.maximum(closest, arrival_m)  # in [0, horizon length]: every arrival ties
+        return (np.where(arrives, self.horizon, survive)
+                + GOAL_CLEARANCE_WEIGHT * np.minimum(before, self.safe_m) / self.safe_m
+                + self.goal_weight * gain / (self.horizon * self.step_m))
+
     def act_in(self, env) -> int:
-        """The action for a :class:`~deepflight.sim.env.ForestEnv` mid-episode: away from its start."""
+        """The action for a :class:`~deepflight.sim.env.ForestEnv` mid-episode: toward its goal
+        when it has one, else away from its start."""
         e = env.unwrapped
         s = e.world.state()
         known = None
         if self.seen_frames:
             known = self.seen(e.forest, e.trajectory[-self.seen_frames:])
-        return self.act(s.x, s.y, s.yaw, e.forest, origin=e.trajectory[0][:2], idx=known)
+        goal = getattr(e, "goal", None)
+        arrival_m = e.config.goal.arrival_radius_m if goal is not None else None
+        return self.act(s.x, s.y, s.yaw, e.forest, origin=e.trajectory[0][:2], idx=known, goal=goal,
+                        arrival_m=arrival_m)
 
     def seen(self, forest, poses) -> np.ndarray:
         """Indices of the cylinders some part of which lay inside the camera's horizontal field
