@@ -51,7 +51,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     g.add_argument("--goal-radius", type=float, default=None, metavar="M",
                    help="arrival within this of the goal ends a mission (default: 2 m)")
     g.add_argument("--goal-weight", type=float, nargs="+", default=None, metavar="W",
-                   help="a model's lean toward the goal: argmax Q(a) + W x (bearing error action a removes in 1 s), "
+                   help="a model's lean toward the goal: argmax Q(a) + W x |goal bearing| x (a turns toward the goal), "
                         f"W in Q units per radian (default: {DEFAULT_WEIGHT:g}, measured for models/dqn.ts); several: "
                         "each model flown with each")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

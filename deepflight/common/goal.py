@@ -5,14 +5,22 @@ One home for the goal task's math (SPEC §1 "goal task"): the simulator's ``info
 straight-to-goal baseline and the learned policy with a goal all use it, and so can the
 onboard runner when it flies a mission's legs. Pure numpy, Python 3.6.
 
-The rule over Q-values. Each action ``a`` (yaw rate ``ω_a``) held for ``TURN_HORIZON_S``
-would turn the heading by ``ω_a · T``; the heading error it removes is
-``|β| − |wrap(β − ω_a · T)|`` (radians, ``β`` the goal's bearing, FLU: > 0 left). The policy
-with a goal flies ``argmax_a Q(a) + w · removed(a)``: with ``w = 0`` the network alone, with
-``w`` large the straight-to-goal turn. ``T = 1 s`` makes the turn proportional (it aims to
-put the goal ahead within a second: full rate from 0.8 rad off). ``w`` is in Q units per
-radian, so it depends on the network's scale; docs/missions.md gives the weights measured
-for the shipped model.
+The autopilot's turn. Each action ``a`` (yaw rate ``ω_a``) held for ``TURN_HORIZON_S``
+would turn the heading by ``ω_a · T``; the bearing error it removes is
+``removed(a) = |β| − |wrap(β − ω_a · T)|`` (radians, ``β`` the goal's bearing, FLU: > 0 left).
+Straight-to-goal flies the action that removes the most: ``T = 1 s`` makes the turn
+proportional (the goal ahead within a second; full rate from 0.8 rad off).
+
+The rule over Q-values. The actions *toward* the goal are those that remove some of the
+error (``removed(a) > 0``) and the autopilot's own action (straight when the goal is ahead).
+The policy with a goal flies ``argmax_a Q(a) + w · |β| · toward(a)``: every turn toward the
+goal gets the same bonus, growing with how far off the goal is, so the goal picks the
+direction and the network, among the turns that way, how hard (or, where its Q-values say a
+turn that way costs more than the bonus, something else: it avoids). ``w = 0`` is the
+network alone. ``w`` is in Q units per radian and depends on the network's scale: the
+shipped one prefers flying straight by 1.6 to 3.3 over a turn where nothing is near, and at
+``w = 2`` a goal 90° off gives the turns toward it 3.1. docs/missions.md gives the weights
+measured for it, and why this rule rather than others.
 """
 import math
 
@@ -24,7 +32,7 @@ from deepflight.common.angles import wrap_pi
 TURN_HORIZON_S = 1.0  # the turn an action is credited with: its yaw rate held this long
 # The rule's weight for the shipped model (models/dqn.ts), Q units per radian: measured in
 # docs/missions.md (benchmarks/missions.py --weights).
-DEFAULT_WEIGHT = 4.0
+DEFAULT_WEIGHT = 2.0
 # A tie between two actions (equal error removed) goes to the gentler turn: a bonus smaller
 # than any difference the rule is meant to make.
 _GENTLE = 1e-6
@@ -55,15 +63,23 @@ def check_weight(weight):
     return w
 
 
+def toward_goal_action(bearing_rad):
+    """The straight-to-goal autopilot's action: the turn that removes the most bearing error in
+    ``TURN_HORIZON_S``, blind to obstacles."""
+    return int(np.argmax(heading_error_removed(bearing_rad)))
+
+
+def toward_goal(bearing_rad):
+    """Per action, whether it turns toward the goal: it removes some bearing error in
+    ``TURN_HORIZON_S``, or it is the autopilot's action (straight with the goal ahead)."""
+    removed = heading_error_removed(bearing_rad)
+    # > 1e-9, not > 0: straight removes nothing, whatever the rounding of the wrap says
+    return (removed > 1e-9) | (np.arange(N_ACTIONS) == int(np.argmax(removed)))
+
+
 def goal_action(q_values, bearing_rad, weight):
-    """The action of the rule above: ``argmax_a q_values[a] + weight · removed(a)``."""
+    """The action of the rule above: ``argmax_a q_values[a] + weight · |β| · toward(a)``."""
     q = np.asarray(q_values, dtype=float)
     if q.shape != YAW_RATES_RAD_S.shape:
         raise ValueError("q_values must hold {} values, got shape {}".format(N_ACTIONS, q.shape))
-    return int(np.argmax(q + check_weight(weight) * heading_error_removed(bearing_rad)))
-
-
-def toward_goal_action(bearing_rad):
-    """The straight-to-goal autopilot's action: the turn that removes the most bearing error in
-    ``TURN_HORIZON_S``, blind to obstacles (the rule with no Q-values)."""
-    return int(np.argmax(heading_error_removed(bearing_rad)))
+    return int(np.argmax(q + check_weight(weight) * abs(bearing_rad) * toward_goal(bearing_rad)))

@@ -80,7 +80,7 @@ class QPolicy:
 
 class GoalQPolicy(QPolicy):
     """The model flown to a goal (SPEC §1 goal task) by a fixed rule over its Q-values:
-    ``argmax Q(a) + weight · (bearing error action a removes in 1 s)``
+    ``argmax Q(a) + weight · |bearing| · (a turns toward the goal)``
     (:func:`deepflight.common.goal.goal_action`); ``weight`` in Q units per radian."""
 
     reads_goal = True

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from deepflight.cli import main
-from deepflight.common.goal import goal_action, heading_error_removed, toward_goal_action
+from deepflight.common.goal import goal_action, heading_error_removed, toward_goal, toward_goal_action
 from deepflight.policy.baselines import ExpertPolicy, StraightToGoalPolicy, make_policy, policy_label
 from deepflight.policy.evaluate import evaluate, format_mission_table, run_episode, summarize
 from deepflight.sim.config import EnvConfig, GoalConfig
@@ -27,16 +27,25 @@ def test_the_straight_to_goal_turn_is_proportional_and_saturates(bearing, action
     assert toward_goal_action(bearing) == action
 
 
-def test_the_rule_is_the_network_at_weight_zero_and_the_autopilot_at_a_large_weight():
+def test_the_rule_is_the_network_at_weight_zero_and_its_best_turn_toward_the_goal_at_a_large_weight():
     rng = np.random.default_rng(3)
     for _ in range(200):
         q = rng.normal(20.0, 2.0, 9)
         b = float(rng.uniform(-math.pi, math.pi))
         assert goal_action(q, b, 0.0) == int(np.argmax(q))
-        assert goal_action(q, b, 1e6) == toward_goal_action(b)
+        toward = toward_goal(b)
+        assert toward[toward_goal_action(b)]
+        assert goal_action(q, b, 1e6) == int(np.argmax(np.where(toward, q, -np.inf)))
+    assert list(np.flatnonzero(toward_goal(1.0))) == [5, 6, 7, 8]  # every left turn: all remove error
+    assert list(np.flatnonzero(toward_goal(0.3))) == [5, 6]  # 0.6 rad/s would overshoot in 1 s
+    assert list(np.flatnonzero(toward_goal(0.0))) == [STRAIGHT]
+    assert list(np.flatnonzero(toward_goal(-2.0))) == [0, 1, 2, 3]
     q = np.zeros(9)
-    q[2] = 5.0  # the network turns right hard; the goal is to the left
-    assert goal_action(q, 1.0, 1.0) == 2 and goal_action(q, 1.0, 10.0) == 8
+    q[2] = 5.0  # the network turns right hard; the goal is 1 rad to the left
+    assert goal_action(q, 1.0, 4.0) == 2 and goal_action(q, 1.0, 6.0) == 5  # the bonus is w x 1 rad
+    q[7] = 1.0
+    assert goal_action(q, 1.0, 6.0) == 7  # among the turns toward the goal, the network's favourite
+    assert goal_action(q, 0.5, 6.0) == 2  # a goal nearer ahead pulls less: 3 < 5
     assert heading_error_removed(1.0)[8] == pytest.approx(0.8, abs=1e-5)
     with pytest.raises(ValueError, match="goal weight -1.0 must be a finite number >= 0"):
         goal_action(q, 0.0, -1.0)
@@ -102,7 +111,8 @@ def test_a_model_is_flown_to_the_goal_by_the_rule_over_its_q_values(shipped_mode
         for _ in range(20):
             q = greedy.q_values(obs)
             assert blind.act(obs, info) == greedy.act(obs) == int(np.argmax(q))
-            assert leaning.act(obs, info) == toward_goal_action(info["goal_bearing_rad"])
+            toward = toward_goal(info["goal_bearing_rad"])
+            assert leaning.act(obs, info) == int(np.argmax(np.where(toward, q, -np.inf)))
             obs, _, terminated, truncated, info = env.step(leaning.act(obs, info))
             if terminated or truncated:
                 break
