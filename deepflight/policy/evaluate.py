@@ -244,19 +244,20 @@ def format_table(summaries: list) -> str:
 
 def format_mission_table(summaries: list) -> str:
     """The mission table (SPEC §1 goal task): one row per policy; time and path over the
-    straight line are means over the missions reached."""
+    straight line are means over the missions reached, ``flown`` the mean path of all."""
     m0 = summaries[0]["mission"] if summaries else None
     title = "" if m0 is None else (f"missions: goal {m0['goal_distance_m']:g} m, arrival within "
                                    f"{m0['arrival_radius_m']:g} m, time limit {m0['time_limit_s']:g} s, "
                                    f"forest {summaries[0]['forest']}")
-    head = f"{'policy':<20}{'missions':>9}{'reached':>10}{'collided':>10}{'timed out':>11}"            f"{'mean time':>11}{'path/line':>11}"
+    head = f"{'policy':<20}{'missions':>9}{'reached':>10}{'collided':>10}{'timed out':>11}"            f"{'mean time':>11}{'path/line':>11}{'flown':>9}"
     lines = [title, head, "-" * len(head)]
     for s in summaries:
         m = s["mission"]
         t = f"{m['mean_time_s']:.1f}s" if m["mean_time_s"] is not None else "-"
         ratio = f"{m['path_over_straight']:.3f}" if m["path_over_straight"] is not None else "-"
         lines.append(f"{s['policy']:<20}{m['episodes']:>9}{100 * m['reached_rate']:>9.1f}%"
-                     f"{100 * m['collided_rate']:>9.1f}%{100 * m['timed_out_rate']:>10.1f}%{t:>11}{ratio:>11}")
+                     f"{100 * m['collided_rate']:>9.1f}%{100 * m['timed_out_rate']:>10.1f}%{t:>11}{ratio:>11}"
+                     f"{s['mean_distance_m']:>8.1f}m")
     return "\n".join(lines)
 
 

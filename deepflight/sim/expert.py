@@ -22,7 +22,10 @@ plan that arrives within the arrival radius before its first hit counts as survi
 horizon (arrival ends the episode), clearance weighs half as much (``GOAL_CLEARANCE_WEIGHT``),
 and the progress term is how much nearer the goal a plan comes before its first hit, over the
 horizon's length, times ``goal_weight`` (0.7: with the clearance's 0.25 still less than one
-step of survival, so the goal never outranks a longer collision-free look-ahead).
+step of survival, so the goal never outranks a longer collision-free look-ahead). Nearer is
+measured along the way round the trees (:mod:`deepflight.sim.route`, keeping the margin from
+every surface) when the planner knows the whole map, so it does not steer into a pocket that
+is nearer the goal as the crow flies; with ``seen_frames`` it is the straight line.
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ import math
 import numpy as np
 
 from deepflight.sim.config import EnvConfig, GoalConfig
+from deepflight.sim.route import RouteField
 from deepflight.common.angles import wrap_pi
 
 
@@ -54,6 +58,7 @@ class PrivilegedPlanner:
             raise ValueError(f"goal_weight={goal_weight} must be in [0, 0.74] (above, progress outweighs a step of survival)")
         self.horizon, self.margin_m, self.seen_frames = horizon_steps, margin_m, seen_frames
         self.goal_weight = goal_weight
+        self._route_cache = None  # (forest, (goal, arrival_m), RouteField) of the latest goal
         self.half_hfov = math.radians(cfg.camera.hfov_deg) / 2
         self.camera_range_m = cfg.camera.range_m
         self.dt_s = 1.0 / cfg.policy_hz
@@ -78,6 +83,7 @@ class PrivilegedPlanner:
         if arrival_m is None:
             arrival_m = GoalConfig().arrival_radius_m
         near = forest.near(x, y, self._reach_m)
+        known_all = idx is None
         idx = near if idx is None else np.intersect1d(near, idx)
         if idx.size == 0 and origin is None and goal is None:
             return self.straight
@@ -96,7 +102,9 @@ class PrivilegedPlanner:
         before = np.where(np.arange(self.horizon)[None, :] < survive[:, None], clear, np.inf).min(axis=1)
         gentle = 1e-3 * np.abs(self.first - self.straight)  # ties (nothing in reach) go to the gentlest turn
         if goal is not None:
-            return int(self.first[int(np.argmax(self._goal_score(x, y, px, py, survive, before, goal, arrival_m)
+            # the whole map: progress along the way round; a partial one (seen_frames): straight-line
+            dist = self._route(forest, goal, (x, y), arrival_m) if known_all else None
+            return int(self.first[int(np.argmax(self._goal_score(x, y, px, py, survive, before, goal, arrival_m, dist)
                                                  - gentle))])
         # Survival steps first: clearance adds at most 0.5 and progress +-0.2, less than a step.
         score = survive + 0.5 * np.minimum(before, self.safe_m) / self.safe_m - gentle
@@ -105,16 +113,30 @@ class PrivilegedPlanner:
             score = score + 0.2 * gain / (self.horizon * self.step_m)
         return int(self.first[int(np.argmax(score))])
 
-    def _goal_score(self, x, y, px, py, survive, before, goal, arrival_m):
+    def _route(self, forest, goal, start, arrival_m) -> RouteField:
+        """The way-round distances to ``goal`` in ``forest`` (one per goal and forest, kept)."""
+        key = (tuple(goal), arrival_m)
+        c = self._route_cache
+        if c is None or c[0] is not forest or c[1] != key or not c[2].covers(*start, self._reach_m):
+            self._route_cache = (forest, key, RouteField(forest, goal, start, self.margin_m, arrival_m))
+        return self._route_cache[2]
+
+    def _goal_score(self, x, y, px, py, survive, before, goal, arrival_m, dist=None):
         """Each plan's score with a goal: survival steps (a plan that arrives before its first hit
         survives: arrival ends the episode), then clearance (at most GOAL_CLEARANCE_WEIGHT), then
-        the progress toward the goal before the first hit (at most ``goal_weight``)."""
-        d_now = math.hypot(x - goal[0], y - goal[1])
-        d_goal = np.hypot(px - goal[0], py - goal[1])  # (plans, horizon)
+        the progress toward the goal before the first hit (at most ``goal_weight``), on ``dist``
+        (a RouteField; None: the straight-line distance)."""
+        d_line = np.hypot(px - goal[0], py - goal[1])  # (plans, horizon)
+        d_now = float(dist(x, y)) if dist is not None else math.inf
+        if not math.isfinite(d_now):  # no route field, or a UAV off it (a pocket no way leaves): the straight line
+            dist, d_now, d_goal = None, math.hypot(x - goal[0], y - goal[1]), d_line
+        else:
+            d_goal = dist(px, py)
         flown = np.arange(self.horizon)[None, :] < survive[:, None]
-        arrives = ((d_goal <= arrival_m) & flown).any(axis=1)
+        arrives = ((d_line <= arrival_m) & flown).any(axis=1)
         closest = np.minimum(np.where(flown, d_goal, np.inf).min(axis=1), d_now)
-        gain = d_now - np.maximum(closest, arrival_m)  # in [0, horizon length]: every arrival ties
+        # in [0, horizon length] (the route's distance shrinks by at most a metre a metre): arrivals tie
+        gain = np.clip(d_now - np.maximum(closest, arrival_m if dist is None else 0.0), 0.0, self.horizon * self.step_m)
         return (np.where(arrives, self.horizon, survive)
                 + GOAL_CLEARANCE_WEIGHT * np.minimum(before, self.safe_m) / self.safe_m
                 + self.goal_weight * gain / (self.horizon * self.step_m))
