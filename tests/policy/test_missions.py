@@ -158,3 +158,20 @@ def test_bad_mission_arguments_give_a_clear_error_and_exit_2(argv, match, tmp_pa
     assert res.returncode == 2, res.stderr
     assert match in res.stderr
     assert not out.exists()
+
+
+def test_the_missions_benchmark_runs_and_writes_its_table(tmp_path):
+    import pathlib
+
+    script = pathlib.Path(__file__).resolve().parents[2] / "benchmarks" / "missions.py"
+    out = tmp_path / "missions.json"
+    res = subprocess.run([sys.executable, str(script), "--episodes", "1", "--goal", "10", "--forest", "paper",
+                          "--policies", "straight-to-goal", "expert", "--no-progress", "--json", str(out)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "missions: goal 10 m" in res.stdout and "expert" in res.stdout
+    data = json.loads(out.read_text())
+    assert [s["policy"] for s in data["forests"]["paper"]] == ["straight-to-goal", "expert"]
+    assert data["forests"]["paper"][1]["mission"]["episodes"] == 1
+    bad = subprocess.run([sys.executable, str(script), "--goal", "-1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "distance_m=-1.0 is out of range" in bad.stderr
