@@ -7,14 +7,14 @@ way to the goal from every point of a grid (``CELL_M``) over the box around star
 keeping ``clearance_m`` from every cylinder surface: the planner's progress is measured on it,
 so what counts as nearer is nearer along a way that exists.
 
-The distances are those of the 8-neighbour grid (1 and √2 cells a step: up to 8 % above the
-Euclidean length, the same for every plan, so their ranking barely changes), found by
-relaxing every cell against its neighbours until nothing changes (numpy over the whole grid,
-a few hundred sweeps: 0.05 s for a wall, 0.65 s for 100 m of the dense forest on the loaded
-2-core machine). Cells inside the clearance get the distance of the free cells beside them plus
-the way in at four times its length (so a value never leaks through a thin row of trees from
-its far side), so a plan that grazes the clearance still has one; points outside the box get their straight-line distance (the
-planner builds a new field around a UAV about to leave the box).
+The distances are those of the 16-neighbour grid (steps of 1, √2 and √5 cells: up to 2.7 %
+above the Euclidean length in any direction), found by relaxing every cell against its
+neighbours until nothing changes (numpy over the whole grid: 0.3 s for a goal 100 m away on the
+loaded 2-core machine, once per mission). Cells inside the clearance get the distance of the
+free cells beside them plus the way in at four times its length (so a value never leaks
+through a thin row of trees from its far side), so a plan that grazes the clearance still has
+one; points outside the box get their straight-line distance (the planner builds a new field
+around a UAV about to leave the box).
 """
 from __future__ import annotations
 
@@ -25,7 +25,12 @@ import numpy as np
 CELL_M = 0.5  # grid spacing
 BOX_MARGIN_M = 15.0  # the box reaches this far beyond the start and the goal
 CLEARANCE_STEP_COST = 4.0  # a step inside the clearance counts this many times its length
-_STEPS = [(di, dj, math.hypot(di, dj)) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+# 16 neighbours: the 8 around and the knight's moves. A way along any direction is then at most
+# 2.7 % above its Euclidean length (8 neighbours: 8 %, and a planner following that field
+# zigzags between the axes and the diagonals). A knight's move spans 1.1 m, less than the
+# narrowest blocked patch (a cylinder's 0.5 m plus the clearance, twice), so none jumps a tree.
+_STEPS = [(di, dj, math.hypot(di, dj)) for di in range(-2, 3) for dj in range(-2, 3)
+          if (di or dj) and abs(di) + abs(dj) <= 3 and not (abs(di) == 2 and dj == 0) and not (abs(dj) == 2 and di == 0)]
 
 
 class RouteField:

@@ -15,9 +15,10 @@ def _wall_with_a_gap():
 
 def test_the_way_round_goes_through_the_gap_and_is_no_shorter_than_the_straight_line():
     field = RouteField(_wall_with_a_gap(), (20.0, -4.0), (0.0, 0.0, 0.0), clearance_m=0.9, arrival_m=2.0)
-    via_gap = math.hypot(10.0, 3.0) + math.hypot(10.0, 7.0) - 2.0
+    # the shortest way keeping 0.9 m from every surface passes the gap's edge, 1.4 m from (10, 0)
+    via_gap = math.hypot(10.0, 1.4) + math.hypot(10.0, 5.4) - 2.0
     d = float(field(0.0, 0.0))
-    assert via_gap <= d <= 1.08 * via_gap  # the 8-neighbour grid's length: at most 8 % above
+    assert via_gap <= d <= 1.04 * via_gap  # the 16-neighbour grid's length: 2.7 % above, and a cell
     assert d > math.hypot(20.0, 4.0) - 2.0 + 1.0
     # just before the wall, opposite the goal, it is farther than in the gap
     assert float(field(9.0, -4.0)) > float(field(9.0, 3.0)) + 5.0
