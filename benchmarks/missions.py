@@ -49,6 +49,9 @@ def main() -> int:
                     help="which rows: straight-to-goal, model, expert, or another baseline (default: all three)")
     ap.add_argument("--workers", type=int, default=1, help="processes (default: 1)")
     ap.add_argument("--json", metavar="OUT.json", help="write the summaries and every mission")
+    ap.add_argument("--plot", metavar="OUT.png",
+                    help="draw every policy's path in the first --plot-count forests of each forest kind")
+    ap.add_argument("--plot-count", type=int, default=3, help="forests drawn by --plot (default: 3)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args()
     if args.episodes < 1 or args.workers < 1:
@@ -70,21 +73,24 @@ def main() -> int:
     t0 = time.time()
     out = {"command": " ".join(["python", "benchmarks/missions.py"] + sys.argv[1:]), "platform": platform.platform(),
            "episodes": args.episodes, "seed": args.seed, "goal": vars(goal), "forests": {}}
-    tables = []
+    tables, drawn = [], []
+    keep = args.plot_count if args.plot else 0
     for config in configs:
-        summaries = []
+        summaries, kept = [], []
         for name, w in runs:
             label = policy_label(name, w)
             t = time.time()
             results = ev.evaluate(functools.partial(make_policy, name, w), args.episodes, args.seed, config,
-                                  workers=args.workers, progress=not args.no_progress,
+                                  workers=args.workers, progress=not args.no_progress, keep_paths=keep,
                                   label=f"{config.forest.name}: {label}")
+            kept.append((label, results[:keep]))
             s = ev.summarize(label, results, args.seed, config)
             s["goal_weight"] = w
             s["wall_s"] = round(time.time() - t, 1)
             summaries.append(s)
             print(f"{config.forest.name} {label}: {s['mission']}", flush=True)
         tables.append(ev.format_mission_table(summaries))
+        drawn.append((config, kept))
         out["forests"][config.forest.name] = summaries
         if args.json:  # after each forest: a long run leaves what it measured so far
             ev.write_json(out, args.json)
@@ -96,7 +102,43 @@ def main() -> int:
     if args.json:
         ev.write_json(out, args.json)
         print(f"wrote {args.json}")
+    if args.plot:
+        plot_paths(drawn, args.plot)
+        print(f"wrote {args.plot}")
     return 0
+
+
+def plot_paths(drawn, path: str) -> None:
+    """One row per forest kind, one panel per forest: every policy's path to the same goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from deepflight.sim.forest import scripted_forest
+    from deepflight.sim.topdown import draw_topdown
+
+    cols = max(len(kept[0][1]) for _, kept in drawn)
+    fig, axes = plt.subplots(len(drawn), cols, figsize=(4.4 * cols, 4.4 * len(drawn)), squeeze=False)
+    for row, (config, kept) in zip(axes, drawn):
+        for k, ax in enumerate(row):
+            eps = [(label, results[k]) for label, results in kept if k < len(results)]
+            if not eps:
+                ax.axis("off")
+                continue
+            cyl = {c for _, r in eps for c in r.cylinders}  # each kept its own neighbourhood of one forest
+            r0 = eps[0][1]
+            draw_topdown(ax, scripted_forest(sorted(cyl), config.forest.cylinder_height_m), [r.path for _, r in eps],
+                         crashed=[r.crashed for _, r in eps], goal=r0.mission["goal"],
+                         arrival_radius_m=config.goal.arrival_radius_m,
+                         labels=[f"{label}: " + ("reached" if r.mission["reached"] else "crash" if r.crashed
+                                                 else "timed out") for label, r in eps])
+            ax.set_title(f"{config.forest.name}, seed {r0.seed}", fontsize=9)
+            ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
