@@ -134,7 +134,7 @@ def plot_paths(drawn, path: str) -> None:
                          labels=[f"{label}: " + ("reached" if r.mission["reached"] else "crash" if r.crashed
                                                  else "timed out") for label, r in eps])
             ax.set_title(f"{config.forest.name}, seed {r0.seed}", fontsize=9)
-            ax.legend(fontsize=7, loc="best")
+            ax.legend(fontsize=6.5, loc="best", framealpha=0.6)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
