@@ -177,9 +177,8 @@ class Commander:
         the personality's ``no_such_mode`` for the others."""
         if mode is self.mode and mode is not Mode.RTL:
             return Result.ACCEPTED
-        if mode is Mode.MISSION:  # stored missions are not flown yet (issue 28): refused either way
-            pers = self.ap.personality
-            return self.refuse(pers.MISSION_NOT_FLOWN if self.ap.plan.mission else pers.MISSION_REFUSAL)
+        if mode is Mode.MISSION:
+            return self.mission()
         if mode is Mode.OFFBOARD:
             if self.ap.personality.OFFBOARD_NEEDS_STREAM and not self.offboard_live():
                 # PX4 answers TEMPORARILY_REJECTED here; SPEC §4 fixes DENIED for this vehicle.
@@ -200,6 +199,42 @@ class Commander:
         self._end_takeoff_or_landing()
         self.enter_hold(mode)
         return Result.ACCEPTED
+
+    def mission(self, first: int | None = None) -> Result:
+        """PX4's AUTO.MISSION, ArduCopter's AUTO (DO_SET_MODE, or MISSION_START from item
+        ``first``): fly the stored mission from its current item. Refused without one. Entered
+        disarmed on the ground it waits; armed on the ground PX4 climbs to the first item,
+        ArduCopter takes off only at a NAV_TAKEOFF item (:class:`~deepflight.autopilot_bridge.navigator.Mission`)."""
+        plan = self.ap.plan
+        if not plan.mission:
+            return self.refuse(self.ap.personality.MISSION_REFUSAL)
+        if first is not None:
+            plan.set_current(first)
+        if self.mode is Mode.MISSION and first is None:
+            return Result.ACCEPTED
+        self.nav.rtl.cancel()
+        self._end_takeoff_or_landing()
+        self.mode = Mode.MISSION
+        self.nav.mission.activate(self.ap.state)
+        return Result.ACCEPTED
+
+    def fence_breached(self, action: str) -> None:
+        """The vehicle left the uploaded fence: the personality's breach action (PX4
+        GF_ACTION, ArduCopter FENCE_ACTION), said as a critical message."""
+        ap = self.ap
+        what = {"warn": "", "hold": ", holding", "rtl": ", returning", "land": ", landing",
+                "terminate": ", flight terminated"}[action]
+        ap.say(MAV_SEVERITY_CRITICAL, ap.personality.FENCE_BREACH_TEXT + what)
+        if action == "hold":
+            self.nav.rtl.cancel()
+            self._end_takeoff_or_landing()
+            self.enter_hold(Mode.HOLD)  # PX4 Hold; ArduCopter's brake, then LOITER
+        elif action == "rtl":
+            self.rtl()
+        elif action == "land":
+            self.land()
+        elif action == "terminate":
+            self.disarm(force=True, reason="Flight terminated: geofence")
 
     def reposition(self, target_xy, altitude_m, yaw_enu, speed_m_s, change_mode: bool) -> Result:
         """MAV_CMD_DO_REPOSITION, already in the simulator's frames: fly to ``target_xy`` (world
@@ -309,6 +344,21 @@ class Failsafe:
         self.armed_t = 0.0
         self.landed_t = 0.0  # the last touchdown
         self.took_off = False  # since arming: the auto-disarm delay then counts from touchdown
+        self.inside_fence = True  # the fence's breach acts once, on leaving it
+
+    def _fence(self, s: VehicleState) -> None:
+        """The uploaded fence (the personality's ``fence_action``), flying only: the action
+        runs once as the vehicle leaves it, and again only after it came back inside."""
+        c, ap = self.c, self.c.ap
+        fence = ap.plan.fence
+        if not fence or not c.armed or c.landed == Landed.ON_GROUND:
+            return
+        inside = fence.contains(s.x, s.y)
+        if not inside and self.inside_fence:
+            action = ap.personality.fence_action(ap.p)
+            if action is not None:
+                c.fence_breached(action)
+        self.inside_fence = inside
 
     def armed_at(self, now: float) -> None:
         self.armed_t = now
@@ -320,6 +370,7 @@ class Failsafe:
         if c.mode is Mode.OFFBOARD and ap.personality.OFFBOARD_LOSS_HOLDS and not c.offboard_live(now):
             ap.say(MAV_SEVERITY_WARNING, "Failsafe: no offboard setpoints, holding")
             c.enter_hold(Mode.HOLD)
+        self._fence(s)
         if not c.armed:
             resting = s.z < ap.rest_z_m + TOUCHDOWN_M and abs(s.vz) < RESTING_MAX_VZ_M_S
             c.landed = Landed.ON_GROUND if resting else Landed.IN_AIR

@@ -5,8 +5,8 @@ each with ``on_activation`` (where it starts from) and ``on_active`` (one cycle)
 mode is a small class with :meth:`~NavMode.activate` and :meth:`~NavMode.fly`, and
 :meth:`Navigator.active` picks the one that flies now from the commander's mode and landed
 state: a climb is flown as Takeoff and a descent as Land whatever the mode, because
-ArduCopter climbs inside GUIDED and RTL lands without leaving Return. A new mode (issue 28's
-mission) is one more class and one more line in :meth:`Navigator.active`.
+ArduCopter climbs inside GUIDED, RTL lands without leaving Return and a mission's takeoff
+and landing items stay in the mission mode.
 
 What a mode decides about the landed state (the climb is over, touchdown, lift-off) it
 reports to the :class:`~deepflight.autopilot_bridge.commander.Commander`, which owns that
@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from deepflight.autopilot_bridge import plan as P
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING, Landed, Result
 from deepflight.autopilot_bridge.topics import MAX_ALT_M, MAX_RANGE_M, TOUCHDOWN_M, Setpoint
 from deepflight.link.frames import heading_to_world, world_to_heading, wrap_pi
@@ -66,6 +67,7 @@ class Navigator:
         self.land = Land(self)
         self.rtl = Rtl(self)
         self.offboard = Offboard(self)
+        self.mission = Mission(self)
 
     def active(self) -> NavMode:
         """The mode that flies now (a climb is Takeoff's: see :class:`Takeoff`)."""
@@ -78,6 +80,8 @@ class Navigator:
             return self.rtl
         if c.mode is Mode.OFFBOARD:
             return self.offboard
+        if c.mode is Mode.MISSION:
+            return self.mission
         return self.loiter  # HOLD, POSCTL, STABILIZE (no sticks), and RTL once it has landed
 
     def fly(self, s: VehicleState):
@@ -411,3 +415,150 @@ class Offboard(NavMode):
             yaw_max = self.ap.limits.yaw_rate_rad_s
             return _clip(_KP_YAW * wrap_pi(sp.yaw_enu - s.yaw), -yaw_max, yaw_max)
         return 0.0
+
+
+class Mission(NavMode):
+    """PX4's AUTO.MISSION and ArduCopter's AUTO: the stored mission, item by item, from the
+    plan's current item (SPEC §6). Straight legs at the mission speed (PX4 MPC_XY_CRUISE,
+    ArduCopter WPNAV_SPEED; DO_CHANGE_SPEED changes it), facing the next waypoint, blind to
+    obstacles as both autopilots are: a mission through the forest crashes where a leg meets
+    a tree.
+
+    - NAV_TAKEOFF: climb over where the vehicle is to the item's altitude (:class:`Takeoff`),
+      still in the mission mode; in the air: the altitude is the item's.
+    - NAV_WAYPOINT: reached within the acceptance radius (the personality's: PX4 the item's
+      param2, else NAV_ACC_RAD; ArduCopter WPNAV_RADIUS) and the altitude acceptance, then
+      held for param1 s. NAV_LOITER_TIME: the same, held param1 s.
+    - DO_CHANGE_SPEED: param2 m/s (< 0: unchanged), then on at once.
+    - NAV_RETURN_TO_LAUNCH: the return mode takes over (PX4 switches to Return; ArduCopter's
+      AUTO flies its RTL, here in RTL).
+    - NAV_LAND: fly to the item (at latitude and longitude 0: where the vehicle is) and land
+      there (:class:`Land`), in the mission mode; the mission is complete on touchdown.
+    - After the last item the mission is complete and the vehicle holds where it is.
+
+    Begun on the ground (armed), PX4 first climbs to the first item's altitude (at least
+    MIS_TAKEOFF_ALT), as its navigator's mission takeoff does; ArduCopter leaves the ground
+    only at a NAV_TAKEOFF item. Every item reached is MISSION_ITEM_REACHED, every new current
+    item MISSION_CURRENT (``plan.reached``, ``plan.set_current``)."""
+
+    def __init__(self, nav: Navigator):
+        super().__init__(nav)
+        self.speed = None
+        self.version = None  # the plan's version the mission was begun on
+        self.seq = None  # the item begun
+        self.arrived_t = None  # when the current item's point was reached (its hold counts from there)
+        self.landing = False
+
+    @property
+    def plan(self):
+        return self.ap.plan
+
+    def activate(self, s: VehicleState | None) -> None:
+        self.speed = self.ap.personality.mission_speed_m_s(self.ap.p)
+        self.version = self.plan.version
+        self.restart_item()
+        self.plan.set_state(P.M.MISSION_STATE_ACTIVE)
+
+    def restart_item(self) -> None:
+        """The current item is flown from its start (MISSION_SET_CURRENT)."""
+        self.seq = None
+
+    def _next(self, seq: int) -> None:
+        """Item ``seq`` is done: reached, and the next one current (after the last: complete)."""
+        self.plan.reached(seq)
+        if seq + 1 < len(self.plan.mission):
+            self.plan.set_current(seq + 1)
+        else:
+            self.plan.set_state(P.M.MISSION_STATE_COMPLETE)
+        self.seq = None
+
+    def fly(self, s: VehicleState):
+        ap, nav, plan = self.ap, self.nav, self.plan
+        commander = ap.commander
+        if plan.version != self.version:  # a new upload while flying: from its first item
+            self.activate(s)
+        items = plan.mission
+        if plan.state == P.M.MISSION_STATE_COMPLETE or not items:
+            return self._hold(s)
+        seq = plan.current_seq
+        while items[seq].command == P.M.MAV_CMD_DO_CHANGE_SPEED:  # DO_ items take no time
+            self._change_speed(items[seq])
+            self._next(seq)
+            if plan.state == P.M.MISSION_STATE_COMPLETE:
+                return self._hold(s)
+            seq = plan.current_seq
+        item = items[seq]
+        if seq != self.seq:
+            self.seq, self.arrived_t, self.landing = seq, None, False
+        x, y, z = plan.local(item)
+        cmd = item.command
+        if self.landing:
+            if commander.landed == Landed.ON_GROUND:
+                self._next(seq)
+                return None
+            nav.land.activate(None)
+            commander.landing()
+            return nav.land.fly(s)
+        if cmd == P.M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            plan.reached(seq)
+            commander.rtl()
+            return nav.fly(s)
+        if commander.landed == Landed.ON_GROUND:
+            climb_to = None
+            if cmd == P.M.MAV_CMD_NAV_TAKEOFF:
+                climb_to = z
+            elif ap.personality.MISSION_CLIMBS_FROM_GROUND and cmd != P.M.MAV_CMD_NAV_LAND:
+                climb_to = max(z, ap.p("MIS_TAKEOFF_ALT"))
+            if climb_to is None:
+                return None  # ArduCopter's AUTO: on the ground until a takeoff item
+            nav.takeoff.activate(s, climb_to, False)
+            commander.landed = Landed.TAKEOFF
+            commander.failsafe.took_off = True
+            ap.say(MAV_SEVERITY_INFO, f"Mission takeoff to {climb_to:.1f} m")
+            return nav.takeoff.fly(s)
+        if cmd == P.M.MAV_CMD_NAV_TAKEOFF:
+            if s.z >= z - TAKEOFF_DONE_TOLERANCE_M:
+                self._next(seq)
+                return self._hold(s)
+            return nav.goto(s, s.x, s.y, s.yaw, alt=z)
+        if x is None:
+            x, y = (nav.hold[0], nav.hold[1]) if nav.hold else (s.x, s.y)
+        if cmd == P.M.MAV_CMD_NAV_LAND:
+            z = max(s.z, ap.rest_z_m)  # a landing flies to its point at the altitude it is at
+        dist = math.hypot(x - s.x, y - s.y)
+        radius = ap.personality.acceptance_radius_m(ap.p, item.param2 if cmd == P.M.MAV_CMD_NAV_WAYPOINT
+                                                    and math.isfinite(item.param2) else 0.0)
+        if cmd == P.M.MAV_CMD_NAV_LAND:
+            radius = RTL_HOME_RADIUS_M
+        yaw = math.atan2(y - s.y, x - s.x) if dist > 1.0 else (nav.hold[3] if nav.hold else s.yaw)
+        nav.hold = (x, y, z, yaw)
+        if self.arrived_t is None and dist <= radius and abs(s.z - z) <= ap.personality.altitude_acceptance_m(ap.p):
+            self.arrived_t = s.t_s
+        if self.arrived_t is not None:
+            if cmd == P.M.MAV_CMD_NAV_LAND:
+                self.landing = True
+                nav.land.activate((x, y, z, yaw))
+                commander.landing()
+                return nav.land.fly(s)
+            hold = item.param1 if cmd in (P.M.MAV_CMD_NAV_WAYPOINT, P.M.MAV_CMD_NAV_LOITER_TIME) \
+                and math.isfinite(item.param1) else 0.0
+            if s.t_s - self.arrived_t >= hold:
+                self._next(seq)
+                return self.fly(s) if plan.state != P.M.MISSION_STATE_COMPLETE else self._hold(s)
+            return nav.goto(s, x, y, yaw, alt=z)
+        return nav.goto(s, x, y, yaw, alt=z, speed=self.speed)
+
+    def _change_speed(self, item) -> None:
+        if math.isfinite(item.param2) and item.param2 > 0:
+            self.speed = _clip(item.param2, MIN_REPOSITION_SPEED_M_S, self.ap.limits.xy_m_s)
+        elif item.param2 == -2:  # "the default"
+            self.speed = self.ap.personality.mission_speed_m_s(self.ap.p)
+
+    def _hold(self, s: VehicleState):
+        """The mission is over (or empty): hold at the last point, as both autopilots do."""
+        if self.ap.commander.landed == Landed.ON_GROUND:
+            return None
+        if self.nav.hold is None:
+            self.nav.hold = (s.x, s.y, max(s.z, self.ap.rest_z_m), s.yaw)
+        hx, hy, hz, hyaw = self.nav.hold
+        return self.nav.goto(s, hx, hy, hyaw, alt=hz)

@@ -48,6 +48,11 @@ PX4_PARAMS = (
     ParamSpec("RTL_MIN_DIST", REAL32, 10.0, 0.5, 100.0, "RTL: within this of home the return cone applies, m"),
     ParamSpec("RTL_CONE_ANG", INT32, 45, 0, 90, "RTL: return cone half angle, deg (0: no cone)"),
     ParamSpec("RTL_LAND_DELAY", REAL32, 0.0, -1.0, 300.0, "RTL: wait this long before landing, s (<0: never land)"),
+    # Missions (AUTO.MISSION) and the geofence: PX4's defaults (navigator's and geofence's params).
+    ParamSpec("MPC_XY_CRUISE", REAL32, 5.0, 0.5, 5.0, "mission: horizontal speed on a leg, m/s"),
+    ParamSpec("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0, "mission: acceptance radius of an item that gives none, m"),
+    ParamSpec("NAV_MC_ALT_RAD", REAL32, 0.8, 0.05, 10.0, "mission: altitude acceptance of a multicopter, m"),
+    ParamSpec("GF_ACTION", INT32, 2, 0, 5, "geofence breach: 0 none, 1 warning, 2 Hold, 3 Return, 5 Land"),
 )
 
 COPTER_PARAMS = (
@@ -64,8 +69,11 @@ COPTER_PARAMS = (
     ParamSpec("RTL_CONE_SLOPE", REAL32, 3.0, 0.0, 10.0, "RTL: return cone slope (0: no cone)"),
     ParamSpec("RTL_LOIT_TIME", INT32, 5000, 0, 60000, "RTL: loiter this long above home before landing, ms"),
     # ArduCopter's defaults: fence types configured (altitude, circle, polygon), fence off.
-    ParamSpec("FENCE_ENABLE", INT32, 0, 0, 1, "geofence enabled (reported in SYS_STATUS only; nothing breaches it)"),
+    ParamSpec("FENCE_ENABLE", INT32, 0, 0, 1, "geofence enabled: an uploaded fence's breach takes FENCE_ACTION"),
     ParamSpec("FENCE_TYPE", INT32, 7, 0, 15, "fence types: 1 altitude, 2 circle, 4 polygon, 8 floor"),
+    ParamSpec("FENCE_ACTION", INT32, 1, 0, 5, "fence breach: 0 report only, 1 RTL (or Land), 2 Land, 3/5 RTL, 4 brake"),
+    # AUTO: the waypoint navigation's speed and the radius within which a waypoint is reached.
+    ParamSpec("WPNAV_RADIUS", REAL32, 200.0, 5.0, 1000.0, "AUTO: a waypoint is reached within this, cm"),
 )
 
 

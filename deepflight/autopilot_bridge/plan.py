@@ -5,7 +5,14 @@ A ground station uploads each of the three plans of MAVLink's mission protocol
 upload of each, never a partial one (``protocol/missions.py`` hands over a plan only when its
 last item has arrived and every item passed :func:`check_item`). Items stay as the wire
 gave them (MISSION_ITEM_INT fields, latitude and longitude in 1e-7 degrees), so a download
-returns exactly what was uploaded.
+returns exactly what was uploaded; :meth:`Plan.local` places an item in the simulator's
+frame (ENU metres from the origin, altitude above the ground plane, where home is), and
+:class:`Fence` is the stored fence as shapes in that frame.
+
+The mission's progress is the plan's too: the item flown now (``current_seq``, MISSION_CURRENT),
+the mission's state (MISSION_STATE_*), and each item reached (MISSION_ITEM_REACHED). The
+navigator's Mission mode moves it; the protocol is told through ``listeners`` and sends the
+messages a ground station follows.
 """
 from __future__ import annotations
 
@@ -13,6 +20,8 @@ import math
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as M  # the dialect protocol/wire.py speaks (importing it here would loop)
+
+from deepflight.link import frames
 
 MISSION, FENCE, RALLY = M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE, M.MAV_MISSION_TYPE_RALLY
 PLAN_TYPES = (MISSION, FENCE, RALLY)
@@ -33,6 +42,8 @@ NO_POSITION = {M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_NAV_RETURN_TO_LAUNCH}
 GLOBAL_FRAMES = {M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_INT,
                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 MAX_ALT_M = 500.0  # an item's altitude beyond this (either way) is refused as out of range
+RELATIVE_ALT_FRAMES = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+DEGE7 = 1e-7
 
 
 @dataclass(frozen=True)
@@ -95,17 +106,88 @@ def check_item(item: PlanItem, plan_type: int) -> int:
     return M.MAV_MISSION_ACCEPTED
 
 
-class Plan:
-    """The vehicle's three plans and the mission's current item."""
+def names_no_place(item: PlanItem) -> bool:
+    """A LAND or TAKEOFF item at latitude and longitude 0 (or an item without a position):
+    flown where the vehicle is, as PX4 and ArduCopter fly it."""
+    return item.command in NO_POSITION or (item.x == 0 and item.y == 0)
 
-    def __init__(self):
+
+class Fence:
+    """The stored fence as shapes in the simulator's frame: inclusion and exclusion polygons
+    (consecutive vertex items, param1 the vertex count) and circles (param1 the radius).
+    Inside it means inside every inclusion shape (if there is one) and outside every
+    exclusion shape, as PX4's geofence and ArduPilot's AC_PolyFence judge it."""
+
+    def __init__(self, items: tuple, origin: frames.GeoOrigin):
+        self.inclusions, self.exclusions = [], []  # ("circle", (x, y), r) or ("polygon", [(x, y), ...])
+        i = 0
+        while i < len(items):
+            it = items[i]
+            xy = _xy(it, origin)
+            if it.command in (M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, M.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION):
+                shape = ("circle", xy, float(it.param1))
+                i += 1
+            elif it.command in (M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                                M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION):
+                n = int(it.param1)
+                vertices = [_xy(v, origin) for v in items[i:i + n] if v.command == it.command]
+                i += max(n, 1)
+                if len(vertices) < 3:
+                    continue  # a polygon cut short: nothing a vehicle can hold to
+                shape = ("polygon", vertices)
+            else:  # the return point: not a boundary
+                i += 1
+                continue
+            inclusion = it.command in (M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                                       M.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION)
+            (self.inclusions if inclusion else self.exclusions).append(shape)
+
+    def __bool__(self) -> bool:
+        return bool(self.inclusions or self.exclusions)
+
+    def contains(self, x: float, y: float) -> bool:
+        if self.inclusions and not all(_inside(shape, x, y) for shape in self.inclusions):
+            return False
+        return not any(_inside(shape, x, y) for shape in self.exclusions)
+
+
+def _xy(item: PlanItem, origin: frames.GeoOrigin) -> tuple:
+    n, e, _ = frames.geodetic_to_ned(item.x * DEGE7, item.y * DEGE7, origin.alt_m, origin)
+    x, y, _ = frames.ned_to_enu(n, e, 0.0)
+    return x, y
+
+
+def _inside(shape, x: float, y: float) -> bool:
+    if shape[0] == "circle":
+        (cx, cy), r = shape[1], shape[2]
+        return math.hypot(x - cx, y - cy) <= r
+    vertices, inside = shape[1], False  # even-odd rule
+    for (x1, y1), (x2, y2) in zip(vertices, vertices[1:] + vertices[:1]):
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
+class Plan:
+    """The vehicle's three plans, the mission's progress, and the frame its items are placed in."""
+
+    def __init__(self, origin: frames.GeoOrigin = frames.GeoOrigin()):
         self.items = {t: () for t in PLAN_TYPES}
+        self.origin = origin  # the vehicle's (VehicleProtocol sets it): where lat/lon 0 m lies
         self.current_seq = 0  # the mission item flown next (MISSION_CURRENT)
+        self.state = M.MISSION_STATE_NO_MISSION
+        self.version = 0  # counts mission uploads and clears: a mission being flown starts over
+        self.fence = Fence((), origin)
+        self.listeners = []  # objects with on_current(seq) and on_reached(seq) (the protocol)
 
     def store(self, plan_type: int, items: tuple) -> None:
         self.items[plan_type] = tuple(items)
         if plan_type == MISSION:
             self.current_seq = 0
+            self.version += 1
+            self.state = M.MISSION_STATE_NOT_STARTED if items else M.MISSION_STATE_NO_MISSION
+        elif plan_type == FENCE:
+            self.fence = Fence(self.items[FENCE], self.origin)
 
     def clear(self, plan_type: int) -> None:
         self.store(plan_type, ())
@@ -113,3 +195,32 @@ class Plan:
     @property
     def mission(self) -> tuple:
         return self.items[MISSION]
+
+    def local(self, item: PlanItem) -> tuple:
+        """(x, y, z): the item's place in the simulator's frame, z above the ground plane
+        (home's altitude); x and y None for an item that names no place (:func:`names_no_place`)."""
+        if names_no_place(item):
+            x = y = None
+        else:
+            x, y = _xy(item, self.origin)
+        z = item.z if item.frame in RELATIVE_ALT_FRAMES or item.frame == M.MAV_FRAME_MISSION \
+            else item.z - self.origin.alt_m
+        return x, y, z
+
+    # -- progress (the navigator's Mission mode) ---------------------------------------------
+    def set_current(self, seq: int) -> None:
+        changed = seq != self.current_seq
+        self.current_seq = seq
+        if changed:
+            for lst in self.listeners:
+                lst.on_current(seq)
+
+    def reached(self, seq: int) -> None:
+        for lst in self.listeners:
+            lst.on_reached(seq)
+
+    def set_state(self, state: int) -> None:
+        if state != self.state:
+            self.state = state
+            for lst in self.listeners:
+                lst.on_current(self.current_seq)

@@ -32,6 +32,8 @@ class Gcs:
         self.pos = None  # LOCAL_POSITION_NED
         self.landed = None  # MAV_LANDED_STATE
         self.modes = []  # every heartbeat's custom_mode, in order
+        self.reached = []  # every MISSION_ITEM_REACHED's seq, in order
+        self.current = []  # every MISSION_CURRENT's (seq, mission_state), in order
         self._last_sp = 0.0
         self.stream = None  # a setpoint dict sent at ~20 Hz of wall time while pumping
         # 10 Hz: see each mode
@@ -49,6 +51,10 @@ class Gcs:
             self.pos = m
         elif kind == "EXTENDED_SYS_STATE":
             self.landed = m.landed_state
+        elif kind == "MISSION_ITEM_REACHED":
+            self.reached.append(m.seq)
+        elif kind == "MISSION_CURRENT":
+            self.current.append((m.seq, m.mission_state))
 
     def pump(self, timeout, until=None):
         """Read for up to ``timeout`` s (streaming setpoints if asked); True once ``until()``."""

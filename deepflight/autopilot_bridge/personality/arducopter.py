@@ -43,7 +43,8 @@ class ArduCopter(Personality):
     ARM_MODE_NOT_ARMABLE = "Mode not armable"
     DISARM_DENIED_FLYING = "Disarm denied: flying"
     MISSION_REFUSAL = "Mode change to AUTO failed: no mission"
-    MISSION_NOT_FLOWN = "Mode change to AUTO failed: mission not flown here"
+    FENCE_BREACH_TEXT = "Fence breached"
+    ITEM_REACHED_TEXT = "Reached command #{seq}"  # AP_Mission's words
     GUIDED_STOPS_WITHOUT_VELOCITY = True
 
     TRANSITIONS = (
@@ -99,6 +100,20 @@ class ArduCopter(Personality):
         """The point is a GUIDED position target (no GUID_TIMEOUT)."""
         return ap.position_target(point)
 
+    def mission_speed_m_s(self, p) -> float:
+        return p("WPNAV_SPEED") / CM_PER_M
+
+    def acceptance_radius_m(self, p, item_radius_m: float) -> float:
+        """WPNAV_RADIUS: Copter ignores the item's own radius."""
+        return p("WPNAV_RADIUS") / CM_PER_M
+
+    def fence_action(self, p) -> str | None:
+        """FENCE_ACTION while FENCE_ENABLE is on (the default action 1: RTL, or Land if RTL
+        cannot be flown; 4 brake holds)."""
+        if int(p("FENCE_ENABLE")) != 1:
+            return None
+        return {0: "warn", 1: "rtl", 2: "land", 3: "rtl", 4: "hold", 5: "rtl"}[int(p("FENCE_ACTION"))]
+
     def limits(self, p) -> Limits:
         return Limits(p("WPNAV_SPEED") / CM_PER_M, p("WPNAV_SPEED_UP") / CM_PER_M, p("WPNAV_SPEED_DN") / CM_PER_M,
                       math.radians(p("ATC_RATE_Y_MAX")))
@@ -113,8 +128,8 @@ class ArduCopter(Personality):
         return p("LAND_SPEED") / CM_PER_M
 
     def auto_disarm_delay_s(self, p, took_off: bool, mode: Mode) -> float:
-        if took_off and mode in (Mode.LAND, Mode.RTL):
-            return 0.0  # ArduCopter's LAND and RTL disarm on touchdown
+        if took_off and mode in (Mode.LAND, Mode.RTL, Mode.MISSION):
+            return 0.0  # ArduCopter's LAND, RTL and AUTO's land disarm on touchdown
         return p("DISARM_DELAY") or -1.0
 
     def return_altitude_m(self, p, dist_m, z_m) -> float:

@@ -76,7 +76,6 @@ class Personality(abc.ABC):
     ARM_MODE_NOT_ARMABLE: str
     DISARM_DENIED_FLYING: str
     MISSION_REFUSAL: str
-    MISSION_NOT_FLOWN: str  # a mission is stored (protocol/missions.py), but the vehicle does not fly one
     RTL_ON_GROUND_REFUSAL: str | None = None  # None: RTL is entered on the ground too
     LAND_COMMAND_TEXT: str | None = None  # what NAV_LAND says (DO_SET_MODE Land says nothing)
     RTL_COMMAND_TEXT: str | None = None
@@ -85,6 +84,9 @@ class Personality(abc.ABC):
     OFFBOARD_LOSS_HOLDS = False  # leaving the stream leaves OFFBOARD for Hold
     GUIDED_STOPS_WITHOUT_VELOCITY = False  # GUID_TIMEOUT
     HOLDS_AFTER_TAKEOFF = False  # Takeoff ends in Hold, "Takeoff complete, holding"
+    MISSION_CLIMBS_FROM_GROUND = False  # a mission begun on the ground climbs to its first item
+    FENCE_BREACH_TEXT = "Geofence breached"
+    ITEM_REACHED_TEXT: str | None = None  # said for each mission item reached ("{seq}": its number)
 
     @abc.abstractmethod
     def refuse_mode_text(self, name: str) -> str:
@@ -126,6 +128,24 @@ class Personality(abc.ABC):
     @abc.abstractmethod
     def land_speed_m_s(self, p) -> float:
         pass
+
+    @abc.abstractmethod
+    def mission_speed_m_s(self, p) -> float:
+        """How fast the mission mode flies a leg (DO_CHANGE_SPEED changes it in flight)."""
+
+    @abc.abstractmethod
+    def acceptance_radius_m(self, p, item_radius_m: float) -> float:
+        """Within how far of a waypoint it counts as reached; ``item_radius_m`` is the item's
+        param2 (0 or NaN: it gives none)."""
+
+    def altitude_acceptance_m(self, p) -> float:
+        """Within how far of a waypoint's altitude it counts as reached."""
+        return 0.8
+
+    def fence_action(self, p) -> str | None:
+        """What a breach of the uploaded fence does: "warn", "hold", "rtl", "land",
+        "terminate", or None (the fence is not enforced)."""
+        return None
 
     @abc.abstractmethod
     def auto_disarm_delay_s(self, p, took_off: bool, mode: Mode) -> float:

@@ -41,7 +41,8 @@ class PX4(Personality):
     ARM_MODE_NOT_ARMABLE = "mode not suitable for arming"
     DISARM_DENIED_FLYING = "Disarming denied: not landed"
     MISSION_REFUSAL = "Switching to Mission is currently not possible: no mission"
-    MISSION_NOT_FLOWN = "Mission stored, but this vehicle does not fly it"
+    MISSION_CLIMBS_FROM_GROUND = True  # the navigator's mission takeoff
+    FENCE_BREACH_TEXT = "Geofence violation"
     RTL_ON_GROUND_REFUSAL = "Switching to Return is currently not possible"
     LAND_COMMAND_TEXT = "Landing at current position"
     RTL_COMMAND_TEXT = "Returning to launch"
@@ -126,6 +127,21 @@ class PX4(Personality):
     def fly_reposition(self, ap, point: tuple, speed_m_s: float) -> Result:
         ap.hold_at(point, speed_m_s)
         return Result.ACCEPTED
+
+    def mission_speed_m_s(self, p) -> float:
+        return min(p("MPC_XY_CRUISE"), p("MPC_XY_VEL_MAX"))
+
+    def acceptance_radius_m(self, p, item_radius_m: float) -> float:
+        """The item's own radius, or NAV_ACC_RAD (the navigator's default)."""
+        return item_radius_m if item_radius_m > 0 else p("NAV_ACC_RAD")
+
+    def altitude_acceptance_m(self, p) -> float:
+        return p("NAV_MC_ALT_RAD")
+
+    def fence_action(self, p) -> str | None:
+        """GF_ACTION (PX4-Autopilot dea15f6, src/modules/navigator/geofence_params.c:
+        ``PARAM_DEFINE_INT32(GF_ACTION, 2)``, Hold mode)."""
+        return {0: None, 1: "warn", 2: "hold", 3: "rtl", 4: "terminate", 5: "land"}[int(p("GF_ACTION"))]
 
     def limits(self, p) -> Limits:
         return Limits(p("MPC_XY_VEL_MAX"), p("MPC_Z_VEL_MAX_UP"), p("MPC_Z_VEL_MAX_DN"),

@@ -47,6 +47,7 @@ class Commands:
                 lambda p, src: self._later(src, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
             M.MAV_CMD_GET_HOME_POSITION: lambda p, src: self._later(src, M.MAVLINK_MSG_ID_HOME_POSITION),
             M.MAV_CMD_DO_REPOSITION: self.reposition,
+            M.MAV_CMD_MISSION_START: self.mission_start,
         }
 
     def handlers(self) -> dict:
@@ -140,6 +141,16 @@ class Commands:
         change_mode = math.isfinite(flags) and int(flags) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE != 0
         return self.ap.reposition(target, altitude, frames.yaw_ned_to_enu(yaw) if math.isfinite(yaw) else None,
                                   speed if math.isfinite(speed) and speed > 0 else None, change_mode)
+
+    def mission_start(self, p, src) -> Result:
+        """MAV_CMD_MISSION_START: into the mission mode from item param1 (NaN: the current
+        one; an item the mission does not have: DENIED). Without a mission: the mode's refusal."""
+        n = len(self.ap.plan.mission)
+        first = int_param(p[0], 0, max(n - 1, 0)) if math.isfinite(p[0]) else None
+        if math.isfinite(p[0]) and first is None and n:
+            self.ap.say(MAV_SEVERITY_WARNING, f"Mission start denied: item {p[0]:g} of {n}", kind="cmd_range")
+            return Result.DENIED
+        return self.ap.commander.mission(first if n else None)
 
     def set_mode(self, p, src) -> Result:
         flags = int_param(p[0], 0, 255)

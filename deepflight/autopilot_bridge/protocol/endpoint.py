@@ -74,6 +74,8 @@ class VehicleProtocol:
         self.parameters = Parameters(self)
         self.services = Services(self)
         self.missions = Missions(self)
+        autopilot.plan.origin = origin
+        autopilot.plan.listeners.append(self.missions)
         self._handlers = {"HEARTBEAT": lambda msg, addr: None}  # clients' heartbeats only keep the peer alive
         for part in (self.commands, self.setpoints, self.parameters, self.services, self.missions):
             self._handlers.update(part.handlers())

@@ -16,6 +16,10 @@ Download (the station reads): MISSION_REQUEST_LIST -> MISSION_COUNT, then each
 MISSION_REQUEST_INT (or the legacy MISSION_REQUEST) -> MISSION_ITEM_INT, and the station's
 MISSION_ACK ends it. MISSION_CLEAR_ALL empties one plan (or all, MAV_MISSION_TYPE_ALL);
 MISSION_SET_CURRENT picks the mission item flown next, which MISSION_CURRENT reports.
+
+While the vehicle flies the mission (the navigator's Mission mode), every change of the
+current item or of the mission's state is broadcast as MISSION_CURRENT at once, and every
+item reached as MISSION_ITEM_REACHED, as PX4's and ArduPilot's mission managers send them.
 """
 from __future__ import annotations
 
@@ -196,8 +200,19 @@ class Missions:
             self.proto.statustext(MAV_SEVERITY_WARNING, "Mission item %d does not exist (%d items)"
                                   % (msg.seq, len(self.plan.mission)))
             return
-        self.plan.current_seq = msg.seq
+        self.plan.set_current(msg.seq)
+        self.proto.ap.navigator.mission.restart_item()
+        self.on_current(msg.seq)  # answered even when the item was already the current one
+
+    # -- what the flight reports (Plan.listeners) ---------------------------------------------
+    def on_current(self, seq: int) -> None:
         self.proto.broadcast(self.proto.message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
+
+    def on_reached(self, seq: int) -> None:
+        text = self.proto.personality.ITEM_REACHED_TEXT
+        if text:
+            self.proto.statustext(MAV_SEVERITY_INFO, text.format(seq=seq))
+        self.proto.broadcast(self.proto.enc.mission_item_reached_encode(seq))
 
 
 _DEGREE_FRAMES = {M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_INT,

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 from deepflight.link import frames
+from deepflight.link.modes import Mode
 from deepflight.autopilot_bridge.protocol.setpoints import IGN_PX, IGN_PY, IGN_PZ, IGN_VX, IGN_VY, IGN_VZ, \
     IGN_YAW, IGN_YAW_RATE
 from deepflight.autopilot_bridge.protocol.wire import M, i16
@@ -172,11 +173,15 @@ def battery_status(v: Snapshot):
 
 @stream(M.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0)
 def mission_current(v: Snapshot):
-    """The mission item flown next, of how many (PX4 sends it at 1 Hz as well)."""
-    plan = v.proto.ap.plan
+    """The mission item flown next, of how many, the mission's state and whether the vehicle
+    is in its mission mode (PX4 sends it at 1 Hz as well). A mission begun and left for
+    another mode is PAUSED: entering the mission mode again goes on from the current item."""
+    plan, mode = v.proto.ap.plan, v.proto.ap.mode
     n = len(plan.mission)
-    state = M.MISSION_STATE_NO_MISSION if n == 0 else M.MISSION_STATE_NOT_STARTED
-    return v.enc.mission_current_encode(plan.current_seq, n, state, 0)
+    state = plan.state if n else M.MISSION_STATE_NO_MISSION
+    if state == M.MISSION_STATE_ACTIVE and mode is not Mode.MISSION:
+        state = M.MISSION_STATE_PAUSED
+    return v.enc.mission_current_encode(plan.current_seq, n, state, int(mode is Mode.MISSION))
 
 
 @stream(M.MAVLINK_MSG_ID_HOME_POSITION, 0.5)
