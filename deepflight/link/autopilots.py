@@ -24,6 +24,9 @@ class Autopilot(object):
     command_mode_needs_stream = False
     # Whether the takeoff altitude is AMSL (needs the home altitude first) or above home.
     takeoff_needs_home = False
+    # ArduPilot keeps home as mission item 0 (a ground station writes it there, and the vehicle
+    # skips it when flying); PX4's item 0 is the first item flown.
+    mission_item0_is_home = False
 
     def decode(self, custom_mode):
         """HEARTBEAT.custom_mode -> Mode, or None for a mode this client does not know."""
@@ -74,6 +77,7 @@ class Px4(Autopilot):
 class ArduPilot(Autopilot):
     name = ARDUPILOT
     takes_off_in_command_mode = True
+    mission_item0_is_home = True
 
     def decode(self, custom_mode):
         return modes.copter_decode(custom_mode)

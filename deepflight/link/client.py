@@ -5,12 +5,14 @@
     vehicle.action.arm(); vehicle.action.takeoff(2.0)
     vehicle.offboard.set_velocity_body(0.0, 0.0); vehicle.offboard.start(feed=stream)
     vehicle.telemetry.state                      # a frozen VehicleState, ENU/FLU
+    vehicle.mission.download(); vehicle.mission.set_current(2); vehicle.mission.home()
 
 Callers never touch raw MAVLink. See :mod:`deepflight.link` for the package's shape.
 """
 from deepflight.link.action import Action
 from deepflight.link.connection import Connection
 from deepflight.link.mav import M
+from deepflight.link.mission import Mission
 from deepflight.link.offboard import Offboard
 from deepflight.link.telemetry import Telemetry
 
@@ -23,6 +25,7 @@ class VehicleClient(object):
         self.telemetry = Telemetry(self.connection)
         self.action = Action(self.connection, self.telemetry)
         self.offboard = Offboard(self.connection, self.action)
+        self.mission = Mission(self.connection)
 
     def close(self):
         self.connection.close()

@@ -23,3 +23,14 @@ class CommandError(LinkError):
 class SigningMismatch(LinkError):
     """The autopilot signs its messages (SPEC §5) and this end has no key: whatever it sent would
     be dropped, so it must not try to fly."""
+
+
+class MissionError(LinkError):
+    """A mission transfer the vehicle ended with a MISSION_ACK other than ACCEPTED: ``call``
+    names the call, ``result`` is the MAV_MISSION_RESULT it answered."""
+
+    def __init__(self, call, result):
+        self.call, self.result = call, result
+        entry = M.enums["MAV_MISSION_RESULT"].get(result)
+        LinkError.__init__(self, "%s: the vehicle answered MISSION_ACK %s (%s)"
+                           % (call, result, entry.name if entry is not None else "MAV_MISSION_RESULT"))
