@@ -9,7 +9,8 @@ every unknown section or key an error, so a typo never silently flies the defaul
     [camera]   source = <udp:PORT | device index | /dev/videoN | file | URL | GStreamer pipeline>
                size = WIDTHxHEIGHT (the only frame size a udp: stream may carry; default 84x84)
     [model]    path = /opt/deepflight/models/dqn_int8.ts    backend = auto | ts | int8 | onnx | trt
-    [flight]   arm, takeoff (yes/no), altitude_m, duration_s (empty: no limit), log (empty: none)
+    [flight]   arm, takeoff (yes/no), altitude_m, duration_s (empty: no limit), log (empty: none),
+               mission (yes/no: fly the vehicle's mission), mission_weight (the goal rule's weight, [0, 20])
     [limits]   max_yaw_rate_rad_s, max_forward_m_s, max_flight_s, geofence_m, stale_frame_s,
                link_timeout_s
 
@@ -26,6 +27,7 @@ import os
 from typing import NamedTuple, Optional
 
 from deepflight.link.camera_stream import parse_size
+from deepflight.common.goal import DEFAULT_WEIGHT
 from deepflight.common.modelfile import FILE_NAMES, TS
 from deepflight.common.observation import FRAME_SIZE
 from deepflight.common.ports import CAMERA_PORT, OFFBOARD_API_PORT
@@ -56,13 +58,16 @@ KEYS = {
     "vehicle": ("mavlink", "on_link_loss", "signing_key"),
     "camera": ("source", "size"),
     "model": ("path", "backend"),
-    "flight": ("arm", "takeoff", "altitude_m", "duration_s", "log"),
+    "flight": ("arm", "takeoff", "altitude_m", "duration_s", "log", "mission", "mission_weight"),
     "limits": tuple(LIMIT_KEYS),
 }
 ALTITUDE_RANGE_M = (0.5, 20.0)
 MAX_FILE_BYTES = 1 << 20  # the shipped file is 5 kB; anything near this is not a configuration
 URL_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
 MAX_DURATION_S = 3600.0
+# The goal rule's weight (common/goal.py, Q units per radian): 0 is the network alone; the shipped
+# model's Q-values differ by at most a few units, so far above 20 every network is ignored.
+MISSION_WEIGHT_RANGE = (0.0, 20.0)
 
 
 class ConfigError(ValueError):
@@ -86,6 +91,8 @@ class OnboardConfig(NamedTuple):
     limits: Limits
     path: str  # the file it came from
     signing_key: Optional[str] = None  # the key file's path (its content is read by fly, never here)
+    mission: bool = False  # fly the vehicle's mission (fly --mission)
+    mission_weight: float = DEFAULT_WEIGHT  # fly --mission-weight
 
 
 def _host_port(rest, lowest_port, host_optional=False):
@@ -231,7 +238,10 @@ def from_parser(parser, path, check_model=True):
         arm=boolean("flight", "arm"), takeoff=boolean("flight", "takeoff"),
         altitude_m=number("flight", "altitude_m", ALTITUDE_RANGE_M[0], ALTITUDE_RANGE_M[1], "m", 2.0,
                           low_inclusive=True),
-        duration_s=duration, log=log, limits=Limits(**values), path=path, signing_key=signing_key)
+        duration_s=duration, log=log, limits=Limits(**values), path=path, signing_key=signing_key,
+        mission=boolean("flight", "mission"),
+        mission_weight=number("flight", "mission_weight", MISSION_WEIGHT_RANGE[0], MISSION_WEIGHT_RANGE[1],
+                              "Q units per radian", DEFAULT_WEIGHT, low_inclusive=True))
 
 
 # fly's argparse destinations, and how each reads from an OnboardConfig
@@ -243,6 +253,7 @@ FLY_ARGS = {
     "max_yaw_rate": lambda c: c.limits.max_yaw_rate_rad_s, "max_speed": lambda c: c.limits.max_forward_m_s,
     "max_flight_time": lambda c: c.limits.max_flight_s, "geofence": lambda c: c.limits.geofence_m,
     "stale_frame": lambda c: c.limits.stale_frame_s, "link_timeout": lambda c: c.limits.link_timeout_s,
+    "mission": lambda c: c.mission, "mission_weight": lambda c: c.mission_weight,
 }
 
 

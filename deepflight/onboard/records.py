@@ -37,7 +37,8 @@ def _from_json(cls, kind, line):
 class DecisionRecord(NamedTuple):
     """One decision: the frame it was taken on (capture time, sequence number), the action and the
     setpoint sent, the latency from the frame's arrival to the setpoint, the inference time, and
-    where ``--record-frames`` kept the policy frame (None: not kept, and not written). The runner
+    where ``--record-frames`` kept the policy frame (None: not kept, and not written), and on a
+mission the item flown toward and its distance (None: no mission, not written). The runner
     writes every field; a reader needs the first four (older logs may lack the others)."""
 
     t_s: float
@@ -49,9 +50,11 @@ class DecisionRecord(NamedTuple):
     latency_ms: float = math.nan
     infer_ms: float = math.nan
     frame_index: Optional[int] = None
+    mission_seq: Optional[int] = None  # flying a mission: the item flown toward (None: no mission, not written)
+    target_m: Optional[float] = None  # and its distance, m
 
     def as_json(self):
-        return _as_json("decision", self, drop_none=("frame_index",))
+        return _as_json("decision", self, drop_none=("frame_index", "mission_seq", "target_m"))
 
     @classmethod
     def from_json(cls, line):

@@ -15,6 +15,19 @@ One thread, in this order every turn:
 5. between decisions the current setpoint is repeated at ``setpoint_hz`` (20 Hz), so the
    autopilot's offboard stream never starves.
 
+With a mission (``fly --mission``) the runner downloads the vehicle's mission after it
+connects (a mission it cannot fly is refused before anything is armed: exit 2), turns it into
+legs in the local frame (:mod:`~deepflight.onboard.mission`), and at each decision picks the
+action with :func:`~deepflight.common.goal.goal_action` over the policy's Q-values and the
+bearing to the current leg's end (the goal rule of docs/missions.md, weight
+``mission_weight``). A leg reached is held for its hold time (zero speed and yaw rate), then
+MISSION_SET_CURRENT names the next item, so the vehicle's MISSION_CURRENT, which a ground
+station shows, follows. At the first RTL or LAND item the runner names it current and hands
+it to the autopilot's mission mode (PX4 AUTO.MISSION, ArduCopter AUTO), falling back to RTL
+or LAND itself when that mode is refused; after a last waypoint with neither it holds. Then it
+ends as any flight does (exit 0), with the mission's summary. A ground station's mode change
+stops it at once, as in any flight.
+
 Every setpoint sent in flight carries, in ``time_boot_ms``, the capture time of the frame its
 command was chosen on (a decision and its repeats: the decision's frame; a hover: the newest
 frame), so a vehicle can tell which frame a setpoint answers: ``deepflight sitl --lockstep``
@@ -39,7 +52,9 @@ import numpy as np
 from deepflight.link.errors import CommandError, LinkError, SigningMismatch
 from deepflight.link.modes import Mode
 from deepflight.common.actions import FORWARD_SPEED_M_S, yaw_rate_of
+from deepflight.common.goal import DEFAULT_WEIGHT, goal_action, goal_relative
 from deepflight.common.preprocess import to_policy_frame
+from deepflight.onboard import mission as missions
 from deepflight.onboard.records import Command, DecisionRecord, SafetyRecord
 from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
 from deepflight.onboard.stacker import FrameStacker
@@ -58,6 +73,8 @@ class RunnerConfig(NamedTuple):
     on_link_loss: str = "wait"  # or "exit" (non-zero)
     connect_timeout_s: float = 30.0
     limits: Limits = Limits()
+    mission: bool = False  # fly the vehicle's mission (module docstring)
+    mission_weight: float = DEFAULT_WEIGHT  # the goal rule's weight, Q units per radian (common/goal.py)
 
 
 class JsonLog(object):
@@ -78,6 +95,10 @@ class JsonLog(object):
 
 class _Stop(Exception):
     pass
+
+
+class _Refused(Exception):
+    """Something that must stop the flight before it starts (a mission the runner cannot fly)."""
 
 
 class Runner(object):
@@ -106,6 +127,9 @@ class Runner(object):
         self._next_drops_log_s = -math.inf
         self._signing_logged = None  # the link's signing drop counters as last written to the log
         self._next_signing_log_s = -math.inf
+        self.mission = None  # a mission.MissionProgress while flying a mission
+        self._mission_end = None  # how the mission ended ("LAND handed to AUTO.MISSION", ...)
+        self._progress = None  # the newest mission.Progress
 
     # -- outside events ------------------------------------------------------------------
     def stop(self, reason):
@@ -138,6 +162,9 @@ class Runner(object):
             reason = self._stop_reason
             if self.link.connection.heartbeat_t_s is not None:
                 self._hold()
+        except _Refused as e:
+            code, reason = EXIT_REFUSED, str(e)
+            self.say("refusing to fly: %s" % e)
         except SigningMismatch as e:  # a configuration error: restarting cannot fix it
             code, reason = EXIT_REFUSED, str(e)
             self.say("link: %s" % e)
@@ -168,6 +195,8 @@ class Runner(object):
         self.say("autopilot: %s (system %s), mode %s, %s" % (kind, link.connection.target_system, link.telemetry.mode_name,
                                                               "armed" if link.telemetry.state.armed else "disarmed"),
                  autopilot=kind)
+        if cfg.mission:
+            self._load_mission()
         if cfg.arm:
             if link.connection.autopilot.takes_off_in_command_mode and link.telemetry.mode is not Mode.OFFBOARD:
                 link.action.set_mode(Mode.OFFBOARD, feed=self._idle)  # ArduCopter arms and takes off in GUIDED
@@ -194,6 +223,87 @@ class Runner(object):
         self.safety.took_control(self.control_t_s, s.x_m, s.y_m)
         self.say("in control: %s at (%.1f, %.1f, %.1f) m" % (link.telemetry.mode_name, s.x_m, s.y_m, s.z_m),
                  pose={"x": s.x_m, "y": s.y_m, "z": s.z_m})
+
+    def _load_mission(self):
+        """Download the mission and plan its legs; :class:`_Refused` if it cannot be flown."""
+        link = self.link
+        items = link.mission.download(feed=self._idle)
+        home = link.mission.home(feed=self._idle)
+        s = link.telemetry.state
+        try:
+            plan = missions.plan_mission(items, home, link.connection.autopilot.mission_item0_is_home,
+                                         start=(s.x_m, s.y_m), geofence_m=self.cfg.limits.geofence_m)
+        except missions.MissionRefused as e:
+            raise _Refused("mission: %s" % e)
+        self.mission = missions.MissionProgress(plan)
+        end = ("then %s (item %d) handed to the autopilot" % (plan.hand_back.mode.value, plan.hand_back.seq)
+               if plan.hand_back else "then hold")
+        self.say("mission: %d items, %d legs (%s), %s" % (
+            len(items), len(plan.legs), ", ".join("%d at (%.1f, %.1f) m" % (leg.seq, leg.x_m, leg.y_m)
+                                                  for leg in plan.legs), end),
+                 mission={"items": len(items), "legs": [leg._asdict() for leg in plan.legs],
+                          "hand_back": plan.hand_back.seq if plan.hand_back else None, "passed": list(plan.passed)})
+        for note in plan.notes:
+            self.say("mission: %s" % note)
+
+    def _feed_command(self):
+        """While a mission call waits: keep the stream in force live."""
+        if self._stop_reason is not None:
+            raise _Stop()
+        if self._command is not None and self.clock.now_s() >= self._next_setpoint:
+            self._send(self._command)
+
+    def _mission_step(self, frame):
+        """Advance the mission at a decision; True when it has ended (handed back or held)."""
+        link, m = self.link, self.mission
+        link.connection.poll()  # the telemetry sent before this frame: the position it was taken at
+        s = link.telemetry.state
+        p = self._progress = m.update(frame.t_s, s.x_m, s.y_m)
+        if p.arrived is not None:
+            self.say("mission: item %d reached (%d of %d), %.1f m flown%s" % (
+                p.arrived.seq, m.reached, len(m.plan.legs), m.distance_flown_m,
+                ", holding %g s" % p.arrived.hold_s if p.arrived.hold_s > 0 else ""),
+                mission_seq=p.arrived.seq, reached=m.reached)
+        if p.left is not None:
+            nxt = p.leg.seq if p.leg is not None else (m.plan.hand_back.seq if m.plan.hand_back else None)
+            if nxt is not None:
+                self._set_current(nxt)
+        if p.action != missions.DONE:
+            return False
+        self._hand_back()
+        return True
+
+    def _set_current(self, seq):
+        try:
+            self.link.mission.set_current(seq, feed=self._feed_command)
+        except LinkError as e:  # progress a ground station does not see; the flight goes on
+            self.say("mission: %s" % e)
+
+    def _hand_back(self):
+        """After the last leg: the autopilot flies the hand-back item (its mission mode, else RTL
+        or LAND itself), or holds when the mission has none."""
+        link, plan = self.link, self.mission.plan
+        self._command = None
+        if plan.hand_back is None:
+            self._hold()
+            self._mission_end = "last waypoint reached, holding"
+            return
+        link.offboard.set_velocity_body(0.0, 0.0, self.stacker.newest_time_s)
+        self.setpoints += 1
+        item = plan.hand_back
+        try:
+            link.action.set_mode(Mode.MISSION, feed=self._idle)
+            self._mission_end = "item %d (%s) handed to %s" % (item.seq, item.mode.value, link.telemetry.mode_name)
+        except CommandError as e:  # an autopilot that does not fly missions itself
+            self.say("mission: %s; commanding %s instead" % (e, item.mode.value))
+            try:
+                link.action.set_mode(item.mode, feed=self._idle)
+                self._mission_end = "item %d (%s) commanded: %s" % (item.seq, item.mode.value,
+                                                                   link.telemetry.mode_name)
+            except CommandError as e2:
+                self._hold()
+                self._mission_end = "item %d (%s) refused (%s), holding" % (item.seq, item.mode.value, e2)
+        self.say("mission: %s" % self._mission_end)
 
     def _fly(self):
         link, cfg, clock = self.link, self.cfg, self.clock
@@ -237,6 +347,10 @@ class Runner(object):
                 self._command = Command(0.0, 0.0, self.stacker.newest_time_s)
                 self._next_decision_t = None
             elif verdict.action == FLY and frame is not None and self._decision_due(frame.t_s):
+                if self.mission is not None and self._mission_step(frame):
+                    m = self.mission
+                    return EXIT_OK, "mission: %d of %d waypoints reached, %s" % (m.reached, len(m.plan.legs),
+                                                                                 self._mission_end)
                 self._decide(frame)
             if self._command is not None and clock.now_s() >= self._next_setpoint:
                 self._send(self._command)
@@ -319,8 +433,21 @@ class Runner(object):
         t0 = time.perf_counter()
         q = self.policy.q_values(obs)
         infer_ms = (time.perf_counter() - t0) * 1e3
-        action = int(np.argmax(q))
-        forward, rate = self.safety.clamp(self.cfg.forward_m_s, yaw_rate_of(action))
+        p = self._progress
+        target = None
+        if p is None:
+            action = int(np.argmax(q))
+            forward, rate = self.safety.clamp(self.cfg.forward_m_s, yaw_rate_of(action))
+        elif p.action == missions.HOLD:
+            action = int(np.argmax(q))  # logged; the hold flies zero speed and yaw rate
+            forward, rate = 0.0, 0.0
+            target = p.distance_m
+        else:
+            tm = self.link.telemetry
+            yaw = tm.yaw_enu_rad if tm.yaw_enu_rad is not None else 0.0
+            target, bearing = goal_relative(tm.state.x_m, tm.state.y_m, yaw, p.leg.x_m, p.leg.y_m)
+            action = goal_action(q, bearing, self.cfg.mission_weight)
+            forward, rate = self.safety.clamp(self.cfg.forward_m_s, yaw_rate_of(action))
         self._command = Command(forward, rate, frame.t_s)
         self._send(self._command)
         latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
@@ -333,7 +460,8 @@ class Runner(object):
         self.infer_ms.append(infer_ms)
         self.log.write(DecisionRecord(self.clock.now_s(), frame.t_s, action, rate, seq=frame.seq, forward_m_s=forward,
                                       latency_ms=round(latency_ms, 3), infer_ms=round(infer_ms, 3),
-                                      frame_index=kept).as_json())
+                                      frame_index=kept, mission_seq=p.leg.seq if p is not None else None,
+                                      target_m=round(target, 3) if target is not None else None).as_json())
 
     def _send(self, command):
         self.link.offboard.set_velocity_body(command.forward_m_s, command.yaw_rate_rad_s, command.frame_t_s)
@@ -370,4 +498,14 @@ class Runner(object):
                 # datagrams the frame port dropped, by reason (None: a camera without counters)
                 "camera_drops": self._camera_drops(),
                 # messages the link dropped for their signature, by reason (None: not signing)
-                "signing_drops": self.link.connection.signing_drops()}
+                "signing_drops": self.link.connection.signing_drops(),
+                "mission": self._mission_summary()}
+
+    def _mission_summary(self):
+        m = self.mission
+        if m is None:
+            return None
+        return {"legs": len(m.plan.legs), "reached": m.reached, "distance_m": round(m.distance_flown_m, 2),
+                "time_s": (self._last_decision_t - self._first_decision_t
+                           if self._first_decision_t is not None else 0.0),
+                "end": self._mission_end}

@@ -5,6 +5,7 @@ Python 3.6 compatible, as the whole runner: this is what the Jetson runs.
 import argparse
 import math
 
+from deepflight.common.goal import DEFAULT_WEIGHT
 from deepflight.onboard.config import DEFAULT_CAMERA, DEFAULT_CAMERA_SIZE, DEFAULT_MAVLINK, DEFAULT_MODEL
 from deepflight.onboard.frame_record import FrameRecorder  # --record-frames; numpy only, and shipped (deploy.sh)
 from deepflight.onboard.inference import AUTO, BACKENDS
@@ -24,6 +25,18 @@ def _camera_size(text):
         return parse_size(text)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e))
+
+
+def _weight(text):
+    from deepflight.onboard.config import MISSION_WEIGHT_RANGE
+
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (MISSION_WEIGHT_RANGE[0] <= v <= MISSION_WEIGHT_RANGE[1]):
+        raise argparse.ArgumentTypeError("%r must be a number in [%g, %g]" % ((text,) + MISSION_WEIGHT_RANGE))
+    return v
 
 
 def configure(parser):
@@ -63,6 +76,13 @@ def configure(parser):
     parser.add_argument("--record-frames", metavar="DIR",
                         help="keep each decision's policy frame (84x84 gray) in DIR, for `deepflight replay` "
                              "(off by default; about 70 kB a second of flight)")
+    parser.add_argument("--mission", action="store_true",
+                        help="fly the vehicle's mission (uploaded by a ground station): download it before arming, "
+                             "fly each waypoint's leg with the policy leaning toward it, show progress in "
+                             "MISSION_CURRENT, and hand the RTL or LAND item to the autopilot (docs/missions.md)")
+    parser.add_argument("--mission-weight", type=_weight, default=DEFAULT_WEIGHT, metavar="W",
+                        help="with --mission: the goal rule's lean toward the next waypoint, Q units per radian "
+                             "(0: the network alone; default %g, measured in docs/missions.md)" % DEFAULT_WEIGHT)
     parser.add_argument("--on-link-loss", choices=("wait", "exit"), default="wait",
                         help="no heartbeat for --link-timeout: stop commanding and wait, or exit 3")
     g = parser.add_argument_group("safety limits")
@@ -158,7 +178,7 @@ def main(args):
         return EXIT_LINK_ERROR
     cfg = RunnerConfig(duration_s=args.duration if args.duration else math.inf, arm=args.arm,
                        takeoff=args.takeoff, takeoff_alt_m=args.altitude, on_link_loss=args.on_link_loss,
-                       limits=limits)
+                       limits=limits, mission=args.mission, mission_weight=args.mission_weight)
     runner = Runner(policy, camera, link, clock, cfg, log, say, recorder)
 
     def _signal(signum, frame):
@@ -180,6 +200,10 @@ def main(args):
         s["latency_ms_p50"], s["latency_ms_p99"])
     say("%s; %.1f s flown, %d decisions, setpoints %.1f Hz%s" % (s["reason"] or "done", s["flown_s"],
                                                                  s["decisions"], s["setpoint_rate_hz"], lat))
+    if s.get("mission") is not None:
+        m = s["mission"]
+        say("mission: %d of %d waypoints reached in %.1f s, %.1f m flown; %s" % (
+            m["reached"], m["legs"], m["time_s"], m["distance_m"], m["end"] or "not finished"))
     drops = {k: v for k, v in (s.get("camera_drops") or {}).items() if v}
     if drops:
         say("camera datagrams dropped: %s" % ", ".join("%s %d" % kv for kv in sorted(drops.items())))
