@@ -23,6 +23,8 @@ takeoff = true
 altitude_m = 3.5
 duration_s = 20
 log =
+mission = yes
+mission_weight = 4.5
 [limits]
 max_yaw_rate_rad_s = 0.6
 max_forward_m_s = 0.8
@@ -51,6 +53,7 @@ def test_shipped_defaults():
     assert (cfg.arm, cfg.takeoff, cfg.altitude_m, cfg.duration_s) == (False, False, 2.0, None)
     assert cfg.log == "/var/log/deepflight/flight.jsonl" and cfg.on_link_loss == "wait"
     assert cfg.limits == Limits()
+    assert (cfg.mission, cfg.mission_weight) == (False, 2.0)  # the goal rule's measured weight
 
 
 def test_good_values_parse(tmp_path):
@@ -60,6 +63,7 @@ def test_good_values_parse(tmp_path):
                                                                       "onnx", "exit")
     assert (cfg.arm, cfg.takeoff, cfg.altitude_m, cfg.duration_s, cfg.log) == (True, True, 3.5, 20.0, None)
     assert cfg.limits == Limits(0.6, 0.8, 120.0, 40.0, 0.25, 2.0)
+    assert (cfg.mission, cfg.mission_weight) == (True, 4.5)
 
 
 def test_empty_file_gives_flys_defaults(tmp_path):
@@ -78,6 +82,10 @@ def test_empty_file_gives_flys_defaults(tmp_path):
     (("link_timeout_s = 2", "link_timeout_s = nan"), r"link_timeout_s = nan: out of range"),
     (("max_flight_s = 120", "max_flight_s = ten"), r"max_flight_s = ten: not a number"),
     (("arm = yes", "arm = maybe"), r"\[flight\] arm = maybe: expected yes or no"),
+    (("mission = yes", "mission = sometimes"), r"\[flight\] mission = sometimes: expected yes or no"),
+    (("mission_weight = 4.5", "mission_weight = -1"), r"mission_weight = -1: out of range \[0, 20\] Q units"),
+    (("mission_weight = 4.5", "mission_weight = inf"), r"mission_weight = inf: out of range"),
+    (("mission_weight = 4.5", "mission_weight = lots"), r"mission_weight = lots: not a number"),
     (("backend = onnx", "backend = tensorrt"), r"backend = tensorrt: expected one of auto, ts, int8, onnx, trt"),
     (("on_link_loss = exit", "on_link_loss = panic"), r"on_link_loss = panic: expected one of wait, exit"),
     (("mavlink = udpin:127.0.0.1:14540", "mavlink = /dev/ttyTHS2"), r"mavlink = /dev/ttyTHS2: expected serial"),
@@ -122,6 +130,12 @@ def test_command_line_overrides_only_what_it_sets(tmp_path):
     assert (args.duration, args.camera) == (7.0, "udp:6000")  # given: kept
     assert (args.mavlink, args.backend, args.arm, args.geofence, args.max_yaw_rate) == (
         "udpin:127.0.0.1:14540", "onnx", True, 40.0, 0.6)  # not given: the file's
+    assert (args.mission, args.mission_weight) == (True, 4.5)
+    args = p.parse_args(["--mission-weight", "1"])
+    merge_into(args, load(str(_write(tmp_path, GOOD))), args._fly_defaults)
+    assert args.mission_weight == 1.0
+    with pytest.raises(SystemExit):
+        p.parse_args(["--mission-weight", "-3"])
 
 
 @pytest.mark.parametrize("kind", ["bad limit", "missing model", "unreadable"])

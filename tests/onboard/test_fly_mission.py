@@ -161,3 +161,12 @@ def test_a_ground_station_mode_change_mid_mission_stops_the_runner(mission_fligh
     assert f.modes[-1] == POSCTL and AUTO_LAND not in f.modes and AUTO_MISSION not in f.modes, f.modes
     assert 2 not in f.current  # the runner did not go on to the hand-back
     assert "commanded hold" not in err and "mission: item 2" not in err  # no hold, no hand-back: nothing more sent
+
+
+def test_without_a_mission_the_runner_refuses_before_arming(flight, models, tmp_path):
+    f = flight(tmp_path, models / "dqn.ts", "--mission", "--arm", "--takeoff", gcs=True)
+    rc, err = f.wait_runner(40)
+    assert rc == 2, err
+    assert "refusing to fly: mission: the vehicle has no mission stored" in err
+    hb = f.gcs.recv("HEARTBEAT", timeout=5)
+    assert hb is not None and not hb.base_mode & 128  # never armed
