@@ -206,7 +206,7 @@ class Commander:
         disarmed on the ground it waits; armed on the ground PX4 climbs to the first item,
         ArduCopter takes off only at a NAV_TAKEOFF item (:class:`~deepflight.autopilot_bridge.navigator.Mission`)."""
         plan = self.ap.plan
-        if not plan.mission:
+        if len(plan.mission) <= self.ap.personality.MISSION_FIRST_ITEM:  # ArduPilot: home alone is no mission
             return self.refuse(self.ap.personality.MISSION_REFUSAL)
         if first is not None:
             plan.set_current(first)

@@ -439,7 +439,8 @@ class Mission(NavMode):
     Begun on the ground (armed), PX4 first climbs to the first item's altitude (at least
     MIS_TAKEOFF_ALT), as its navigator's mission takeoff does; ArduCopter leaves the ground
     only at a NAV_TAKEOFF item. Every item reached is MISSION_ITEM_REACHED, every new current
-    item MISSION_CURRENT (``plan.reached``, ``plan.set_current``)."""
+    item MISSION_CURRENT (``plan.reached``, ``plan.set_current``). ArduCopter's item 0 is home,
+    as ArduPilot keeps it: AUTO begins at item 1."""
 
     def __init__(self, nav: Navigator):
         super().__init__(nav)
@@ -480,6 +481,11 @@ class Mission(NavMode):
         items = plan.mission
         if plan.state == P.M.MISSION_STATE_COMPLETE or not items:
             return self._hold(s)
+        first = ap.personality.MISSION_FIRST_ITEM
+        if len(items) <= first:
+            return self._hold(s)
+        if plan.current_seq < first:
+            plan.set_current(first)
         seq = plan.current_seq
         while items[seq].command == P.M.MAV_CMD_DO_CHANGE_SPEED:  # DO_ items take no time
             self._change_speed(items[seq])

@@ -63,15 +63,18 @@ def test_px4_climbs_to_a_first_waypoint_from_the_ground(vehicle_factory, tmp_pat
 def test_copter_takes_off_only_at_a_takeoff_item_and_returns_at_an_rtl_item(vehicle_factory, tmp_path):
     v, c = vehicle_factory("--autopilot", "ardupilot", "--obstacles", scene(tmp_path), speed=SPEED)
     g = Gcs(c)
-    assert upload(c, [_wp(0, 10, 0, alt=3.0)]).type == M.MAV_MISSION_ACCEPTED
+    home = _wp(0)  # ArduPilot's item 0 is home, as ground stations upload it: never flown
+    assert upload(c, [home]).type == M.MAV_MISSION_ACCEPTED
     assert g.copter_mode(GUIDED) == ACCEPTED and g.arm() == ACCEPTED
+    assert g.command(M.MAV_CMD_MISSION_START, 0, 0) != ACCEPTED  # home alone is no mission
+    assert upload(c, [home, _wp(1, 10, 0, alt=3.0)]).type == M.MAV_MISSION_ACCEPTED
     assert g.command(M.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED and g.wait_mode(AUTO)
     assert g.pump(0.5) and g.pos.z > -0.3 and g.reached == []  # AUTO with no takeoff item: on the ground
-    assert upload(c, [_wp(0, **TAKEOFF_ITEM, alt=3.0), _wp(1, 10, 0, alt=3.0),
-                      _wp(2, command=M.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=M.MAV_FRAME_MISSION,
+    assert upload(c, [home, _wp(1, **TAKEOFF_ITEM, alt=3.0), _wp(2, 10, 0, alt=3.0),
+                      _wp(3, command=M.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=M.MAV_FRAME_MISSION,
                           params=(0, 0, 0, 0))]).type == M.MAV_MISSION_ACCEPTED
-    assert g.pump(30, lambda: g.mode == CRTL), (g.reached, g.texts[-5:])  # flew 0 and 1, then RTL
-    assert g.reached[:2] == [0, 1] and "Reached command #1" in g.texts
+    assert g.pump(30, lambda: g.mode == CRTL), (g.reached, g.texts[-5:])  # flew 1 and 2, then RTL
+    assert g.reached[:2] == [1, 2] and "Reached command #2" in g.texts
     assert _fly(g, 60) and math.hypot(*_north_east(g)) < 1.0  # home, landed, disarmed
 
 
@@ -99,10 +102,12 @@ def test_leaving_the_fence_takes_the_breach_action(vehicle_factory, tmp_path, au
     else:
         g.set_param("FENCE_ENABLE", 1, int_param=True)
         assert g.copter_mode(GUIDED) == ACCEPTED and g.arm() == ACCEPTED
+        assert upload(c, [_wp(0), _wp(1, **TAKEOFF_ITEM, alt=2.0), _wp(2, 30, 0, alt=2.0)]).type \
+            == M.MAV_MISSION_ACCEPTED  # with home at item 0
         assert g.command(M.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED
         assert g.said("Fence breached, returning", 30) and g.wait_mode(CRTL, 3)
         assert _fly(g, 60) and math.hypot(*_north_east(g)) < 1.0
-    assert g.reached == [0]
+    assert g.reached == ([0] if autopilot == "px4" else [1])
 
 
 def test_a_ground_station_mode_change_pauses_the_mission_and_mission_mode_resumes_it(vehicle_factory, tmp_path):

@@ -84,10 +84,10 @@ def test_do_change_speed_sets_the_speed_of_the_legs_after_it():
 
 def test_a_new_upload_while_flying_starts_over_at_its_first_item():
     k = Kinematic("ardupilot")
-    k.ap.plan.store(MISSION, (item(0, command=M.MAV_CMD_NAV_TAKEOFF, z=3.0), item(1, 30, 0, z=3.0)))
+    k.ap.plan.store(MISSION, (item(0), item(1, command=M.MAV_CMD_NAV_TAKEOFF, z=3.0), item(2, 30, 0, z=3.0)))
     assert k.ap.set_mode(Mode.OFFBOARD) == 0 and k.ap.arm() == 0 and k.ap.set_mode(Mode.MISSION) == 0
     k.run(6.0)
-    assert k.ap.plan.current_seq == 1 and k.y > 5.0
-    k.ap.plan.store(MISSION, (item(0, 0, 10, z=3.0),))
+    assert k.ap.plan.current_seq == 2 and k.y > 5.0
+    k.ap.plan.store(MISSION, (item(0), item(1, 0, 10, z=3.0)))
     k.run(8.0)
     assert k.ap.plan.state == M.MISSION_STATE_COMPLETE and abs(k.x - 10.0) < 1.0 and abs(k.y) < 1.0

@@ -133,10 +133,9 @@ def test_the_runner_flies_the_legs_moves_mission_current_and_hands_landing_back(
     assert end["mission"]["reached"] == 2 and end["mission"]["legs"] == 2
     # the ground station saw the mission advance: item 0, 1, then the LAND item handed back
     assert f.current == [0, 1, 2], f.current
-    # handed over: the autopilot's mission mode, or (a vehicle that does not fly missions yet) LAND
-    assert f.modes[-1] in (AUTO_MISSION, AUTO_LAND), f.modes
-    if f.modes[-1] == AUTO_LAND:
-        assert "commanding LAND instead" in err
+    # handed over to the autopilot's mission mode, which flies the LAND item (docs/MODES.md P30)
+    assert f.modes[-1] == AUTO_MISSION, f.modes
+    assert "commanding LAND instead" not in err
     # every leg was flown toward its waypoint with the goal rule: each decision names its item
     decisions = [r for r in log if r["type"] == "decision"]
     assert [d["mission_seq"] for d in decisions] == sorted(d["mission_seq"] for d in decisions)
