@@ -431,7 +431,8 @@ class Mission(NavMode):
       held for param1 s. NAV_LOITER_TIME: the same, held param1 s.
     - DO_CHANGE_SPEED: param2 m/s (< 0: unchanged), then on at once.
     - NAV_RETURN_TO_LAUNCH: the return mode takes over (PX4 switches to Return; ArduCopter's
-      AUTO flies its RTL, here in RTL).
+      AUTO flies its RTL, here in RTL); the item is done at the hand-over (the last one: the
+      mission is complete).
     - NAV_LAND: fly to the item (at latitude and longitude 0: where the vehicle is) and land
       there (:class:`Land`), in the mission mode; the mission is complete on touchdown.
     - After the last item the mission is complete and the vehicle holds where it is.
@@ -500,7 +501,11 @@ class Mission(NavMode):
             commander.landing()
             return nav.land.fly(s)
         if cmd == P.M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            plan.reached(seq)
+            # Done at the hand-over, as PX4's navigator does with an item it issues: reached, and
+            # the mission moves past it (the last item: COMPLETE). MAVSDK's "return to launch
+            # after mission" appends this item and waits for MISSION_STATE_COMPLETE to call the
+            # mission finished (mission_impl.cpp is_mission_finished_locked).
+            self._next(seq)
             commander.rtl()
             return nav.fly(s)
         if commander.landed == Landed.ON_GROUND:

@@ -91,3 +91,18 @@ def test_a_new_upload_while_flying_starts_over_at_its_first_item():
     k.ap.plan.store(MISSION, (item(0, 0, 10, z=3.0),))
     k.run(8.0)
     assert k.ap.plan.state == M.MISSION_STATE_COMPLETE and abs(k.x - 10.0) < 1.0 and abs(k.y) < 1.0
+
+
+def test_a_last_rtl_item_completes_the_mission_as_return_takes_over():
+    """MAVSDK's set_return_to_launch_after_mission appends an RTL item and calls the mission
+    finished only on MISSION_STATE_COMPLETE: the hand-over to Return ends the mission."""
+    k = Kinematic()
+    reached = []
+    k.ap.plan.listeners.append(type("L", (), {"on_current": lambda self, seq: None,
+                                              "on_reached": lambda self, seq: reached.append(seq)})())
+    k.ap.plan.store(MISSION, (item(0, 8, 0), item(1, command=M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                                                  frame=M.MAV_FRAME_MISSION)))
+    assert k.ap.arm() == 0 and k.ap.set_mode(Mode.MISSION) == 0
+    k.run(10.0)
+    assert reached == [0, 1] and k.ap.mode is Mode.RTL
+    assert k.ap.plan.state == M.MISSION_STATE_COMPLETE and k.ap.plan.current_seq == 1
