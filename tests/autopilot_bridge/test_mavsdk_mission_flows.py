@@ -19,7 +19,10 @@ QGroundControl ``.plan`` of our own) and ``geofence.py`` of MAVSDK-Python (read 
   (radius 0 at 0°, 0°, "so if you don't want to set the circular geofence") is left out: the
   vehicle refuses a circle without a radius (INVALID_PARAM1, docs/sitl.md), and PX4, which
   stores it, would find every position outside it (PX4 demands every inclusion shape).
-- The mission.py flow on the ArduPilot personality with the native client.
+
+PX4 only: MAVSDK's Mission plugin does not support ArduPilot (ArduPilot keeps home in mission
+item 0, which the plugin does not account for: mavlink/MAVSDK issues 1568, 2023, 2029), and
+ArduCopter's AUTO does not leave the ground without a takeoff item, which mission.py has none of.
 
 Each test gets a fresh vehicle in an empty scene, faster than real time; the vehicle flies the
 mission alone, so the tests assert only what that makes certain: items in order, the mission
@@ -150,10 +153,10 @@ class _Native:
 
 
 @contextlib.contextmanager
-def _native(empty_scene, *extra):
+def _native(empty_scene):
     log = Path(empty_scene).with_name("vehicle.jsonl")
     failed = False
-    vehicle = Vehicle("--obstacles", empty_scene, *extra, speed=SPEED, log=log)
+    vehicle = Vehicle("--obstacles", empty_scene, speed=SPEED, log=log)
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
@@ -174,36 +177,24 @@ def _native(empty_scene, *extra):
         assert "Traceback" not in err, err
 
 
-def _native_mission_py(d, legs=LEGS):
-    """mission.py: upload with RTL after the mission, arm, start, progress to the end, home."""
-    home = d.tel.home()
-    progress = []
-    d.mission.subscribe_mission_progress(lambda p, _: progress.append((p.current, p.total)))
-    d.mission.set_return_to_launch_after_mission(True)
-    assert d.mission.get_return_to_launch_after_mission()
-    d.mission.upload_mission(native_mission.MissionPlan(_plan_items(native_mission, home, legs)))
-    d.action.arm()
-    d.mission.start_mission()
-    wait_for(lambda: d.tel.in_air(), 10, "in air")
-    wait_for(lambda: progress and progress[-1][0] == len(legs), 40, "mission progress current == total")
-    assert d.mission.is_mission_finished()
-    _assert_in_order(progress, len(legs))
-    wait_for(lambda: d.tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 5, "Return after the mission")
-    d.lands_and_disarms()
-    assert math.hypot(*d.north_east()) < 1.5  # landed at home
-
-
 def test_native_mission_py(empty_scene):
+    """mission.py: upload with RTL after the mission, arm, start, progress to the end, home."""
     with _native(empty_scene) as d:
-        _native_mission_py(d)
-
-
-def test_native_mission_py_on_ardupilot(empty_scene):
-    """The same flow on ArduCopter: MAVSDK's Mission plugin puts ArduPilot's home item at seq 0
-    and starts the mission with MISSION_START from GUIDED (ArduCopter does not climb to a first
-    waypoint on its own: the plan begins with a takeoff, as on ArduCopter)."""
-    with _native(empty_scene, "--autopilot", "ardupilot") as d:
-        _native_mission_py(d)
+        home = d.tel.home()
+        progress = []
+        d.mission.subscribe_mission_progress(lambda p, _: progress.append((p.current, p.total)))
+        d.mission.set_return_to_launch_after_mission(True)
+        assert d.mission.get_return_to_launch_after_mission()
+        d.mission.upload_mission(native_mission.MissionPlan(_plan_items(native_mission, home, LEGS)))
+        d.action.arm()
+        d.mission.start_mission()
+        wait_for(lambda: d.tel.in_air(), 10, "in air")
+        wait_for(lambda: progress and progress[-1][0] == len(LEGS), 40, "mission progress current == total")
+        assert d.mission.is_mission_finished()
+        _assert_in_order(progress, len(LEGS))
+        wait_for(lambda: d.tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 5, "Return after the mission")
+        d.lands_and_disarms()
+        assert math.hypot(*d.north_east()) < 1.5  # landed at home
 
 
 def test_native_mission_raw_py(empty_scene):
@@ -215,11 +206,14 @@ def test_native_mission_raw_py(empty_scene):
         d.action.arm()
         d.raw.start_mission()
         wait_for(lambda: progress and progress[-1][0] == 2, 40, "mission progress current == total")
-        assert d.raw.is_mission_finished()
+        # MissionRaw counts an item done at its MISSION_ITEM_REACHED; finished waits for the
+        # MISSION_CURRENT (state COMPLETE) sent just after it
+        wait_for(d.raw.is_mission_finished, 5, "the mission finished")
         _assert_in_order(progress, 2)
         time.sleep(1.0 / SPEED)
         n, e = d.north_east()
-        assert d.tel.flight_mode() == FlightMode.MISSION and math.hypot(n - LEGS[1][0], e - LEGS[1][1]) < 2.5  # holds at the last one
+        assert d.tel.flight_mode() == FlightMode.MISSION  # holds at the last waypoint
+        assert math.hypot(n - LEGS[1][0], e - LEGS[1][1]) < 2.5
         d.action.land()
         d.lands_and_disarms()
 
@@ -237,7 +231,7 @@ def test_native_mission_import_py(empty_scene, tmp_path):
         d.raw.subscribe_mission_progress(lambda p, _: progress.append((p.current, p.total)))
         d.action.arm()
         d.raw.start_mission()
-        wait_for(lambda: d.raw.is_mission_finished(), 40, "the mission finished")
+        wait_for(d.raw.is_mission_finished, 40, "the mission finished")
         wait_for(lambda: d.tel.flight_mode() == FlightMode.RETURN_TO_LAUNCH, 5, "Return at the RTL item")
         _assert_in_order(progress, 4, total=False)  # the rally upload came last
         d.lands_and_disarms()
@@ -249,7 +243,8 @@ def test_native_geofence_py(empty_scene):
         home = d.tel.home()
         d.geofence.upload_geofence(_fence_square(native_geofence, home))
         assert len(d.geofence.download_geofence().polygons) == 1
-        d.mission.upload_mission(native_mission.MissionPlan(_plan_items(native_mission, home, [(5.0, 0.0), (40.0, 0.0)])))
+        plan = native_mission.MissionPlan(_plan_items(native_mission, home, [(5.0, 0.0), (40.0, 0.0)]))
+        d.mission.upload_mission(plan)
         d.action.arm()
         d.mission.start_mission()
         wait_for(lambda: d.tel.flight_mode() == FlightMode.MISSION, 5, "Mission")
@@ -327,6 +322,16 @@ async def _grpc(empty_scene):
         assert "Traceback" not in err, err
 
 
+async def _eventually(check, timeout, what):
+    """Poll the async ``check()`` until it returns something true."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if await check():
+            return
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
 async def _until(progress, pred, timeout, what):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -367,11 +372,12 @@ def test_grpc_mission_raw_py(empty_scene):
             await drone.action.arm()
             await drone.mission_raw.start_mission()
             await _until(progress, lambda p: p[0] == 2, 40, "mission progress current == total")
-            assert await drone.mission_raw.is_mission_finished()
+            await _eventually(drone.mission_raw.is_mission_finished, 5, "the mission finished")  # as above
             _assert_in_order(progress, 2)
             await asyncio.sleep(1.0 / SPEED)
             n, e = await _grpc_north_east(drone)
-            assert await _first(drone.telemetry.flight_mode()) == GrpcFlightMode.MISSION and math.hypot(n - LEGS[1][0], e - LEGS[1][1]) < 2.5
+            assert await _first(drone.telemetry.flight_mode()) == GrpcFlightMode.MISSION
+            assert math.hypot(n - LEGS[1][0], e - LEGS[1][1]) < 2.5
             await drone.action.land()
             await _grpc_lands_and_disarms(drone)
     asyncio.run(flow())
@@ -392,7 +398,7 @@ def test_grpc_mission_import_py(empty_scene, tmp_path):
             await drone.action.arm()
             await drone.mission_raw.start_mission()
             await _until(progress, lambda p: p[0] == 4, 40, "mission progress current == total")
-            assert await drone.mission_raw.is_mission_finished()
+            await _eventually(drone.mission_raw.is_mission_finished, 5, "the mission finished")
             await _first(drone.telemetry.flight_mode(), lambda m: m == GrpcFlightMode.RETURN_TO_LAUNCH, 5,
                          "Return at the RTL item")
             _assert_in_order(progress, 4, total=False)  # the rally upload came last
