@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from deepflight.autopilot_bridge import plan as P
 from deepflight.autopilot_bridge.mav_enums import (MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING,
                                                    Landed, Result)
 from deepflight.autopilot_bridge.topics import MAX_ALT_M, MAX_RANGE_M, TOUCHDOWN_M
@@ -208,6 +209,12 @@ class Commander:
         plan = self.ap.plan
         if len(plan.mission) <= self.ap.personality.MISSION_FIRST_ITEM:  # ArduPilot: home alone is no mission
             return self.refuse(self.ap.personality.MISSION_REFUSAL)
+        pers = self.ap.personality
+        start = max(first if first is not None else plan.current_seq, pers.MISSION_FIRST_ITEM)
+        if pers.MISSION_NEEDS_TAKEOFF_TEXT and self.armed and self.landed == Landed.ON_GROUND and \
+                plan.mission[start].command != P.M.MAV_CMD_NAV_TAKEOFF:
+            self.ap.say(MAV_SEVERITY_CRITICAL, pers.MISSION_NEEDS_TAKEOFF_TEXT)
+            return pers.REFUSAL_RESULT
         if first is not None:
             plan.set_current(first)
         if self.mode is Mode.MISSION and first is None:

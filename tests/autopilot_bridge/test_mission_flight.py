@@ -68,11 +68,13 @@ def test_copter_takes_off_only_at_a_takeoff_item_and_returns_at_an_rtl_item(vehi
     assert g.copter_mode(GUIDED) == ACCEPTED and g.arm() == ACCEPTED
     assert g.command(M.MAV_CMD_MISSION_START, 0, 0) != ACCEPTED  # home alone is no mission
     assert upload(c, [home, _wp(1, 10, 0, alt=3.0)]).type == M.MAV_MISSION_ACCEPTED
-    assert g.command(M.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED and g.wait_mode(AUTO)
-    assert g.pump(0.5) and g.pos.z > -0.3 and g.reached == []  # AUTO with no takeoff item: on the ground
+    # armed on the ground, AUTO needs a takeoff item first (ArduCopter's ModeAuto::init)
+    assert g.command(M.MAV_CMD_MISSION_START, 0, 0) != ACCEPTED and g.said("Auto: Missing Takeoff Cmd")
+    assert g.wait_mode(GUIDED, 2) and g.reached == []
     assert upload(c, [home, _wp(1, **TAKEOFF_ITEM, alt=3.0), _wp(2, 10, 0, alt=3.0),
                       _wp(3, command=M.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame=M.MAV_FRAME_MISSION,
                           params=(0, 0, 0, 0))]).type == M.MAV_MISSION_ACCEPTED
+    assert g.command(M.MAV_CMD_MISSION_START, 0, 0) == ACCEPTED and g.wait_mode(AUTO)
     assert g.pump(30, lambda: g.mode == CRTL), (g.reached, g.texts[-5:])  # flew 1 and 2, then RTL
     assert g.reached[:2] == [1, 2] and "Reached command #2" in g.texts
     assert _fly(g, 60) and math.hypot(*_north_east(g)) < 1.0  # home, landed, disarmed

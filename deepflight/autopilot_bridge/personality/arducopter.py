@@ -44,6 +44,7 @@ class ArduCopter(Personality):
     DISARM_DENIED_FLYING = "Disarm denied: flying"
     MISSION_REFUSAL = "Mode change to AUTO failed: no mission"
     FENCE_BREACH_TEXT = "Fence breached"
+    MISSION_NEEDS_TAKEOFF_TEXT = "Auto: Missing Takeoff Cmd"  # ModeAuto::init
     MISSION_FIRST_ITEM = 1  # item 0 is home: ground stations upload it there, AUTO begins at 1
     ITEM_REACHED_TEXT = "Reached command #{seq}"  # AP_Mission's words
     GUIDED_STOPS_WITHOUT_VELOCITY = True

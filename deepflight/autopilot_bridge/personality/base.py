@@ -85,7 +85,8 @@ class Personality(abc.ABC):
     GUIDED_STOPS_WITHOUT_VELOCITY = False  # GUID_TIMEOUT
     HOLDS_AFTER_TAKEOFF = False  # Takeoff ends in Hold, "Takeoff complete, holding"
     MISSION_FIRST_ITEM = 0  # ArduPilot: item 0 is home, flown never (AP_MISSION_FIRST_REAL_COMMAND)
-    MISSION_CLIMBS_FROM_GROUND = False  # a mission begun on the ground climbs to its first item
+    MISSION_CLIMBS_FROM_GROUND = False
+    MISSION_NEEDS_TAKEOFF_TEXT: str | None = None  # entered armed on the ground without a takeoff item: refused so  # a mission begun on the ground climbs to its first item
     FENCE_BREACH_TEXT = "Geofence breached"
     ITEM_REACHED_TEXT: str | None = None  # said for each mission item reached ("{seq}": its number)
 
