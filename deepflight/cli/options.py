@@ -35,6 +35,16 @@ def add_looks_option(parser, training=False) -> None:
                                                          "texture families, for evaluation)"))
 
 
+def add_sensor_option(parser) -> None:
+    """``--sensor NAME``: one of SPEC §1's sensors; absent: None (``rgb``, or the model's own)."""
+    from deepflight.common.sensors import SENSORS
+
+    parser.add_argument("--sensor", default=None, choices=SENSORS,
+                        help="what the policy reads (SPEC §1): rgb (default: the camera, grayscale), depth "
+                             "(metric depth with a stereo camera's errors) or laser (the 2D scan with a "
+                             "scanner's noise and dropouts)")
+
+
 def add_ray_option(parser, what: str) -> None:
     """``--ray [ADDRESS]``: ``what`` says what runs on Ray (for the help text). Imports no Ray:
     the command imports :mod:`deepflight.scale` only when the option is given."""

@@ -7,7 +7,7 @@ import os
 import signal
 import sys
 
-from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
+from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option, add_sensor_option
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -15,6 +15,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "(after fast, with --init-from: demonstrations and a progress bonus)")
     add_forest_option(p, several=True)  # --forest paper dense with --envs 2: one lane each; validation in each
     add_looks_option(p, training=True)
+    add_sensor_option(p)
     p.add_argument("--steps", type=int, default=None, help="environment steps in all (default: the preset's)")
     p.add_argument("--out", required=True, metavar="runs/NAME", help="run directory: checkpoints, metrics, TensorBoard")
     p.add_argument("--resume", action="store_true", help="continue the run in --out exactly where it stopped")
@@ -73,6 +74,8 @@ def main(args) -> int:
             overrides["forests"] = ",".join(args.forest)
         if args.looks is not None:
             overrides["looks"] = args.looks
+        if args.sensor is not None:
+            overrides["sensor"] = args.sensor
         if args.init_from is not None:
             if not os.path.isfile(args.init_from):
                 raise ValueError(f"--init-from {args.init_from}: no such file")

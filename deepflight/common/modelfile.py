@@ -32,6 +32,7 @@ import numpy as np
 
 from deepflight.common.actions import FORWARD_SPEED_M_S, N_ACTIONS, yaw_rate_of
 from deepflight.common.observation import FRAME_SIZE, SHAPE as INPUT_SHAPE, STACK
+from deepflight.common.sensors import DEFAULT_SENSOR, LASER_BEAMS
 
 # The formats: told apart by content (FORMATS), plus TensorRT engines, which only the runner
 # flies and only a name marks (ENGINE_SUFFIXES).
@@ -182,17 +183,28 @@ def check_io(path, run, fills=(0, 255)):
 
 # -- the record ------------------------------------------------------------------------------
 def model_record(yaw_rates_rad_s=None, forward_m_s=FORWARD_SPEED_M_S, stack=STACK, height=FRAME_SIZE,
-                 width=FRAME_SIZE):
+                 width=FRAME_SIZE, sensor=DEFAULT_SENSOR):
     """What a model expects, as a JSON-ready dict; the defaults are this build's: the action
     table of common/actions.py (output ``i`` is the Q-value of yaw rate ``yaw_rates_rad_s[i]``)
-    and the observation of common/observation.py."""
+    and the observation of common/observation.py, from the ``rgb`` camera. A ``laser`` model's
+    frames are 1 x 1081 (one scan); a record without a sensor (written before sensors) is rgb's."""
     if yaw_rates_rad_s is None:
         yaw_rates_rad_s = [yaw_rate_of(a) for a in range(N_ACTIONS)]
-    return {"format_version": RECORD_VERSION,
-            "observation": {"stack": int(stack), "height": int(height), "width": int(width),
-                            "dtype": OBSERVATION_DTYPE},
-            "actions": {"n": len(yaw_rates_rad_s), "yaw_rates_rad_s": [float(r) for r in yaw_rates_rad_s],
-                        "forward_m_s": float(forward_m_s)}}
+    if sensor == "laser":
+        height, width = 1, LASER_BEAMS
+    record = {"format_version": RECORD_VERSION,
+              "observation": {"stack": int(stack), "height": int(height), "width": int(width),
+                              "dtype": OBSERVATION_DTYPE},
+              "actions": {"n": len(yaw_rates_rad_s), "yaw_rates_rad_s": [float(r) for r in yaw_rates_rad_s],
+                          "forward_m_s": float(forward_m_s)}}
+    if sensor != DEFAULT_SENSOR:  # rgb's record stays as it was, byte for byte
+        record["sensor"] = sensor
+    return record
+
+
+def record_sensor(record):
+    """The sensor a model's record names (``rgb`` for a record written before sensors)."""
+    return record.get("sensor", DEFAULT_SENSOR)
 
 
 def record_json(record):
@@ -297,6 +309,9 @@ def record_differences(record, expected=None, by="this build"):
     if abs(float(act["forward_m_s"]) - want["forward_m_s"]) > _RATE_TOLERANCE:
         found.append("the model was trained at %g m/s forward, %s flies %g m/s"
                      % (float(act["forward_m_s"]), by, want["forward_m_s"]))
+    if record_sensor(record) != record_sensor(expected):
+        found.append("the model reads the %s sensor, %s feeds it %s" % (record_sensor(record), by,
+                                                                        record_sensor(expected)))
     obs, want_obs = record["observation"], expected["observation"]
     if any(obs[k] != want_obs[k] for k in ("stack", "height", "width", "dtype")):
         found.append("the model takes %s observations (%s frames of %sx%s), %s gives %s"

@@ -14,7 +14,7 @@ import os
 import torch
 
 from deepflight.common.modelfile import CHECKPOINT_RECORD_KEY, ModelFileError, checkpoint_record
-from deepflight.policy.network import QNetwork
+from deepflight.policy.network import QNetwork, make_qnetwork
 
 __all__ = ["ModelFileError", "average_checkpoints", "load_checkpoint", "load_qnetwork", "save_checkpoint",
            "weights_only"]
@@ -53,7 +53,7 @@ def load_checkpoint(path: str, map_location="cpu") -> dict:
 def load_qnetwork(path: str) -> QNetwork:
     """The online network of a checkpoint, in eval mode on the CPU."""
     state = load_checkpoint(path)
-    net = QNetwork(int(state.get("n_actions", 9)), int(state.get("in_channels", 4)))
+    net = make_qnetwork(str(state.get("sensor", "rgb")), int(state.get("n_actions", 9)), int(state.get("in_channels", 4)))
     try:
         net.load_state_dict(state["model"])
     except (KeyError, RuntimeError) as e:
@@ -64,7 +64,7 @@ def load_qnetwork(path: str) -> QNetwork:
 def weights_only(state: dict) -> dict:
     """What re-export and fine-tuning need of a training checkpoint: the online network, its
     shape, and where it came from (settings, step, counters); no optimiser, target or RNG."""
-    return {k: state[k] for k in ("model", "n_actions", "in_channels", CHECKPOINT_RECORD_KEY, "config", "step",
+    return {k: state[k] for k in ("model", "n_actions", "in_channels", "sensor", CHECKPOINT_RECORD_KEY, "config", "step",
                                    "updates", "episodes", "averaged_from") if k in state}
 
 

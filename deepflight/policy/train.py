@@ -62,7 +62,8 @@ from deepflight.common.looks import TRAINING_LOOKS
 from deepflight.common.modelfile import CHECKPOINT_RECORD_KEY, model_record
 from deepflight.common.seeds import TRAIN_SEED_LIMIT, VALIDATION_SEED_BASE
 from deepflight.policy.checkpoint import load_checkpoint, save_checkpoint
-from deepflight.policy.network import QNetwork
+from deepflight.common.sensors import SENSORS, frame_shape
+from deepflight.policy.network import QNetwork, make_qnetwork
 from deepflight.policy.replay import ReplayMemory
 from deepflight.sim.config import EnvConfig, forest_config
 from deepflight.sim.metrics import avoidance_rate
@@ -100,6 +101,9 @@ class TrainConfig:
     # episode from its seed); unseen is held out for evaluation. Validation flies the same looks.
     looks: str = "plain"
     plain_share: float = 0.0  # randomized looks: this share of episodes flies plain (drawn per seed)
+    # What the lanes' policy reads (SPEC §1 "sensor"): rgb, depth or laser; the network is the
+    # sensor's (deepflight.policy.network.make_qnetwork).
+    sensor: str = "rgb"
     # Added to the reward of every transition that is not a crash, for learning only (the
     # logged returns and the evaluation stay the paper's reward). See the module docstring.
     alive_bonus: float = 0.0
@@ -171,6 +175,8 @@ class TrainConfig:
         if not 0 <= self.plain_share <= 1 or (self.plain_share and self.looks != "randomized"):
             raise ValueError(f"TrainConfig: plain_share={self.plain_share!r} is out of range: in [0, 1], "
                              "with randomized looks only")
+        if self.sensor not in SENSORS:
+            raise ValueError(f"TrainConfig: sensor={self.sensor!r}: one of {', '.join(SENSORS)}")
 
     @property
     def forest_names(self) -> list:
@@ -198,7 +204,7 @@ def parse_overrides(items: list) -> dict:
     """``["eps_start=0.1", "double_dqn=false"]`` -> typed TrainConfig overrides (ValueError if bad)."""
     types = {f.name: type(f.default) for f in fields(TrainConfig)}
     fixed = {"preset": "--preset", "device": "--device", "init_from": "--init-from", "forests": "--forest",
-             "looks": "--looks"}
+             "looks": "--looks", "sensor": "--sensor"}
     out = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -263,11 +269,11 @@ class Trainer:
         if cfg.device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"--device {cfg.device}: CUDA is not available on this machine")
         self.cfg, self.out_dir, self.progress = cfg, out_dir, progress
-        self.env_config = env_config or EnvConfig()
+        self.env_config = replace(env_config or EnvConfig(), sensor=cfg.sensor)
         self.device = torch.device(cfg.device)
         torch.manual_seed(cfg.seed)
-        self.q = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
-        self.target = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
+        self.q = self._new_network().to(self.device)
+        self.target = self._new_network().to(self.device)
         if cfg.init_from:
             from deepflight.policy.checkpoint import load_qnetwork
 
@@ -275,15 +281,16 @@ class Trainer:
         self.target.load_state_dict(self.q.state_dict())
         self.ema = None  # the Polyak-averaged network, with ema_decay
         if cfg.ema_decay:
-            self.ema = QNetwork(self.env_config.n_actions, self.env_config.stack).to(self.device)
+            self.ema = self._new_network().to(self.device)
             self.ema.load_state_dict(self.q.state_dict())
         # channels-last convolutions: a batch-32 Double-DQN update takes 38 ms instead of 50 ms
         # on one CPU thread (measured on the 2-core machine).
-        self._fmt = torch.channels_last
+        self._fmt = torch.channels_last if cfg.sensor != "laser" else torch.contiguous_format  # 1-D: no such layout
         self.q = self.q.to(memory_format=self._fmt)
         self.target = self.target.to(memory_format=self._fmt)
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.learning_rate)
-        self.memory = ReplayMemory(cfg.buffer_size, cfg.envs, n_step=cfg.n_step, gamma=cfg.gamma)
+        self.memory = ReplayMemory(cfg.buffer_size, cfg.envs, frame_shape=frame_shape(cfg.sensor), n_step=cfg.n_step,
+                                   gamma=cfg.gamma)
         self.rng = np.random.default_rng(cfg.seed)
         # One EnvConfig per training forest; lane l flies forest l mod k.
         self.forest_configs = [replace(self.env_config, forest=forest_config(n), looks=cfg.looks,
@@ -393,6 +400,9 @@ class Trainer:
             q_here = self.target(obs)
             y = y - self.cfg.advantage_learning * (q_here.max(1).values - q_here.gather(1, act[:, None]).squeeze(1))
         return y
+
+    def _new_network(self):
+        return make_qnetwork(self.env_config.sensor, self.env_config.n_actions, self.env_config.stack)
 
     @property
     def network(self) -> QNetwork:
@@ -562,6 +572,7 @@ class Trainer:
         return {
             "model": self.network.state_dict(), **online, "target": self.target.state_dict(), "optimizer": self.opt.state_dict(),
             "n_actions": self.env_config.n_actions, "in_channels": self.env_config.stack,
+            "sensor": self.env_config.sensor,
             CHECKPOINT_RECORD_KEY: self.model_record(),
             "config": asdict(self.cfg), "step": self.step, "updates": self.updates, "episodes": self.episodes,
             "demonstrations": self.demonstrations,
@@ -573,7 +584,8 @@ class Trainer:
     def model_record(self) -> dict:
         """What the network is trained for (the env's action table and observation), for export."""
         env = self.env_config
-        return model_record([env.yaw_rate_of(a) for a in range(env.n_actions)], env.forward_speed_m_s, env.stack)
+        return model_record([env.yaw_rate_of(a) for a in range(env.n_actions)], env.forward_speed_m_s, env.stack,
+                            sensor=env.sensor)
 
     def save(self, path: str | None = None) -> None:
         path = path or os.path.join(self.out_dir, "checkpoint.pt")
@@ -621,7 +633,7 @@ class _GreedyFactory:
         self.env_config = env_config
 
     def __call__(self):
-        net = QNetwork(self.env_config.n_actions, self.env_config.stack)
+        net = make_qnetwork(self.env_config.sensor, self.env_config.n_actions, self.env_config.stack)
         net.load_state_dict(self.state_dict)
         return GreedyPolicy(net.eval())
 

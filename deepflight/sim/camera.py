@@ -252,6 +252,25 @@ class ForestCamera:
             return rgba, depth, np.asarray(seg, dtype=np.int64).reshape(cfg.height_px, cfg.width_px)
         return rgba, depth
 
+    def render_depth(self, lens, forward_xy) -> np.ndarray:
+        """Metric depth ``float64 (H, W)``, metres along the optical axis as a depth camera
+        reports it: the cylinders from the depth buffer (OpenGL's non-linear depth undone with
+        the near and far planes), the ground plane by each background pixel's ray, ``inf``
+        for the sky."""
+        cfg = self.cfg
+        _, buf = self.render_bare(lens, forward_xy)
+        near, far = cfg.near_m, cfg.range_m
+        ndc = 2.0 * buf.astype(np.float64) - 1.0
+        z = 2.0 * near * far / (far + near - ndc * (far - near))
+        background = buf >= 1.0 - 1e-6
+        # a background ray's world climb per metre along the axis (rays are (1, left, up) in the
+        # camera frame, pitched up by the mount tilt); it meets the ground where it falls lens-z
+        ct, st = math.cos(self._tilt), math.sin(self._tilt)
+        climb = st * self._rays[..., 0] + ct * self._rays[..., 2]
+        with np.errstate(divide="ignore"):
+            ground = np.where(climb < 0, lens[2] / -climb, np.inf)
+        return np.where(background, ground, z)
+
     def render(self, lens, forward_xy) -> np.ndarray:
         """RGB ``uint8 (H, W, 3)``: cylinders from pybullet, sky and ground composited."""
         if self._shader is not None:

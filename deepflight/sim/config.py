@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 from deepflight.common.actions import FORWARD_SPEED_M_S, N_ACTIONS, YAW_RATE_STEP_RAD_S, yaw_rate_of
 from deepflight.common.looks import LOOKS
 from deepflight.common.observation import STACK
+from deepflight.common.sensors import LASER_BEAMS, LASER_FOV_DEG, LASER_RANGE_M, SENSORS
 
 
 def _check(cond: bool, name: str, value, why: str) -> None:
@@ -259,6 +260,10 @@ class EnvConfig:
     plain_share: float = 0.0
     # The goal task (SPEC §1): None (the default) is the paper's MDP, with no goal.
     goal: GoalConfig | None = None
+    # What the policy sees (SPEC §1 "sensor"): rgb (the camera, the paper's), depth (metric
+    # depth, a stereo camera's errors) or laser (the 2D scan, a scanner's errors); the errors
+    # are deepflight.sim.sensors', the observation's encoding deepflight.common.sensors'.
+    sensor: str = "rgb"
 
     def __post_init__(self):
         _finite(self)
@@ -283,6 +288,10 @@ class EnvConfig:
                f"observations stack {STACK} frames (deepflight.common.observation), as the runner and models do")
         _check(self.max_steps >= 1, "max_steps", self.max_steps, "must be >= 1")
         _check(self.looks in LOOKS, "looks", self.looks, f"must be one of {', '.join(LOOKS)}")
+        _check(self.sensor in SENSORS, "sensor", self.sensor, f"must be one of {', '.join(SENSORS)}")
+        _check(self.sensor != "laser" or (self.laser.beams, self.laser.fov_deg, self.laser.range_m)
+               == (LASER_BEAMS, LASER_FOV_DEG, LASER_RANGE_M), "laser", self.laser,
+               "a laser policy reads SPEC §1's scan (270 deg, 1081 beams, 30 m): deepflight.common.sensors")
         _check(0 <= self.plain_share <= 1, "plain_share", self.plain_share, "must be in [0, 1]")
         _check(self.plain_share == 0 or self.looks == "randomized", "plain_share", self.plain_share,
                "only randomized looks mix in plain episodes")

@@ -81,7 +81,8 @@ import numpy as np
 from gymnasium import spaces
 
 from deepflight.common.goal import goal_relative
-from deepflight.common.observation import FRAME_SIZE
+from deepflight.common.sensors import observation_shape
+from deepflight.sim import sensors
 from deepflight.common.preprocess import to_policy_frame
 from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
 from deepflight.sim.forest import Forest, scripted_forest, start_yaw_and_forest
@@ -107,7 +108,7 @@ class ForestEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None, forest=None, looks=None,
-                 goal=None):
+                 goal=None, sensor=None):
         self.config = config if config is not None else EnvConfig()
         if not isinstance(self.config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(self.config).__name__}")
@@ -121,12 +122,16 @@ class ForestEnv(gym.Env):
                     raise ValueError(f"goal={goal!r} must be a GoalConfig or a distance in metres")
                 goal = GoalConfig(distance_m=float(goal))
             self.config = replace(self.config, goal=goal)
+        if sensor is not None:  # "rgb", "depth" or "laser" (SPEC §1)
+            self.config = replace(self.config, sensor=sensor)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode={render_mode!r} is not supported; use one of "
                              f"{self.metadata['render_modes']} or None")
         self.render_mode = render_mode
         cfg = self.config
-        self.observation_space = spaces.Box(0, 255, (cfg.stack, FRAME_SIZE, FRAME_SIZE), np.uint8)
+        self.observation_space = spaces.Box(0, 255, observation_shape(cfg.sensor), np.uint8)
+        self._sensor_model = None  # the episode's error model (depth, laser), drawn at reset
+        self._sensor_rng = None
         self.action_space = spaces.Discrete(cfg.n_actions)
         self._ticks = int(round(cfg.vehicle.physics_hz / cfg.policy_hz))
         self.world = ForestWorld(cfg.vehicle, cfg.camera, cfg.laser)
@@ -181,6 +186,10 @@ class ForestEnv(gym.Env):
                                  f"({cfg.goal.arrival_radius_m:g} m) of the start")
             self._goal_steps = cfg.goal_time_limit_steps(straight_m)
         self.world.reset(forest, x, y, cfg.altitude_m, yaw, cfg.forward_speed_m_s, look=self.look)
+        if cfg.sensor != "rgb":  # the error model as the look perturbs it, and its noise: the seed's own streams
+            sensor_seed = seed if seed is not None else int(self.np_random.integers(2 ** 62))
+            self._sensor_model = sensors.model_for(cfg.sensor, cfg.looks, sensor_seed)
+            self._sensor_rng = sensors.noise_rng(sensor_seed)
         self._tracker.reset()
         self._steps = 0
         self._distance_m = 0.0
@@ -247,9 +256,17 @@ class ForestEnv(gym.Env):
         return int(action)
 
     def _capture(self, s) -> np.ndarray:
-        rgb = self.world.render(s)
-        self._last_rgb = rgb
-        return to_policy_frame(rgb)
+        """The sensor's reading of state ``s`` as one frame of the observation."""
+        sensor = self.config.sensor
+        if sensor == "rgb" or self.render_mode == "rgb_array":
+            rgb = self.world.render(s)
+            self._last_rgb = rgb
+            if sensor == "rgb":
+                return to_policy_frame(rgb)
+        if sensor == "laser":
+            return sensors.laser_frame(self._sensor_model, self.world.laser_scan_fast(s), self._sensor_rng,
+                                       self.config.laser.range_m)
+        return sensors.depth_frame(self._sensor_model, self.world.render_depth(s), self._sensor_rng)
 
     def _laser(self, s):
         idx, ranges = self.world.laser_min_ranges(s)

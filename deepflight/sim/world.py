@@ -103,6 +103,19 @@ class ForestWorld:
             rgb = self._effects.apply(rgb, s.t_s, s.yaw_rate)
         return rgb
 
+    def render_depth(self, s: VehicleState) -> np.ndarray:
+        """Metric depth (m, ``inf`` for the sky) from the camera's pose in state ``s``: the
+        ``depth`` sensor's truth, before its error model (:mod:`deepflight.sim.sensors`)."""
+        lens, fwd = look_at(s.x, s.y, s.z, s.yaw, self.camera_cfg)
+        self.camera.sync(lens[:2], s.yaw, self.nearby(s.x, s.y))
+        return self.camera.render_depth(lens, fwd)
+
+    def laser_scan_fast(self, s: VehicleState) -> np.ndarray:
+        """:meth:`laser_scan`'s ranges by :func:`~deepflight.sim.laser.fast_scan`: the ``laser`` sensor's truth."""
+        idx = self.nearby(s.x, s.y)
+        f = self.forest
+        return laser.fast_scan(self.laser_cfg, s.x, s.y, s.yaw, f.x[idx], f.y[idx], f.radius[idx])
+
     def close(self) -> None:
         self.camera.close()
         if self.client is not None and p.isConnected(self.client):
