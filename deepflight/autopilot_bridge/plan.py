@@ -178,7 +178,8 @@ class Plan:
         self.state = M.MISSION_STATE_NO_MISSION
         self.version = 0  # counts mission uploads and clears: a mission being flown starts over
         self.fence = Fence((), origin)
-        self.listeners = []  # objects with on_current(seq) and on_reached(seq) (the protocol)
+        # objects with on_current(seq), on_reached(seq) and on_stored(plan_type): the protocol, the run log
+        self.listeners = []
 
     def store(self, plan_type: int, items: tuple) -> None:
         self.items[plan_type] = tuple(items)
@@ -188,6 +189,8 @@ class Plan:
             self.state = M.MISSION_STATE_NOT_STARTED if items else M.MISSION_STATE_NO_MISSION
         elif plan_type == FENCE:
             self.fence = Fence(self.items[FENCE], self.origin)
+        for lst in self.listeners:
+            lst.on_stored(plan_type)
 
     def clear(self, plan_type: int) -> None:
         self.store(plan_type, ())

@@ -52,6 +52,7 @@ from deepflight.link.frames import GeoOrigin
 from deepflight.autopilot_bridge.udp import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
 from deepflight.autopilot_bridge.personality import personality_for
+from deepflight.autopilot_bridge.plan import MISSION
 from deepflight.link.signing import LinkSigning
 from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO
 from deepflight.link.modes import Mode
@@ -131,6 +132,41 @@ class RunLog:
             self._f = None
 
 
+class MissionLog:
+    """The mission's progress in the run log (a ``Plan`` listener), so a harness or a replay
+    reads it as it reads collisions: ``{"type": "mission", "t_s", "event", ...}`` with event
+    ``uploaded`` (every item: ``seq``, ``command``, its place in the sim's frame ``x``, ``y``,
+    ``z`` (None where it names none, ``Plan.local``) and ``param1``-``param2``: hold and
+    acceptance radius), ``current`` (``seq``: MISSION_CURRENT moved) and ``reached`` (``seq``:
+    MISSION_ITEM_REACHED)."""
+
+    def __init__(self, plan, log: RunLog, clock):
+        self.plan, self.log, self.clock = plan, log, clock
+
+    def _write(self, event: str, **fields) -> None:
+        self.log.write({"type": "mission", "t_s": self.clock.now_s(), "event": event, **fields})
+
+    def on_current(self, seq: int) -> None:
+        self._write("current", seq=seq)
+
+    def on_reached(self, seq: int) -> None:
+        self._write("reached", seq=seq)
+
+    def on_stored(self, plan_type: int) -> None:
+        if plan_type != MISSION:
+            return
+        items = []
+        for it in self.plan.mission:
+            x, y, z = self.plan.local(it)
+            items.append({"seq": it.seq, "command": it.command, "x": x, "y": y, "z": z,
+                          "param1": _finite_or_none(it.param1), "param2": _finite_or_none(it.param2)})
+        self._write("uploaded", items=items)
+
+
+def _finite_or_none(v: float):
+    return float(v) if math.isfinite(v) else None  # NaN (MAVLink's "unused") is not JSON
+
+
 def _setpoint_json(sp):
     if sp is None:
         return None
@@ -192,6 +228,7 @@ class Sitl:
                                         sysid=cfg.sysid, origin=cfg.origin, on_event=self._event,
                                         signing=self.signing)
         self.protocol.peers = self.peers
+        self.autopilot.plan.listeners.append(MissionLog(self.autopilot.plan, self.log, self.clock))
         self.camera = CameraStreamWriter(cfg.camera_targets) if cfg.camera_rate_hz > 0 else None
         self._dt = self.world.dt_s
         # lockstep: the env's rule at the env's rate (each step's end), the state log on the same ticks

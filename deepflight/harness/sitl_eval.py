@@ -160,13 +160,22 @@ _CHILD_SETUP = _die_with_parent if sys.platform.startswith("linux") else None
 class EpisodeRun(object):
     """What one full-stack episode left: vehicle and runner logs, and how it ended."""
 
-    def __init__(self, vehicle_log, runner_log, ended, wall_s):
+    def __init__(self, vehicle_log, runner_log, ended, wall_s, land_seq=None):
         self.vehicle_log, self.runner_log, self.ended, self.wall_s = vehicle_log, runner_log, ended, wall_s
+        self.land_seq = land_seq  # a mission's LAND item (None: no mission)
 
 
 def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
-                boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None, looks=("plain", None)):
+                boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None, looks=("plain", None),
+                mission=None, mission_weight=None):
     """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`.
+
+    ``mission``: a :class:`~deepflight.harness.ground_station.GroundMission`, uploaded through
+    the watching ground station's client once the vehicle is up and before the runner starts
+    (so its download finds it); the runner flies it (``fly --mission --mission-weight W``), and
+    the episode ends as well when MISSION_CURRENT reaches the LAND item (the runner handed the
+    landing back: ``ended`` "reached"). In lockstep the vehicle flies one step past ``max_s``,
+    so an arrival on the last step is still handed back and logged.
 
     ``looks``: ``(name, seed)``: the vehicle's camera shows the look ``name`` drawn from
     ``seed`` (SPEC §1; the env's look of that seed), ``("plain", None)`` the paper's.
@@ -191,8 +200,9 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
             world += ["--seed", str(looks[1])]
         takeoff = ["--arm", "--takeoff"]
     else:
+        flown_s = float(max_s) + (0.1 if mission is not None else 0.0)
         world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
-                 "--exit-on-collision", "--duration", repr(float(max_s)), "--linger", repr(LINGER_S)]
+                 "--exit-on-collision", "--duration", repr(flown_s), "--linger", repr(LINGER_S)]
         takeoff = []  # already flying: the runner takes over as from a pilot
     world += ["--looks", looks[0]]
     limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
@@ -204,22 +214,32 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
                                          "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
                                    stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"),
                                    preexec_fn=_CHILD_SETUP)
-        runner = subprocess.Popen(py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
-                                        "--mavlink", "udpin:127.0.0.1:%d" % runner_port,
-                                        "--camera", "udp:127.0.0.1:%d" % cam_port, "--log", rlog,
-                                        "--max-flight-time", "100000", "--geofence", "100000"]
-                                  + (["--record-frames", str(record_frames)] if record_frames else []),
-                                  stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"),
-                                  preexec_fn=_CHILD_SETUP)
         watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, MonotonicClock(), source_system=254,
                               source_component=190)
         # Speak first, so the vehicle knows this ground station's address from the start.
         watch.connection.conn.last_address = ("127.0.0.1", listen)
         t0_wall = time.monotonic()
+        runner, land_seq = None, None
         try:
-            ended, t_control = _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, t0_wall + limit_wall)
+            ended = None
+            if mission is not None:
+                ended, land_seq = _upload(watch, vehicle, mission, boot_timeout_s, os.path.join(workdir, "mission.plan"))
+            t_control = None
+            if ended is None:
+                runner = subprocess.Popen(
+                    py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
+                        "--mavlink", "udpin:127.0.0.1:%d" % runner_port, "--camera", "udp:127.0.0.1:%d" % cam_port,
+                        "--log", rlog, "--max-flight-time", "100000", "--geofence", "100000"]
+                    + (["--record-frames", str(record_frames)] if record_frames else [])
+                    + (["--mission"] if mission is not None else [])
+                    + (["--mission-weight", repr(float(mission_weight))] if mission_weight is not None else []),
+                    stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "runner.err"), "w"),
+                    preexec_fn=_CHILD_SETUP)
+                ended, t_control = _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, t0_wall + limit_wall,
+                                                  land_seq)
         finally:
-            _stop(runner)
+            if runner is not None:
+                _stop(runner)
             _stop(vehicle)
             watch.close()
         # A process that finds its port taken (another process bound that port itself, after
@@ -235,7 +255,27 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
         _, start, collisions = _control_window(_read_jsonl(vlog), max_s)
         if start is not None and not collisions:
             ended = "time limit"
-    return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall)
+    return EpisodeRun(vlog, rlog, ended, time.monotonic() - t0_wall, land_seq)
+
+
+def _upload(watch, vehicle, mission, timeout_s, plan_path):
+    """Upload ``mission`` as the ground station once the vehicle's heartbeat is heard, keep it as
+    a QGroundControl plan file; (None, the LAND item's seq), or (why not, None)."""
+    from deepflight.ground.planfile import write_plan
+    from deepflight.harness.ground_station import upload
+    from deepflight.link.errors import LinkError
+
+    def feed():
+        if vehicle.poll() is not None:
+            raise LinkError("the vehicle exited (%s)" % vehicle.returncode)
+
+    try:
+        watch.connection.wait_autopilot(timeout_s)
+        items = upload(watch, mission, feed=feed)
+    except LinkError as e:
+        return "mission upload failed: %s" % e, None
+    write_plan(plan_path, items, watch.mission.home())
+    return None, mission.land_seq(watch.connection.autopilot.mission_item0_is_home)
 
 
 def _lockstep_ending(vlog):
@@ -243,14 +283,17 @@ def _lockstep_ending(vlog):
     return "collision" if any(r["type"] == "collision" for r in _read_jsonl(vlog)) else "time limit"
 
 
-def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline):
+def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline, land_seq=None):
     """Watch one episode's processes as a ground station until it ends or the wall-clock
     ``deadline`` passes; returns how it ended and the vehicle time the runner took control
-    (None if it never did)."""
+    (None if it never did). ``land_seq``: a mission's LAND item, whose MISSION_CURRENT ends it
+    ("reached": the runner handed the landing back)."""
     t_control = None
     while time.monotonic() < deadline:
         watch.connection.wait_readable(0.05)
         watch.connection.poll()
+        if land_seq is not None and watch.mission.current_seq == land_seq:
+            return "reached", t_control
         # In lockstep the vehicle ends the episode itself, closes its log and says so; it
         # lingers, answering the runner's hold on its way out, until stopped.
         if lockstep is not None and any(text.startswith("run ended") for _, _, text in watch.connection.statustexts):
@@ -282,21 +325,35 @@ class EpisodeOutcome(object):
 
 
 def fly_seed(index, seed, model, env_config, workdir, speed=1.0, backend="auto", autopilot="px4", lockstep=False,
-             max_s=100.0):
+             max_s=100.0, mission_weight=None):
     """Fly episode ``index`` of an evaluation, the forest and start of ``ForestEnv.reset(seed=seed)``,
     end to end (:func:`fly_episode`) and read it (:func:`episode_result`); an :class:`EpisodeOutcome`.
-    ``sitl-eval`` calls it once per episode, here or in a Ray task."""
+    ``sitl-eval`` calls it once per episode, here or in a Ray task.
+
+    With the goal task (``env_config.goal``) the episode is the env's mission of that seed: its
+    goal (``sim/goal.py`` ``draw_goal``) uploaded as a mission (``ground_station.goal_mission``),
+    flown by the runner with the goal rule at ``mission_weight``, within the env's time limit
+    (``EnvConfig.goal_time_limit_steps``: twice the straight flight) instead of ``max_s``."""
     from deepflight.sim.env import ForestEnv
 
     env = ForestEnv(env_config)
     try:
         forest, start = scene_for_seed(env, seed)
+        goal = env.goal  # the env's goal of this seed (None without the goal task)
     finally:
         env.close()
+    mission = None
+    if goal is not None:
+        from deepflight.harness.ground_station import goal_mission
+
+        mission = goal_mission(goal, env_config)
+        straight_m = math.hypot(goal[0] - start[0], goal[1] - start[1])
+        max_s = env_config.goal_time_limit_steps(straight_m) / env_config.policy_hz
     run = fly_episode(model, forest, start, workdir, speed=speed, max_s=max_s, backend=backend, autopilot=autopilot,
-                      lockstep=(seed, env_config.forest.name) if lockstep else None, looks=(env_config.looks, seed))
+                      lockstep=(seed, env_config.forest.name) if lockstep else None, looks=(env_config.looks, seed),
+                      mission=mission, mission_weight=mission_weight)
     try:
-        result, error = episode_result(seed, run, forest, env_config, max_s=max_s), None
+        result, error = episode_result(seed, run, forest, env_config, max_s=max_s, goal=goal), None
     except RuntimeError as e:
         result, error = None, str(e)
     return EpisodeOutcome(index, seed, result, run.ended, run.wall_s, runner_summary(run), error, workdir,
@@ -314,8 +371,19 @@ def _control_window(log, max_s):
     return states, start, [r for r in log if r["type"] == "collision" and t0 <= r["t_s"] <= t0 + max_s + 1e-6]
 
 
-def episode_result(seed, run, forest, env_config, max_s=100.0):
-    """The :class:`~deepflight.policy.evaluate.EpisodeResult` of a full-stack episode, from its logs."""
+def _reached_at(log, land_seq, t0, max_s):
+    """The vehicle time MISSION_CURRENT first named the LAND item within ``max_s`` of ``t0`` (the
+    runner handed the landing back: the goal reached), from the log's ``mission`` records; None if never."""
+    return next((r["t_s"] for r in log if r["type"] == "mission" and r["event"] == "current"
+                 and r["seq"] == land_seq and t0 - 1e-9 <= r["t_s"] <= t0 + max_s + 1e-6), None)
+
+
+def episode_result(seed, run, forest, env_config, max_s=100.0, goal=None):
+    """The :class:`~deepflight.policy.evaluate.EpisodeResult` of a full-stack episode, from its logs.
+
+    ``goal`` (x, y): a mission to it (``fly_episode(mission=...)``): it ends reached when the
+    runner handed the landing back (``mission`` records of the vehicle log), and the result
+    carries the ``mission`` record ``deepflight eval --goal`` keeps (policy/evaluate.py)."""
     from deepflight.policy.evaluate import EpisodeResult
     from deepflight.sim.laser import per_cylinder_min_range
     from deepflight.sim.metrics import EncounterTracker
@@ -326,7 +394,12 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     if start is None:
         raise RuntimeError("the runner never took control (%s); see %s" % (run.ended, run.vehicle_log))
     t0 = states[start]["t_s"]
-    t_end = collisions[0]["t_s"] if collisions else t0 + max_s
+    reach_t = _reached_at(log, run.land_seq, t0, max_s) if goal is not None else None
+    if reach_t is not None:  # a collision after the hand-back is not the episode's
+        collisions = [c for c in collisions if c["t_s"] <= reach_t + 1e-9]
+        if collisions:
+            reach_t = None
+    t_end = collisions[0]["t_s"] if collisions else (reach_t if reach_t is not None else t0 + max_s)
     # up to the crash (whose own record, at the crash's tick in lockstep, the collision stands for)
     window = [r for r in states[start:] if (r["t_s"] < t_end - 1e-9 if collisions else r["t_s"] <= t_end + 1e-6)]
     tracker = EncounterTracker(env_config.reward.safe_distance_m)
@@ -349,8 +422,17 @@ def episode_result(seed, run, forest, env_config, max_s=100.0):
     displacement = math.hypot(path[-1][0] - path[0][0], path[-1][1] - path[0][1]) if path else 0.0
     scene = next((r for r in log if r["type"] == "scene"), {})
     look = scene.get("look") if scene.get("looks", "plain") != "plain" else None
+    mission = None
+    if goal is not None:
+        gx, gy = float(goal[0]), float(goal[1])
+        straight_m = math.hypot(gx - path[0][0], gy - path[0][1])
+        mission = {"reached": reach_t is not None, "timed_out": not crashed and reach_t is None,
+                   "time_s": float(t_last - t0),
+                   "path_over_straight": float(distance) / (straight_m - env_config.goal.arrival_radius_m),
+                   "straight_m": straight_m, "goal": [gx, gy],
+                   "goal_distance_m": math.hypot(gx - path[-1][0], gy - path[-1][1])}
     result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total), displacement,
-                           look=look)
+                           look=look, mission=mission)
     result.path = path
     return result
 
@@ -375,24 +457,36 @@ def two_proportion_test(crashes_a, encountered_a, crashes_b, encountered_b, z_cr
 DISTANCE_TOLERANCE_M = 0.01  # issue 13: "distance within 1 cm"
 
 
+def outcome(result):
+    """A mission's outcome, as the mission table counts it: "reached", "collided" or "timed out"
+    (None for an episode without a goal)."""
+    m = result.mission
+    if m is None:
+        return None
+    return "reached" if m["reached"] else "collided" if result.crashed else "timed out"
+
+
 def episode_identity(full_stack, in_process):
     """Episode by episode: is the full-stack episode the in-process one (same crash, encounters
-    and steps, distance within 1 cm)? For each that is not, the first step whose position
-    differs (both need ``path``). Returns the JSON record ``sitl-eval --lockstep --compare`` keeps."""
+    and steps, distance within 1 cm; for missions the same outcome too)? For each that is not,
+    the first step whose position differs (both need ``path``). Returns the JSON record
+    ``sitl-eval --lockstep --compare`` (and ``--mission``) keeps."""
     same, differ, worst = 0, [], 0.0
     for a, b in zip(full_stack, in_process):
         d = abs(a.distance_m - b.distance_m)
         worst = max(worst, d)
-        if (a.crashed, a.obstacles_encountered, a.steps) == (b.crashed, b.obstacles_encountered, b.steps) \
-                and d <= DISTANCE_TOLERANCE_M:
+        if (a.crashed, a.obstacles_encountered, a.steps, outcome(a)) \
+                == (b.crashed, b.obstacles_encountered, b.steps, outcome(b)) and d <= DISTANCE_TOLERANCE_M:
             same += 1
             continue
         first = next((k for k, (p, q) in enumerate(zip(a.path, b.path)) if p != q), min(len(a.path), len(b.path)))
         gap = math.hypot(a.path[first][0] - b.path[first][0], a.path[first][1] - b.path[first][1]) \
             if first < min(len(a.path), len(b.path)) else None
         differ.append({"seed": a.seed, "first_differing_step": first, "gap_m_there": gap,
-                       "full_stack": [a.steps, a.crashed, a.obstacles_encountered, a.distance_m],
-                       "in_process": [b.steps, b.crashed, b.obstacles_encountered, b.distance_m]})
+                       "full_stack": [a.steps, a.crashed, a.obstacles_encountered, a.distance_m]
+                       + ([outcome(a)] if a.mission else []),
+                       "in_process": [b.steps, b.crashed, b.obstacles_encountered, b.distance_m]
+                       + ([outcome(b)] if b.mission else [])})
     bit_exact = sum(a.path == b.path for a, b in zip(full_stack, in_process))
     return {"episodes": len(full_stack), "identical": same, "bit_exact_paths": bit_exact,
             "max_distance_diff_m": worst, "differing": differ}

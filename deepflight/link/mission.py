@@ -1,6 +1,11 @@
 """The vehicle's mission, read from the companion computer (MAVSDK's ``mission_raw``).
 
-:meth:`Mission.download` reads the stored mission as a ground station does: MISSION_REQUEST_LIST
+:meth:`Mission.upload` stores a mission as a ground station does (MAVSDK's
+``mission_raw.upload_mission``): MISSION_COUNT, then the vehicle asks for each item with
+MISSION_REQUEST_INT (or the legacy MISSION_REQUEST) and is answered with MISSION_ITEM_INT,
+until its MISSION_ACK; the count is sent again every ``RETRY_S`` until the first request,
+``TRIES`` times, and a vehicle that stops asking for ``UPLOAD_TIMEOUT_S`` ends it (the
+vehicle's own retries ask again meanwhile). :meth:`Mission.download` reads the stored mission as a ground station does: MISSION_REQUEST_LIST
 -> MISSION_COUNT, then MISSION_REQUEST_INT for each item in turn -> MISSION_ITEM_INT, and a
 MISSION_ACK ACCEPTED at the end. Each request is sent again after ``RETRY_S`` without its
 answer, ``TRIES`` times, the figures of MAVSDK's mission transfer (0.25 s, a handful of
@@ -29,6 +34,7 @@ TRIES = 8  # of one request: 2 s of silence ends a download
 MAX_ITEMS = 500  # PX4's room for a mission (and the simulated vehicle's, autopilot_bridge/plan.py)
 CURRENT_TIMEOUT_S = 2.0  # set_current: the MISSION_CURRENT that shows the new item
 HOME_TIMEOUT_S = 3.0
+UPLOAD_TIMEOUT_S = 5.0  # upload: silence from the vehicle this long after a request ends it (PX4's own timeout)
 
 
 class MissionItem(NamedTuple):
@@ -65,6 +71,12 @@ class Home(NamedTuple):
                                          frames.GeoOrigin(self.lat_deg, self.lon_deg, self.alt_m))
         return self.x_m + e, self.y_m + n
 
+    def to_global(self, x_m, y_m):
+        """(lat_deg, lon_deg) of a point (x, y) ENU metres of the local frame: :meth:`to_local`'s inverse."""
+        lat, lon, _ = frames.ned_to_geodetic(y_m - self.y_m, x_m - self.x_m, 0.0,
+                                             frames.GeoOrigin(self.lat_deg, self.lon_deg, self.alt_m))
+        return lat, lon
+
 
 class Mission(object):
     def __init__(self, connection):
@@ -76,6 +88,7 @@ class Mission(object):
         self._count = None
         self._item = None
         self._ack = None
+        self._requested = []  # the item seqs the vehicle asked for during an upload, in order
 
     def _handle(self, msg, now):
         kind = msg.get_type()
@@ -92,6 +105,8 @@ class Mission(object):
             self._item = msg
         elif kind == "MISSION_ACK":
             self._ack = msg.type
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self._requested.append(msg.seq)
 
     def _target(self):
         c = self.connection
@@ -116,6 +131,54 @@ class Mission(object):
                     raise MissionError(call, self._ack)
         raise LinkError("%s: no %s from the vehicle after %d requests %.2f s apart"
                         % (call, what, TRIES, RETRY_S))
+
+    def upload(self, items, feed=None, timeout_s=UPLOAD_TIMEOUT_S):
+        """Store ``items`` (:class:`MissionItem`, seq 0, 1, ... in order) as the vehicle's mission.
+        Returns when the vehicle's MISSION_ACK accepts it; :class:`~.errors.MissionError` with the
+        vehicle's MAV_MISSION_RESULT when it refuses, :class:`~.errors.LinkError` when it is silent."""
+        call = "mission.upload()"
+        items = tuple(items)
+        if [it.seq for it in items] != list(range(len(items))):
+            raise ValueError("%s: item seqs must run 0, 1, ... in order (got %s)" % (call, [it.seq for it in items]))
+        if len(items) > MAX_ITEMS:
+            raise ValueError("%s: %d items, more than a mission has room for (%d)" % (call, len(items), MAX_ITEMS))
+        sysid, compid = self._target()
+        c, mav = self.connection, self.connection.conn.mav
+        self._ack, self._requested = None, []
+        asked = False  # the vehicle has asked for an item: the count arrived
+        counts = 0
+        next_count = last_heard = c.clock.now_s()
+        while True:
+            now = c.clock.now_s()
+            if not asked and now >= next_count:
+                if counts == TRIES:
+                    raise LinkError("%s: no MISSION_REQUEST_INT for the count of %d items after %d tries %.2f s apart"
+                                    % (call, len(items), TRIES, RETRY_S))
+                mav.mission_count_send(sysid, compid, len(items), M.MAV_MISSION_TYPE_MISSION)
+                counts += 1
+                next_count = now + RETRY_S
+            c.wait_readable(0.01)
+            c.poll()
+            if feed is not None:
+                feed()
+            while self._requested:
+                seq = self._requested.pop(0)
+                if not 0 <= seq < len(items):
+                    raise LinkError("%s: the vehicle asked for item %d of %d" % (call, seq, len(items)))
+                it = items[seq]
+                mav.mission_item_int_send(sysid, compid, it.seq, it.frame, it.command, it.current, it.autocontinue,
+                                          it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z,
+                                          M.MAV_MISSION_TYPE_MISSION)
+                asked, last_heard = True, c.clock.now_s()
+            if self._ack is not None:
+                if self._ack != M.MAV_MISSION_ACCEPTED:
+                    raise MissionError(call, self._ack)
+                if asked or not items:
+                    return
+                self._ack = None  # an answer to an earlier transfer
+            if asked and c.clock.now_s() - last_heard > timeout_s:
+                raise LinkError("%s: the vehicle stopped asking for items (%.0f s without a MISSION_REQUEST_INT or "
+                                "its MISSION_ACK)" % (call, timeout_s))
 
     def download(self, feed=None):
         """The vehicle's mission, a tuple of :class:`MissionItem` in order (empty: none stored)."""

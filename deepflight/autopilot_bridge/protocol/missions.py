@@ -208,6 +208,9 @@ class Missions:
     def on_current(self, seq: int) -> None:
         self.proto.broadcast(self.proto.message(M.MAVLINK_MSG_ID_MISSION_CURRENT))
 
+    def on_stored(self, plan_type: int) -> None:
+        pass  # the upload's own MISSION_ACK and MISSION_CURRENT say it (_take)
+
     def on_reached(self, seq: int) -> None:
         text = self.proto.personality.ITEM_REACHED_TEXT
         if text:
