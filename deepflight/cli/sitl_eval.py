@@ -1,6 +1,10 @@
 """``deepflight sitl-eval``: evaluate a model end to end, vehicle and runner as separate processes.
 
-Writes the same table and JSON as ``deepflight eval`` (episode i: the forest of seed S+i).
+Writes the same table and JSON as ``deepflight eval`` (episode i: the forest of seed S+i). With
+``--mission`` every episode is the env's mission of its seed (``deepflight eval --goal``'s):
+its goal uploaded to the vehicle as a mission by a ground station's client, flown by the
+runner (``fly --mission``), scored in the mission table; in lockstep compared with the env's
+episode of the same seed, episode by episode.
 """
 import argparse
 import contextlib
@@ -9,6 +13,7 @@ import sys
 
 from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
 
+from deepflight.common.goal import DEFAULT_WEIGHT
 from deepflight.common.modelfile import EXPORTED
 from deepflight.common.seeds import EVAL_SEED_BASE
 from deepflight.onboard.config import DEFAULT_MODEL
@@ -35,6 +40,14 @@ def configure(parser):
     parser.add_argument("--compare", action="store_true",
                         help="also evaluate the model in process (`deepflight eval`) on the same forests and "
                              "test the two avoidance rates for equality (two-proportion z-test, 95 %%)")
+    g = parser.add_argument_group("missions (the goal task, SPEC §1; docs/missions.md)")
+    g.add_argument("--mission", type=float, nargs="?", const=100.0, default=None, metavar="DISTANCE_M",
+                   help="every episode the env's mission of its seed (`deepflight eval --goal DISTANCE_M`, alone: "
+                        "100 m): the goal uploaded as a waypoint and a LAND, flown by `fly --mission`; the mission "
+                        "table; in lockstep compared with the env's episodes one by one")
+    g.add_argument("--goal-weight", type=float, default=None, metavar="W",
+                   help="the goal rule's weight (`fly --mission-weight`, `eval --goal-weight`; default %g)"
+                        % DEFAULT_WEIGHT)
     add_ray_option(parser, "every episode as a Ray task: its vehicle and runner processes on one worker")
     parser.add_argument("--parallel", type=int, default=None, metavar="N",
                         help="with --ray: N episodes at once (default: 1; see the README for how many pairs a "
@@ -63,17 +76,23 @@ def main(args):
         print("deepflight sitl-eval: error: --parallel %s: needs --ray and N >= 1" % args.parallel, file=sys.stderr)
         return 2
     try:
+        config, weight = _config(args)
+    except ValueError as e:
+        print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
+        return 2
+    try:
         Policy(args.model, args.backend, warmup=1)  # refuse here, not in every episode
     except ModelRefused as e:
         print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
         return 2
-    from deepflight.harness.sitl_eval import episode_identity, fly_seed, format_identity, two_proportion_test
+    from deepflight.harness.sitl_eval import episode_identity, fly_seed, format_identity, outcome, \
+        two_proportion_test
     from deepflight.policy import evaluate as ev
-    from deepflight.sim.config import EnvConfig, forest_config
 
-    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
     flight = dict(model=args.model, env_config=config, speed=speed, backend=args.backend, autopilot=args.autopilot,
                   lockstep=args.lockstep)
+    if weight is not None:
+        flight["mission_weight"] = weight
     with contextlib.ExitStack() as ray_up:
         if args.ray is None:
             workdir = _workdir(args)
@@ -99,15 +118,21 @@ def main(args):
                 return 1
             done[o.index] = o
             r = o.result
+            what = ("%s in %.1f s" % (outcome(r), r.mission["time_s"]) if r.mission is not None
+                    else "crash" if r.crashed else "no crash")
             print("episode %d/%d seed %d: %.1f m, %d encountered, %s (%s, %.0f s wall%s)"
-                  % (o.index + 1, args.episodes, o.seed, r.distance_m, r.obstacles_encountered,
-                     "crash" if r.crashed else "no crash", o.ended, o.wall_s,
-                     "" if args.ray is None else ", on %s" % o.host), file=sys.stderr, flush=True)
+                  % (o.index + 1, args.episodes, o.seed, r.distance_m, r.obstacles_encountered, what, o.ended,
+                     o.wall_s, "" if args.ray is None else ", on %s" % o.host), file=sys.stderr, flush=True)
     ordered = [done[i] for i in range(args.episodes)]
     results, walls = [o.result for o in ordered], [o.wall_s for o in ordered]
     latencies = [(o.runner["latency_ms_p50"], o.runner["latency_ms_p99"], o.runner["setpoint_rate_hz"])
                  for o in ordered if o.runner and o.runner.get("latency_ms_p50") is not None]
-    summary = ev.summarize("dqn-sitl", results, args.seed, config)
+    mission = weight is not None
+    summary = ev.summarize("dqn-sitl" + (" w=%g" % weight if mission else ""), results, args.seed, config)
+    if mission:
+        summary["goal_weight"] = weight
+        for d, o in zip(summary["episodes_detail"], ordered):  # the runner's own count, beside the steps
+            d["runner_decisions"] = o.runner.get("decisions") if o.runner else None
     summary["paper"] = ev._paper_row("dqn")  # a trained model sits beside the paper's DQN
     summary["model_path"] = os.path.abspath(args.model)
     summary["full_stack"] = {"speed": None if args.lockstep else speed, "lockstep": args.lockstep,
@@ -121,26 +146,31 @@ def main(args):
                                       "runner_latency_ms_p99_max": max(lat[1]),
                                       "setpoint_rate_hz_min": min(lat[2])})
     table = [summary]
-    if args.compare:
+    compare = args.compare or (mission and args.lockstep)  # a lockstep mission run is its comparison
+    if compare:
         import functools
 
-        from deepflight.policy.baselines import make_policy
+        from deepflight.policy.baselines import make_policy, policy_label
 
-        inproc_results = ev.evaluate(functools.partial(make_policy, args.model), args.episodes, args.seed, config,
-                                     progress=False, keep_paths=args.episodes if args.lockstep else 0)
-        inproc = ev.summarize("dqn", inproc_results, args.seed, config)
-        z, same = two_proportion_test(summary["crashes"], summary["obstacles_encountered"], inproc["crashes"],
-                                      inproc["obstacles_encountered"])
+        inproc_results = ev.evaluate(functools.partial(make_policy, args.model, weight), args.episodes, args.seed,
+                                     config, progress=False, keep_paths=args.episodes if args.lockstep else 0)
+        inproc = ev.summarize(policy_label(args.model, weight) if mission else "dqn", inproc_results, args.seed,
+                              config)
+        z = same = None
+        if not mission:  # missions are compared by their outcomes; few meet an obstacle before they end
+            z, same = two_proportion_test(summary["crashes"], summary["obstacles_encountered"], inproc["crashes"],
+                                          inproc["obstacles_encountered"])
+            summary["two_proportion_test"] = {"z": z, "equal_at_95": same}
         summary["in_process"] = {k: inproc[k] for k in ("obstacles_encountered", "crashes", "avoidance_rate",
-                                                        "mean_distance_m", "collision_free")}
+                                                        "mean_distance_m", "collision_free", "mission") if k in inproc}
         summary["in_process"]["episodes_detail"] = inproc["episodes_detail"]
-        summary["two_proportion_test"] = {"z": z, "equal_at_95": same}
         if args.lockstep:
             summary["lockstep"] = episode_identity(results, inproc_results)
         table.append(inproc)
-    print(ev.format_table(table))
-    if args.compare:
-        print("full stack vs in process: z = %.2f, %s at 95 %%" % (z, "equal" if same else "DIFFERENT"))
+    print(ev.format_mission_table(table) if mission else ev.format_table(table))
+    if compare:
+        if z is not None:
+            print("full stack vs in process: z = %.2f, %s at 95 %%" % (z, "equal" if same else "DIFFERENT"))
         if args.lockstep:
             print(format_identity(summary["lockstep"]))
     if args.json:
@@ -150,3 +180,51 @@ def main(args):
         ev.plot_collision_free([summary], args.plot)
         print("wrote %s" % args.plot)
     return 0
+
+
+def _config(args):
+    """(EnvConfig, goal weight or None without --mission); ValueError naming the option."""
+    from dataclasses import replace
+
+    from deepflight.common.goal import check_weight
+    from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
+
+    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
+    if args.mission is None:
+        if args.goal_weight is not None:
+            raise ValueError("--goal-weight applies to missions: add --mission")
+        return config, None
+    if not args.mission > 0:
+        raise ValueError("--mission %g: the goal's distance must be > 0 m" % args.mission)
+    try:
+        weight = check_weight(DEFAULT_WEIGHT if args.goal_weight is None else args.goal_weight)
+    except ValueError as e:
+        raise ValueError("--goal-weight: %s" % e) from None
+    try:
+        return replace(config, goal=GoalConfig(distance_m=args.mission)), weight
+    except ValueError as e:
+        raise ValueError("--mission %g: %s" % (args.mission, e)) from None
+
+
+def _config(args):
+    """(EnvConfig, goal weight or None without --mission); ValueError naming the option."""
+    from dataclasses import replace
+
+    from deepflight.common.goal import check_weight
+    from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
+
+    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
+    if args.mission is None:
+        if args.goal_weight is not None:
+            raise ValueError("--goal-weight applies to missions: add --mission")
+        return config, None
+    if not args.mission > 0:
+        raise ValueError("--mission %g: the goal's distance must be > 0 m" % args.mission)
+    try:
+        weight = check_weight(DEFAULT_WEIGHT if args.goal_weight is None else args.goal_weight)
+    except ValueError as e:
+        raise ValueError("--goal-weight: %s" % e) from None
+    try:
+        return replace(config, goal=GoalConfig(distance_m=args.mission)), weight
+    except ValueError as e:
+        raise ValueError("--mission %g: %s" % (args.mission, e)) from None

@@ -489,13 +489,16 @@ def episode_identity(full_stack, in_process):
                        + ([outcome(b)] if b.mission else [])})
     bit_exact = sum(a.path == b.path for a, b in zip(full_stack, in_process))
     return {"episodes": len(full_stack), "identical": same, "bit_exact_paths": bit_exact,
-            "max_distance_diff_m": worst, "differing": differ}
+            "max_distance_diff_m": worst, "differing": differ,
+            "missions": any(a.mission is not None for a in full_stack)}
 
 
 def format_identity(rec):
-    lines = ["lockstep: %d of %d episodes identical to the in-process evaluation (same crash, encounters and "
+    lines = ["lockstep: %d of %d %s identical to the in-process evaluation (same %scrash, encounters and "
              "steps, distance within 1 cm); %d with every step's position equal to the bit; largest distance "
-             "difference %.3g m" % (rec["identical"], rec["episodes"], rec["bit_exact_paths"],
+             "difference %.3g m" % (rec["identical"], rec["episodes"],
+                                     "missions" if rec.get("missions") else "episodes",
+                                     "outcome, " if rec.get("missions") else "", rec["bit_exact_paths"],
                                      rec["max_distance_diff_m"])]
     for d in rec["differing"]:
         lines.append("  seed %d differs first at step %d (%s): full stack %s, in process %s"
