@@ -137,11 +137,11 @@ class MissionLog:
     reads it as it reads collisions: ``{"type": "mission", "t_s", "event", ...}`` with event
     ``uploaded`` (every item: ``seq``, ``command``, its place in the sim's frame ``x``, ``y``,
     ``z`` (None where it names none, ``Plan.local``) and ``param1``-``param2``: hold and
-    acceptance radius), ``current`` (``seq``: MISSION_CURRENT moved) and ``reached`` (``seq``:
-    MISSION_ITEM_REACHED)."""
+    acceptance radius; ``first_seq``: the first item flown, 1 where item 0 is ArduPilot's home),
+    ``current`` (``seq``: MISSION_CURRENT moved) and ``reached`` (``seq``: MISSION_ITEM_REACHED)."""
 
-    def __init__(self, plan, log: RunLog, clock):
-        self.plan, self.log, self.clock = plan, log, clock
+    def __init__(self, plan, log: RunLog, clock, first_seq: int = 0):
+        self.plan, self.log, self.clock, self.first_seq = plan, log, clock, first_seq
 
     def _write(self, event: str, **fields) -> None:
         self.log.write({"type": "mission", "t_s": self.clock.now_s(), "event": event, **fields})
@@ -160,7 +160,7 @@ class MissionLog:
             x, y, z = self.plan.local(it)
             items.append({"seq": it.seq, "command": it.command, "x": x, "y": y, "z": z,
                           "param1": _finite_or_none(it.param1), "param2": _finite_or_none(it.param2)})
-        self._write("uploaded", items=items)
+        self._write("uploaded", items=items, first_seq=self.first_seq)
 
 
 def _finite_or_none(v: float):
@@ -228,7 +228,8 @@ class Sitl:
                                         sysid=cfg.sysid, origin=cfg.origin, on_event=self._event,
                                         signing=self.signing)
         self.protocol.peers = self.peers
-        self.autopilot.plan.listeners.append(MissionLog(self.autopilot.plan, self.log, self.clock))
+        self.autopilot.plan.listeners.append(MissionLog(self.autopilot.plan, self.log, self.clock,
+                                                        self.autopilot.personality.MISSION_FIRST_ITEM))
         self.camera = CameraStreamWriter(cfg.camera_targets) if cfg.camera_rate_hz > 0 else None
         self._dt = self.world.dt_s
         # lockstep: the env's rule at the env's rate (each step's end), the state log on the same ticks

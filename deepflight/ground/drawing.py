@@ -7,8 +7,9 @@ A frame is two square panels of :data:`PANEL_PX` side by side over a heads-up ba
   the middle of a scale whose ends are the largest rates (±0.8 rad/s, the action set's) and
   points the way the UAV turns (REP-103: > 0 counter-clockwise, to the left);
 - :class:`MapView`: top-down, north up, centred on the vehicle: the cylinders with their
-  2.0 m reward rings (SPEC §1), the path so far, the heading, and the marks of collisions
-  and safety verdicts where they happened;
+  2.0 m reward rings (SPEC §1), the path so far, the heading, the marks of collisions
+  and safety verdicts where they happened, and a mission's waypoints with their acceptance
+  circles and the planned legs between them (the current one filled);
 - :func:`hud`: one line of text items.
 
 OpenCV, not matplotlib: a frame costs a few milliseconds (``benchmarks/replay_speed.py``),
@@ -40,6 +41,8 @@ PATH = (190, 110, 20)
 VEHICLE = (20, 20, 20)
 ARROW = (40, 230, 255)
 WHITE, RED, GREY = (255, 255, 255), (40, 40, 230), (150, 150, 150)
+WAYPOINT = (200, 40, 200)  # magenta (the same in RGB, so the matplotlib plot of cli/demo.py shares it)
+LEG = (225, 150, 225)  # the planned legs, lighter
 MARK_COLOURS = {"collision": RED, "hover": (0, 150, 255), "pause": (120, 120, 120), "hand_back": (200, 60, 200)}
 MARK_LABELS = {"collision": "collision", "hover": "hover (stale frames)", "pause": "link lost",
                "hand_back": "hand back"}
@@ -115,9 +118,13 @@ class MapView:
         k, h = self.px_per_m, self.size / 2.0
         return h + (np.asarray(x) - cx) * k, h - (np.asarray(y) - cy) * k
 
-    def draw(self, centre, path=None, yaw: float | None = None, marks=()) -> np.ndarray:
+    def draw(self, centre, path=None, yaw: float | None = None, marks=(), waypoints=(), current_seq=None,
+             legs_from=None) -> np.ndarray:
         """The map around ``centre`` (x, y); ``path``: (N, 2) x, y flown so far; ``yaw``: the
-        heading (ENU rad) drawn at ``centre``; ``marks``: :class:`~deepflight.ground.flightlog.Mark`."""
+        heading (ENU rad) drawn at ``centre``; ``marks``: :class:`~deepflight.ground.flightlog.Mark`;
+        ``waypoints``: a mission's :class:`~deepflight.ground.flightlog.Waypoint` in order, the
+        one whose seq is ``current_seq`` filled, the planned legs from ``legs_from`` (x, y;
+        None: from the first waypoint) through them."""
         cx, cy = float(centre[0]), float(centre[1])
         img = np.full((self.size, self.size, 3), GROUND, np.uint8)
         k = self.px_per_m
@@ -132,6 +139,8 @@ class MapView:
             for u, v, r in zip(us, vs, radii):
                 cv2.circle(img, _p(u, v), int((r + self.zone_m) * k * _ONE), ZONE_EDGE, 1, cv2.LINE_AA, _SHIFT)
                 cv2.circle(img, _p(u, v), int(r * k * _ONE), CYLINDER, -1, cv2.LINE_AA, _SHIFT)
+        if waypoints:
+            self._mission(img, cx, cy, waypoints, current_seq, legs_from)
         if path is not None and len(path):
             pts = np.asarray(path, dtype=float)
             u, v = self._uv(cx, cy, pts[:, 0], pts[:, 1])
@@ -143,8 +152,24 @@ class MapView:
             self._mark(img, cx, cy, m)
         if yaw is not None:
             self._vehicle(img, yaw)
-        self._furniture(img, marks)
+        self._furniture(img, marks, bool(waypoints))
         return img
+
+    def _mission(self, img, cx, cy, waypoints, current_seq, legs_from) -> None:
+        k = self.px_per_m
+        xy = ([tuple(legs_from)] if legs_from is not None else []) + [(w.x, w.y) for w in waypoints]
+        u, v = self._uv(cx, cy, [p[0] for p in xy], [p[1] for p in xy])
+        legs = np.round(np.stack([u, v], axis=1) * _ONE).astype(np.int32)
+        if len(legs) > 1:
+            cv2.polylines(img, [legs], False, LEG, 2, cv2.LINE_AA, _SHIFT)
+        for w in waypoints:
+            wu, wv = self._uv(cx, cy, w.x, w.y)
+            cv2.circle(img, _p(wu, wv), int(w.radius_m * k * _ONE), WAYPOINT, 1, cv2.LINE_AA, _SHIFT)
+            current = w.seq == current_seq
+            cv2.circle(img, _p(wu, wv), (7 if current else 5) * _ONE, WAYPOINT, -1 if current else 2, cv2.LINE_AA,
+                       _SHIFT)
+            cv2.circle(img, _p(wu, wv), 3 * _ONE, WAYPOINT, -1, cv2.LINE_AA, _SHIFT)
+            text(img, str(w.seq), (int(wu) + 8, int(wv) - 8), 0.4, WAYPOINT)
 
     def _mark(self, img, cx, cy, m) -> None:
         u, v = self._uv(cx, cy, m.x, m.y)
@@ -164,8 +189,8 @@ class MapView:
         tri = np.array([_p(*tip), _p(*left), _p(*right)], np.int32)
         cv2.fillConvexPoly(img, tri, VEHICLE, cv2.LINE_AA, _SHIFT)
 
-    def _furniture(self, img, marks) -> None:
-        """Scale bar, north, and a legend of the marks shown."""
+    def _furniture(self, img, marks, mission: bool = False) -> None:
+        """Scale bar, north, and a legend of the marks shown (and of the mission's waypoints)."""
         bar_m = 5.0 if self.span_m <= 60 else 20.0
         y = self.size - 14
         cv2.line(img, (12, y), (12 + int(bar_m * self.px_per_m), y), VEHICLE, 2)
@@ -175,6 +200,8 @@ class MapView:
         kinds = sorted({m.kind for m in marks}, key=list(MARK_COLOURS).index)
         for i, kind in enumerate(kinds):
             text(img, MARK_LABELS.get(kind, kind), (12, 22 + 22 * i), 0.45, WHITE, box=MARK_COLOURS[kind])
+        if mission:
+            text(img, "waypoints, legs", (12, 22 + 22 * len(kinds)), 0.45, WHITE, box=WAYPOINT)
 
 
 def hud(width: int, items, height: int = HUD_PX) -> np.ndarray:

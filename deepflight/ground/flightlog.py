@@ -14,7 +14,10 @@
 - ``forest``: the cylinders, from the vehicle log's ``scene`` record (a named forest and its
   seed is rebuilt in the env's draw order; a scripted scene lists its cylinders), or from a
   scene file (``--obstacles``) for a log that does not;
-- ``frames``: the recorded policy frames (uint8 (N, 84, 84)), or None.
+- ``frames``: the recorded policy frames (uint8 (N, 84, 84)), or None;
+- ``waypoints``: the mission's waypoints in the sim's frame, from the vehicle log's last
+  ``mission`` upload record (:class:`Waypoint`: seq, x, y, acceptance radius), and
+  ``mission_current``: (t_s, seq) each time MISSION_CURRENT moved, for the item flown toward.
 
 Every way a file can be wrong is a :class:`LogError` whose text is one line naming the file.
 """
@@ -28,8 +31,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from deepflight.link.mav import M
 from deepflight.onboard.records import DecisionRecord
 
+LEG_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME)  # the items drawn as waypoints
+DEFAULT_ACCEPT_RADIUS_M = 2.0  # an item's param2 of 0: the runner's default (onboard/mission.py)
 # the runner's verdicts worth a mark on the map (deepflight.onboard.safety's names)
 MARKED_VERDICTS = ("hover", "pause", "hand_back")
 
@@ -69,6 +75,14 @@ class Mark:
     text: str
 
 
+@dataclass(frozen=True)
+class Waypoint:
+    seq: int  # the mission item
+    x: float  # ENU m, the sim's frame
+    y: float
+    radius_m: float  # reached within this
+
+
 @dataclass
 class Flight:
     states: list
@@ -78,10 +92,18 @@ class Flight:
     frames: object = None  # uint8 (N, H, W) or None
     scene: dict = field(default_factory=dict)
     frames_note: str = ""  # why there are no frames, when there are none
+    waypoints: tuple = ()  # Waypoint, in mission order
+    mission_current: list = field(default_factory=list)  # (t_s, seq) as MISSION_CURRENT moved
 
     def __post_init__(self):
         self._state_t = [s.t_s for s in self.states]
         self._decision_t = [d.t_s for d in self.decisions]
+        self._current_t = [t for t, _ in self.mission_current]
+
+    def current_at(self, t_s: float):
+        """The mission item current at ``t_s`` (None before any MISSION_CURRENT was logged)."""
+        i = _newest_at(self._current_t, t_s)
+        return self.mission_current[i][1] if i >= 0 else None
 
     def state_at(self, t_s: float) -> int:
         """Index of the newest state at or before ``t_s`` (the first one before it began)."""
@@ -196,6 +218,24 @@ def _forest(path: str, records: list, obstacles_path: str | None):
         raise LogError(f"{path}: the scene record cannot be rebuilt ({e})") from None
 
 
+def mission_of_log(records: list):
+    """(waypoints, [(t_s, seq), ...]) of a vehicle log's ``mission`` records (the last upload)."""
+    waypoints, current = (), []
+    for r in records:
+        if r["type"] != "mission":
+            continue
+        if r.get("event") == "uploaded":
+            first = int(r.get("first_seq", 0))
+            waypoints = tuple(Waypoint(int(it["seq"]), float(it["x"]), float(it["y"]),
+                                       float(it["param2"]) if it.get("param2") else DEFAULT_ACCEPT_RADIUS_M)
+                              for it in r["items"] if it["command"] in LEG_COMMANDS and it["seq"] >= first
+                              and it.get("x") is not None)
+            current = []
+        elif r.get("event") == "current":
+            current.append((float(r["t_s"]), int(r["seq"])))
+    return waypoints, current
+
+
 def _decisions(path: str, records: list) -> list:
     out = []
     for r in records:
@@ -286,5 +326,9 @@ def load_flight(paths, obstacles_path: str | None = None, frames_dir: str | None
     elif frames_dir:
         raise LogError("--frames needs the runner's log (fly --log), whose decisions index the frames")
     marks.sort(key=lambda m: m.t_s)
+    try:
+        waypoints, current = mission_of_log(vrecs)
+    except (KeyError, TypeError, ValueError) as e:
+        raise LogError(f"{vpath}: a mission record lacks {e}: not a vehicle run log of this version") from None
     return Flight(states=states, decisions=decisions, marks=marks, forest=forest, frames=frames, scene=scene,
-                  frames_note=frames_note)
+                  frames_note=frames_note, waypoints=waypoints, mission_current=current)

@@ -4,7 +4,7 @@ One video frame per 0.1 s of vehicle time (the policy's 10 Hz), from the first s
 to the last. Each frame: the policy's newest frame, enlarged, with the yaw rate it chose as
 an arrow to scale (paper Fig. 10), beside the top-down map around the vehicle (cylinders and
 their 2.0 m reward rings, the path so far, the heading, collisions and safety verdicts
-where they happened), over a heads-up line: time, distance flown, d_obs, action, the
+where they happened, a mission's waypoints and legs, the item flown toward filled), over a heads-up line: time, distance flown, d_obs, action, the
 decision's frame-to-setpoint latency, the mode. Played at ``fps`` (10: real time).
 
 MP4 through OpenCV's VideoWriter (``mp4v``; opencv-python-headless bundles FFMPEG).
@@ -37,6 +37,9 @@ class FlightRenderer:
         steps = np.hypot(*np.diff(self.xy, axis=0).T) if len(s) > 1 else np.zeros(0)
         self.distance_m = np.concatenate([[0.0], np.cumsum(steps)])
         self.t0, self.t1 = s[0].t_s, s[-1].t_s
+        # a mission's first leg is drawn from where the runner took over (else where the flight began)
+        start = next((st for st in s if st.mode in ("OFFBOARD", "GUIDED")), s[0])
+        self.legs_from = (start.x, start.y)
 
     def times(self) -> np.ndarray:
         """The vehicle times of the video's frames: every 0.1 s from the first state to the last."""
@@ -56,7 +59,8 @@ class FlightRenderer:
             image = f.frame(d)
             left = drawing.policy_panel(image, d.yaw_rate_rad_s, "policy frame, action %d" % d.action,
                                         note="" if image is not None else f.frames_note)
-        right = self.map.draw((st.x, st.y), self.xy[:i + 1], st.yaw, marks)
+        right = self.map.draw((st.x, st.y), self.xy[:i + 1], st.yaw, marks, f.waypoints, f.current_at(t_s),
+                              legs_from=self.legs_from)
         items = [("t %.1f s" % (t_s - self.t0), drawing.WHITE), ("%.1f m" % self.distance_m[i], drawing.WHITE),
                  ("d_obs %.2f m" % st.d_obs_m if math.isfinite(st.d_obs_m) else "d_obs -", drawing.WHITE)]
         if d is not None:

@@ -378,12 +378,13 @@ def _reached_at(log, land_seq, t0, max_s):
                  and r["seq"] == land_seq and t0 - 1e-9 <= r["t_s"] <= t0 + max_s + 1e-6), None)
 
 
-def episode_result(seed, run, forest, env_config, max_s=100.0, goal=None):
+def episode_result(seed, run, forest, env_config, max_s=100.0, goal=None, arrival_radius_m=None):
     """The :class:`~deepflight.policy.evaluate.EpisodeResult` of a full-stack episode, from its logs.
 
     ``goal`` (x, y): a mission to it (``fly_episode(mission=...)``): it ends reached when the
     runner handed the landing back (``mission`` records of the vehicle log), and the result
-    carries the ``mission`` record ``deepflight eval --goal`` keeps (policy/evaluate.py)."""
+    carries the ``mission`` record ``deepflight eval --goal`` keeps (policy/evaluate.py), its
+    path over the straight line to the circle of ``arrival_radius_m`` (None: the env's)."""
     from deepflight.policy.evaluate import EpisodeResult
     from deepflight.sim.laser import per_cylinder_min_range
     from deepflight.sim.metrics import EncounterTracker
@@ -426,9 +427,11 @@ def episode_result(seed, run, forest, env_config, max_s=100.0, goal=None):
     if goal is not None:
         gx, gy = float(goal[0]), float(goal[1])
         straight_m = math.hypot(gx - path[0][0], gy - path[0][1])
+        if arrival_radius_m is None:
+            arrival_radius_m = env_config.goal.arrival_radius_m if env_config.goal is not None else 2.0
         mission = {"reached": reach_t is not None, "timed_out": not crashed and reach_t is None,
                    "time_s": float(t_last - t0),
-                   "path_over_straight": float(distance) / (straight_m - env_config.goal.arrival_radius_m),
+                   "path_over_straight": float(distance) / (straight_m - arrival_radius_m),
                    "straight_m": straight_m, "goal": [gx, gy],
                    "goal_distance_m": math.hypot(gx - path[-1][0], gy - path[-1][1])}
     result = EpisodeResult(seed, steps, float(distance), crashed, int(tracker.count), float(total), displacement,
