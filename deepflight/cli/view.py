@@ -33,6 +33,11 @@ def configure(parser):
     g.add_argument("--obstacles", metavar="FILE.json", help="the scene file sitl flies (sitl --obstacles)")
     g.add_argument("--seed", type=int, help="the forest sitl --seed S builds (with --forest)")
     add_forest_option(g)
+    parser.add_argument("--mission", metavar="FILE.plan",
+                        help="draw this mission's waypoints and legs (a QGroundControl plan file, as `deepflight "
+                             "demo --mission` keeps beside its logs): the view sends nothing, so it cannot download "
+                             "the mission; it places the waypoints with the vehicle's HOME_POSITION and fills the "
+                             "item its MISSION_CURRENT names")
     parser.add_argument("--map-span", type=float, default=30.0, metavar="M",
                         help="width of the map around the vehicle, metres (default 30)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
@@ -82,6 +87,11 @@ def main(args):
         _check_mavlink(args.mavlink)
         size = parse_size(args.camera_size)
         forest = _forest(args)
+        plan = None
+        if args.mission:
+            from deepflight.ground.planfile import read_plan
+
+            plan = read_plan(args.mission)  # ValueError, one line naming the file
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f"--duration {args.duration:g}: must be a positive number of seconds")
     except ValueError as e:
@@ -89,7 +99,7 @@ def main(args):
     clock = MonotonicClock()
     state = LiveState()
     try:
-        view = LiveView(state, forest, args.map_span, {"mavlink": args.mavlink, "camera": args.camera})
+        view = LiveView(state, forest, args.map_span, {"mavlink": args.mavlink, "camera": args.camera}, plan)
         server = make_server(view, args.host, port)
     except ValueError as e:  # the map span
         return error(f"--map-span: {e}")

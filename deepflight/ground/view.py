@@ -19,7 +19,13 @@ standard library's) answers, each request in its own thread:
   force as the replay's arrow (:func:`~deepflight.ground.drawing.policy_panel`);
 - ``/map.png``: the replay's top-down map around the vehicle with the path
   (:class:`~deepflight.ground.drawing.MapView`), lossless so a test can count the path's pixels,
-  with a mark where the vehicle said "collision".
+  with a mark where the vehicle said "collision", and a mission's waypoints and legs.
+
+A mission: the view sends nothing, so it cannot download one; it is given the plan file the
+mission was uploaded from (``view --mission FILE.plan``, QGroundControl's format:
+``ground/planfile.py``; ``deepflight demo --mission`` keeps one), places its waypoints with the
+vehicle's HOME_POSITION (which the vehicle streams to every ground station) and fills the
+item the vehicle's MISSION_CURRENT names.
 
 Images are drawn on request from the newest state and kept until it changes.
 """
@@ -106,7 +112,9 @@ class Listener:
                "yaw_enu_rad": c.telemetry.yaw_enu_rad,
                "heading_deg": None if c.telemetry.yaw_enu_rad is None else (90.0 - math.degrees(c.telemetry.yaw_enu_rad)) % 360.0,
                "vehicle_time_s": c.connection.vehicle_time_s, "yaw_rate_setpoint_rad_s": c.telemetry.target_yaw_rate_rad_s,
-               "position": c.telemetry.position_t_s is not None}
+               "position": c.telemetry.position_t_s is not None, "mission_current": c.mission.current_seq,
+               "home": tuple(c.mission.home_position) if c.mission.home_position is not None else None,
+               "item0_is_home": bool(c.connection.autopilot and c.connection.autopilot.mission_item0_is_home)}
         with st.lock:
             vt = c.connection.vehicle_time_s
             if vt is not None and self._last_vehicle_t is not None and vt < self._last_vehicle_t - REBOOT_BACK_S:
@@ -149,10 +157,12 @@ class ImageCache:
 class LiveView:
     """The page's content: state as JSON and the two images, from a :class:`LiveState`."""
 
-    def __init__(self, state: LiveState, forest=None, map_span_m: float = 30.0, describe=None):
+    def __init__(self, state: LiveState, forest=None, map_span_m: float = 30.0, describe=None, plan=None):
+        """``plan``: a mission's items as ``ground/planfile.py`` ``read_plan`` gives them (None: none)."""
         import cv2
 
         self.state = state
+        self.plan = plan
         self.map = drawing.MapView(forest, map_span_m)
         self.describe = describe or {}
         self._map = ImageCache(self._draw_map, ".png", [cv2.IMWRITE_PNG_COMPRESSION, 1])
@@ -164,6 +174,7 @@ class LiveView:
         tel, _, frame, version, cam_version, _ = self.state.snapshot()
         out = dict(self.describe)
         out.update(tel or {"heard": False})
+        out.pop("home", None)
         out.update({"version": version, "camera_version": cam_version, "camera_frames": self.state.frames,
                     "camera_seq": frame[0] if frame else None})
         return json.dumps(out).encode()
@@ -180,7 +191,21 @@ class LiveView:
     def _draw_map(self, tel, path, marks):
         centre = path[-1] if path else (0.0, 0.0)
         yaw = tel.get("yaw_enu_rad") if tel else None
-        return self.map.draw(centre, np.array(path) if path else None, yaw, marks)
+        waypoints = self._waypoints(tel)
+        return self.map.draw(centre, np.array(path) if path else None, yaw, marks, waypoints,
+                             tel.get("mission_current") if tel else None, legs_from=path[0] if path else None)
+
+    def _waypoints(self, tel):
+        """The plan's waypoints in the vehicle's local frame, once its HOME_POSITION is heard."""
+        if not self.plan or not tel or tel.get("home") is None:
+            return ()
+        from deepflight.ground.flightlog import Waypoint
+        from deepflight.ground.planfile import plan_waypoints
+        from deepflight.link.mission import Home
+
+        first = 1 if tel.get("item0_is_home") else 0
+        return tuple(Waypoint(seq, x, y, r) for seq, x, y, r in plan_waypoints(self.plan, Home(*tel["home"]))
+                     if seq >= first)
 
     def _draw_camera(self, frame, rate):
         if frame is None:
