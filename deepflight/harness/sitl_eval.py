@@ -491,8 +491,14 @@ def episode_identity(full_stack, in_process):
                        "in_process": [b.steps, b.crashed, b.obstacles_encountered, b.distance_m]
                        + ([outcome(b)] if b.mission else [])})
     bit_exact = sum(a.path == b.path for a, b in zip(full_stack, in_process))
+    # identical by the counts above, yet not the same flight: where the two paths part
+    diverging = [{"seed": a.seed, "first_differing_step": next(k for k, (p, q) in enumerate(zip(a.path, b.path))
+                                                               if p != q)}
+                 for a, b in zip(full_stack, in_process)
+                 if a.path != b.path and a.seed not in {d["seed"] for d in differ}
+                 and any(p != q for p, q in zip(a.path, b.path))]
     return {"episodes": len(full_stack), "identical": same, "bit_exact_paths": bit_exact,
-            "max_distance_diff_m": worst, "differing": differ,
+            "max_distance_diff_m": worst, "differing": differ, "diverging": diverging,
             "missions": any(a.mission is not None for a in full_stack)}
 
 
@@ -503,6 +509,10 @@ def format_identity(rec):
                                      "missions" if rec.get("missions") else "episodes",
                                      "outcome, " if rec.get("missions") else "", rec["bit_exact_paths"],
                                      rec["max_distance_diff_m"])]
+    for d in rec.get("diverging", ()):
+        lines.append("  seed %d: the same outcome and counts, but the flight parts from the in-process one at "
+                     "step %d (a decision taken differently there; docs/missions.md says why)"
+                     % (d["seed"], d["first_differing_step"]))
     for d in rec["differing"]:
         lines.append("  seed %d differs first at step %d (%s): full stack %s, in process %s"
                      % (d["seed"], d["first_differing_step"],
