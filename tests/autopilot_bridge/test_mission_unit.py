@@ -98,7 +98,7 @@ def test_a_last_rtl_item_completes_the_mission_as_return_takes_over():
     finished only on MISSION_STATE_COMPLETE: the hand-over to Return ends the mission."""
     k = Kinematic()
     reached = []
-    k.ap.plan.listeners.append(type("L", (), {"on_current": lambda self, seq: None,
+    k.ap.plan.listeners.append(type("L", (), {"on_current": lambda self, seq: None, "on_stored": lambda self, t: None,
                                               "on_reached": lambda self, seq: reached.append(seq)})())
     k.ap.plan.store(MISSION, (item(0, 8, 0), item(1, command=M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
                                                   frame=M.MAV_FRAME_MISSION)))
