@@ -57,6 +57,18 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _models_sensor(paths) -> str:
+    """The sensor the evaluated models read (their records'; rgb without a model): one
+    evaluation feeds one sensor, so models of two sensors are evaluated apart."""
+    from deepflight.policy.model_policy import path_sensor
+
+    sensors = {p: path_sensor(p) for p in paths}
+    if len(set(sensors.values())) > 1:
+        raise ValueError("the models read different sensors (%s): evaluate each sensor's models in a run of its own"
+                         % ", ".join(f"{p}: {s}" for p, s in sensors.items()))
+    return next(iter(sensors.values()), "rgb")
+
+
 def main(args) -> int:
     from dataclasses import replace
 
@@ -97,7 +109,8 @@ def main(args) -> int:
         for name, w, _ in runs:
             make_policy(name, w)  # a bad name or model file fails here, before any episode
         labels = [label for _, _, label in runs]
-        config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")
+        config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain",
+                           sensor=_models_sensor([name for name, _, _ in runs if is_model_path(name)]))
         if args.goal is not None:
             config = replace(config, goal=_goal_config(args))
         if args.density is not None:

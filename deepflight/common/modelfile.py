@@ -32,7 +32,7 @@ import numpy as np
 
 from deepflight.common.actions import FORWARD_SPEED_M_S, N_ACTIONS, yaw_rate_of
 from deepflight.common.observation import FRAME_SIZE, SHAPE as INPUT_SHAPE, STACK
-from deepflight.common.sensors import DEFAULT_SENSOR, LASER_BEAMS
+from deepflight.common.sensors import DEFAULT_SENSOR, LASER_BEAMS, observation_shape
 
 # The formats: told apart by content (FORMATS), plus TensorRT engines, which only the runner
 # flies and only a name marks (ENGINE_SUFFIXES).
@@ -165,15 +165,16 @@ def first_line(e):
     return "%s: %s" % (type(e).__name__, text.splitlines()[0] if text else "")
 
 
-def check_io(path, run, fills=(0, 255)):
-    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation to finite float32
-    (1, 9). Every model passes it, whatever its record says (:func:`check_model`)."""
+def check_io(path, run, fills=(0, 255), shape=INPUT_SHAPE):
+    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation of ``shape`` (a
+    sensor's, common/sensors.py; default the camera's) to finite float32 (1, 9). Every model
+    passes it, whatever its record says (:func:`check_model`)."""
     for fill in fills:
         try:
-            out = np.asarray(run(np.full((1,) + INPUT_SHAPE, fill, np.uint8)))
+            out = np.asarray(run(np.full((1,) + tuple(shape), fill, np.uint8)))
         except Exception as e:
-            raise ModelFileError("%s: the model does not take uint8 (1, %d, %d, %d) frames (%s)"
-                                 % ((path,) + INPUT_SHAPE + (first_line(e),)))
+            raise ModelFileError("%s: the model does not take uint8 %s observations (%s)"
+                                 % (path, (1,) + tuple(shape), first_line(e)))
         if out.shape != (1, N_ACTIONS) or out.dtype != np.float32:
             raise ModelFileError("%s: the model gives %s %s for one observation; expected float32 (1, %d) Q-values"
                                  % (path, out.dtype, out.shape, N_ACTIONS))
@@ -204,7 +205,7 @@ def model_record(yaw_rates_rad_s=None, forward_m_s=FORWARD_SPEED_M_S, stack=STAC
 
 def record_sensor(record):
     """The sensor a model's record names (``rgb`` for a record written before sensors)."""
-    return record.get("sensor", DEFAULT_SENSOR)
+    return record.get("sensor", DEFAULT_SENSOR) if isinstance(record, dict) else DEFAULT_SENSOR
 
 
 def record_json(record):
@@ -344,14 +345,16 @@ def check_record(path, record, by="this build", expected=None):
                              "built for" % (path, "; ".join(found)))
 
 
-def check_model(path, run, record, by="this build"):
+def check_model(path, run, record, by="this build", sensor=DEFAULT_SENSOR):
     """The checks a loaded model passes before it flies or is evaluated, in this order: a
-    record that differs from this build's (what the model was built for explains a wrong
-    shape best), the I/O (:func:`check_io`), then that there is a record at all."""
+    record that differs from this build's for ``sensor`` (what the model was built for explains
+    a wrong shape best), the I/O (:func:`check_io`), then that there is a record at all. The
+    evaluator passes the record's own sensor (it feeds any); the runner the sensor it is fed."""
+    expected = model_record(sensor=sensor)
     if record is not None:
-        check_record(path, record, by)
-    check_io(path, run)
-    check_record(path, record, by)
+        check_record(path, record, by, expected)
+    check_io(path, run, shape=observation_shape(sensor))
+    check_record(path, record, by, expected)
 
 
 # -- writing the record ----------------------------------------------------------------------

@@ -109,6 +109,7 @@ def summarize(policy_name: str, results: list, seed: int, config: EnvConfig | No
         "layout": config.forest.layout,
         "density_per_m2": config.forest.mean_density_per_m2,
         "looks": config.looks,  # each episode's drawn look is in episodes_detail (SPEC §1)
+        "sensor": config.sensor,
         "paper": _paper_row(policy_name),
         "episodes_detail": [{k: v for k, v in asdict(r).items()
                              if k not in ("path", "cylinders") and not (k == "mission" and v is None)}

@@ -15,7 +15,8 @@ import numpy as np
 
 from deepflight.common import modelfile
 from deepflight.common.goal import check_weight, goal_action
-from deepflight.common.modelfile import INPUT_SHAPE, INT8, ONNX, TORCHSCRIPT, TS, ModelFileError
+from deepflight.common.modelfile import INT8, ONNX, TORCHSCRIPT, TS, ModelFileError
+from deepflight.common.sensors import observation_shape
 from deepflight.policy.baselines import goal_bearing
 
 BY = "this evaluator"  # who flies, in the record check's messages
@@ -51,8 +52,18 @@ def load_model(path: str, engine: str | None = None):
         raise
     except Exception as e:
         raise ModelFileError(f"{path}: cannot load as {kind} ({modelfile.first_line(e)})") from None
-    modelfile.check_model(path, run, record, BY)
+    modelfile.check_model(path, run, record, BY, model_sensor(record))
     return run
+
+
+def model_sensor(record) -> str:
+    """The sensor a model reads: the evaluator feeds whichever its record names."""
+    return modelfile.record_sensor(record) if record is not None else "rgb"
+
+
+def path_sensor(path: str) -> str:
+    """The sensor of the model in ``path`` (a checkpoint, TorchScript or ONNX file)."""
+    return model_sensor(modelfile.read_record(path, detect_format(path)))
 
 
 class QPolicy:
@@ -63,6 +74,8 @@ class QPolicy:
         self.name = os.path.basename(path)
         self.format = detect_format(path)
         self._run = load_model(path, engine)
+        self.sensor = path_sensor(path)
+        self._shape = observation_shape(self.sensor)
 
     def reset(self, seed: int | None = None) -> None:
         pass  # greedy and stateless: the env supplies the frame stack
@@ -73,8 +86,8 @@ class QPolicy:
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """The network's nine Q-values for one observation."""
         obs = np.asarray(obs)
-        if obs.shape != INPUT_SHAPE or obs.dtype != np.uint8:
-            raise ValueError(f"observation must be uint8 {INPUT_SHAPE}, got {obs.dtype} {obs.shape}")
+        if obs.shape != self._shape or obs.dtype != np.uint8:
+            raise ValueError(f"observation must be uint8 {self._shape} ({self.sensor}), got {obs.dtype} {obs.shape}")
         return self._run(obs[None])[0]
 
 

@@ -31,7 +31,8 @@ HOMES = {
 # checkpoint.pt, best.pt and step_N.pt are its run folder's layout, not a format's).
 FORMAT_NAMES = {"ts", "int8", "onnx", "trt", "torchscript"}
 MODEL_FILE = re.compile(r"^\S*\.(ts|onnx|engine|plan)$")
-NOT_MODEL_FILES = {"ai.onnx"}  # ONNX's operator domain
+NOT_MODEL_FILES = {"ai.onnx",  # ONNX's operator domain
+                   "mission.plan", "FILE.plan"}  # QGroundControl's mission files, not TensorRT plans
 # Command modules that still spell formats: none since the commands moved to deepflight/cli/
 # and take the names from common/modelfile.py (``inference.BACKENDS``, ``config.DEFAULT_MODEL``).
 # Nothing may join it.

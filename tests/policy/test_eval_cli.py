@@ -89,3 +89,29 @@ def test_a_circling_policy_scores_perfect_avoidance_and_its_net_over_path_gives_
     assert s["crashes"] == 0 and s["mean_distance_m"] > 99.0
     assert s["net_over_path"] < 0.05
     assert "net/path" in format_table([s])
+
+
+def _laser_checkpoint(path):
+    """A (random) laser network in a checkpoint, as `deepflight train --sensor laser` writes one."""
+    import torch
+
+    from deepflight.common.modelfile import model_record
+    from deepflight.policy.checkpoint import save_checkpoint
+    from deepflight.policy.network import make_qnetwork
+
+    torch.manual_seed(0)
+    net = make_qnetwork("laser")
+    save_checkpoint(str(path), {"model": net.state_dict(), "n_actions": 9, "in_channels": 4, "sensor": "laser",
+                                "record": model_record(sensor="laser")})
+    return path
+
+
+def test_eval_feeds_a_model_the_sensor_its_record_names(tmp_path, capsys):
+    ckpt, out = _laser_checkpoint(tmp_path / "laser.pt"), tmp_path / "e.json"
+    assert main(["eval", "--policy", str(ckpt), "--episodes", "1", "--seed", "1000000", "--json", str(out),
+                 "--no-progress"]) == 0
+    data = json.loads(out.read_text())
+    assert data["sensor"] == "laser" and data["episodes"] == 1
+    # one evaluation feeds one sensor: a camera model beside it is refused before any episode
+    rc = main(["eval", "--policy", str(ckpt), "models/dqn.ts", "--episodes", "1", "--no-progress"])
+    assert rc == 2 and "read different sensors" in capsys.readouterr().err
