@@ -12,6 +12,15 @@ simulated time:
    after the first tick that used a new setpoint);
 5. a camera frame when one is due (``camera_rate_hz`` of simulated time), and a run-log line.
 
+The frame is what the env's sensor sees (``EnvConfig.sensor``, ``sitl --sensor``), drawn with
+the env's error model and noise stream of the seed (:func:`deepflight.sim.sensors.model_for`,
+``noise_rng``): ``rgb`` the camera's image; ``depth`` the 16-bit depth image in mm on the
+camera stream (DEPTH16); ``laser`` the scan in mm per beam on the scan stream of its own
+(SCAN16, ``scan_targets``, port 5602), with OBSTACLE_DISTANCE (72 sectors, the nearest per
+sector: :mod:`~deepflight.autopilot_bridge.protocol.obstacles`) on the MAVLink links. In
+lockstep the env draws a reading per step and so does the vehicle, on the same ticks and in
+the same order, so each decodes to the env's observation bit for bit.
+
 Every timestamp (telemetry, frames, log) is simulated time, so ``speed`` F changes only
 how fast the wall clock runs past it.
 
@@ -47,7 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from deepflight.link.camera_stream import CameraStreamWriter
+from deepflight.link.camera_stream import DEPTH16, SCAN16, CameraStreamWriter
 from deepflight.link.frames import GeoOrigin
 from deepflight.autopilot_bridge.udp import UdpLink
 from deepflight.autopilot_bridge.protocol import VehicleProtocol
@@ -58,7 +67,10 @@ from deepflight.autopilot_bridge.mav_enums import MAV_SEVERITY_CRITICAL, MAV_SEV
 from deepflight.link.modes import Mode
 from deepflight.autopilot_bridge.vehicle import Autopilot
 from deepflight.common.clock import MonotonicClock
-from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, VEHICLE_PORT
+from deepflight.autopilot_bridge.protocol.obstacles import obstacle_distance, sector_of_beams
+from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, SCAN_PORT, VEHICLE_PORT
+from deepflight.sim import sensors
+from deepflight.sim.laser import beam_angles
 from deepflight.sim.config import EnvConfig
 from deepflight.sim.forest import scripted_forest, start_yaw_and_forest
 from deepflight.sim.looks import draw_look
@@ -81,6 +93,7 @@ class SitlConfig:
     listen_port: int = VEHICLE_PORT  # PX4 SITL's offboard-link local port
     targets: tuple = (("127.0.0.1", OFFBOARD_API_PORT), ("127.0.0.1", GROUND_STATION_PORT))
     camera_targets: tuple = (("127.0.0.1", CAMERA_PORT),)
+    scan_targets: tuple = (("127.0.0.1", SCAN_PORT),)  # the laser's scan stream (env.sensor "laser")
     camera_rate_hz: float = 30.0  # 0: no camera stream
     speed: float = 1.0  # real-time factor; 0: as fast as possible
     seed: int = 0
@@ -210,7 +223,7 @@ class Sitl:
         scene = {"type": "scene", "forest": "scripted" if cfg.obstacles is not None else env.forest.name,
                  "seed": None if cfg.obstacles is not None else cfg.seed, "cylinders": len(forest),
                  "start": list(start), "in_flight": cfg.in_flight, "lockstep": cfg.lockstep,
-                 "looks": self.look.name, "look": self.look.to_json()}
+                 "looks": self.look.name, "look": self.look.to_json(), "sensor": env.sensor}
         if cfg.obstacles is not None:
             scene["obstacles"] = [list(ob) for ob in forest.as_list()]
         self.log.write(scene)
@@ -230,7 +243,15 @@ class Sitl:
         self.protocol.peers = self.peers
         self.autopilot.plan.listeners.append(MissionLog(self.autopilot.plan, self.log, self.clock,
                                                         self.autopilot.personality.MISSION_FIRST_ITEM))
-        self.camera = CameraStreamWriter(cfg.camera_targets) if cfg.camera_rate_hz > 0 else None
+        # the sensor's stream (camera frames, depth images or scans) and, for depth and laser,
+        # the env's error model of this seed and its noise stream
+        self._sensor_model = self._sensor_rng = None
+        if env.sensor != "rgb":
+            self._sensor_model = sensors.model_for(env.sensor, env.looks, cfg.seed)
+            self._sensor_rng = sensors.noise_rng(cfg.seed)
+        self._sectors = sector_of_beams(beam_angles(env.laser))
+        targets = cfg.scan_targets if env.sensor == "laser" else cfg.camera_targets
+        self.camera = CameraStreamWriter(targets) if cfg.camera_rate_hz > 0 else None
         self._dt = self.world.dt_s
         # lockstep: the env's rule at the env's rate (each step's end), the state log on the same ticks
         check_hz = env.policy_hz if cfg.lockstep else cfg.collision_check_hz
@@ -308,13 +329,26 @@ class Sitl:
 
     # -- lockstep -----------------------------------------------------------------------
     def _send_frame(self, s) -> None:
-        """Render and publish the frame of state ``s``; in lockstep, hold time at it if the runner flies."""
+        """Read the sensor in state ``s`` and publish it; in lockstep, hold time at it if the runner flies."""
         us = self.clock.now_us()
-        image = self.world.render(s)
-        self._last_frame = (us, image)
-        self.camera.send(us, us, image)
+        env, world = self.cfg.env, self.world
+        if env.sensor == "rgb":
+            reading = (world.render(s), None)
+        elif env.sensor == "depth":
+            reading = (sensors.depth_mm(self._sensor_model, world.render_depth(s), self._sensor_rng), DEPTH16)
+        else:
+            scan = sensors.laser_mm(self._sensor_model, world.laser_scan_fast(s), self._sensor_rng, env.laser.range_m)
+            reading = (scan[None, :], SCAN16)
+        self._last_frame = (us,) + reading
+        self._publish(*self._last_frame)
         if self.cfg.lockstep and self._gated():
             self._held_ms, self._answered = int(round(us / 1000)), False
+
+    def _publish(self, us: int, image, fmt) -> None:
+        self.camera.send(us, us, image, fmt)
+        if fmt == SCAN16:
+            self.protocol.broadcast(obstacle_distance(self.protocol.enc, us, image[0], self._sectors,
+                                                      self.cfg.env.laser.range_m))
 
     def _gated(self) -> bool:
         """Whether the runner flies now, so time waits for its answers: from an in-flight spawn
@@ -332,8 +366,7 @@ class Sitl:
         same capture time), for a runner that was not listening yet when they first went out."""
         self.protocol.streams.send_all()
         if self._last_frame is not None:
-            us, image = self._last_frame
-            self.camera.send(us, us, image)
+            self._publish(*self._last_frame)
 
     def _wait_for_answer(self) -> None:
         """Hold simulated time at the held frame until a setpoint stamped with it is taken,

@@ -6,8 +6,8 @@ import math
 import sys
 
 from deepflight.autopilot_bridge.scene import load_scene
-from deepflight.cli.options import add_forest_option, add_looks_option
-from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, VEHICLE_PORT
+from deepflight.cli.options import add_forest_option, add_looks_option, add_sensor_option
+from deepflight.common.ports import CAMERA_PORT, GROUND_STATION_PORT, OFFBOARD_API_PORT, SCAN_PORT, VEHICLE_PORT
 
 
 def _hostport(text: str):
@@ -38,6 +38,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "`ForestEnv.reset(seed=S)` in the same --forest")
     add_forest_option(parser)
     add_looks_option(parser)  # drawn from --seed, as ForestEnv.reset(seed) draws it
+    add_sensor_option(parser)  # its error model and noise drawn from --seed, as ForestEnv.reset(seed) draws them
     parser.add_argument("--obstacles", metavar="FILE.json",
                         help='scripted scene: [[x, y, radius], ...] or {"obstacles": [...], "start": [x, y, heading_deg]}')
     parser.add_argument("--start", type=_start, metavar="X,Y,HEADING_DEG",
@@ -50,7 +51,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="where telemetry goes, repeatable (default 127.0.0.1:%d and 127.0.0.1:%d)"
                              % (OFFBOARD_API_PORT, GROUND_STATION_PORT))
     parser.add_argument("--camera-target", type=_hostport, action="append", metavar="[HOST:]PORT",
-                        help="where camera frames go, repeatable (default 127.0.0.1:%d)" % CAMERA_PORT)
+                        help="where camera frames (with --sensor depth: 16-bit depth images, mm) go, repeatable "
+                             "(default 127.0.0.1:%d)" % CAMERA_PORT)
+    parser.add_argument("--scan-target", type=_hostport, action="append", metavar="[HOST:]PORT",
+                        help="with --sensor laser: where the scans go (uint16 mm per beam, the camera stream's "
+                             "format SCAN16), repeatable (default 127.0.0.1:%d); OBSTACLE_DISTANCE goes on the "
+                             "MAVLink links" % SCAN_PORT)
     parser.add_argument("--camera-rate", type=float, default=None, help="camera frames per simulated second "
                         "(default 30, with --lockstep 10: one per policy decision; 0: off)")
     parser.add_argument("--log", metavar="FILE", help="run log, JSON lines (time, pose, mode, setpoints, collisions)")
@@ -110,7 +116,7 @@ def main(args) -> int:
 
     try:
         _check_args(args)
-        env = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")
+        env = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain", sensor=args.sensor or "rgb")
         obstacles, start = load_scene(args.obstacles) if args.obstacles else (None, None)
         if args.start is not None:
             start = args.start
@@ -126,6 +132,7 @@ def main(args) -> int:
                          listen_port=args.listen[1],
                          targets=tuple(args.target or SitlConfig.targets),
                          camera_targets=tuple(args.camera_target or SitlConfig.camera_targets),
+                         scan_targets=tuple(args.scan_target or SitlConfig.scan_targets),
                          camera_rate_hz=(args.camera_rate if args.camera_rate is not None else
                                          env.policy_hz if args.lockstep else 30.0),
                          speed=args.speed if args.speed is not None else 1.0, seed=args.seed, obstacles=obstacles,

@@ -8,7 +8,9 @@ offset   type    field
 =======  ======  ============================================================
 0        4s      magic ``b"DFCM"``
 4        u8      version, 1
-5        u8      pixel format: 1 = RGB8 (H x W x 3), 2 = GRAY8 (H x W)
+5        u8      pixel format: 1 = RGB8 (H x W x 3), 2 = GRAY8 (H x W),
+                 3 = DEPTH16 (H x W uint16 little-endian, mm, 0 = no depth),
+                 4 = SCAN16 (1 x beams uint16 little-endian, mm per beam)
 6        u16     width (px)
 8        u16     height (px)
 10       u16     chunk index (0-based)
@@ -21,7 +23,12 @@ offset   type    field
 36       u32     byte offset of this chunk in the frame's pixel bytes
 =======  ======  ============================================================
 
-Pixel bytes are row-major, top row first. Chunks carry at most ``CHUNK_BYTES`` pixel
+Pixel bytes are row-major, top row first. DEPTH16 is the 16-bit depth image a depth camera
+delivers (a RealSense's Z16 at 1 mm per unit), from the ``depth`` sensor (``sitl --sensor
+depth``), on the camera's port. SCAN16 is the ``laser`` sensor's scan, width = its beams
+(1081), height 1, beam 0 on the right (-135°) to the last on the left (+135°, FLU), each
+the range in mm (a beam without an echo reads the 30 m range); it travels on a port of its
+own (default 5602, :data:`deepflight.common.ports.SCAN_PORT`), one datagram a scan. Chunks carry at most ``CHUNK_BYTES`` pixel
 bytes, so every datagram fits a 64 KiB UDP payload; an 84x84 RGB frame is one datagram.
 A reader keeps the newest frame being assembled and drops an incomplete one as soon as a
 newer sequence number arrives (UDP may lose or reorder chunks; a late frame is worthless).
@@ -43,7 +50,9 @@ from deepflight.common.ports import CAMERA_PORT as DEFAULT_PORT
 
 MAGIC = b"DFCM"
 VERSION = 1
-RGB8, GRAY8 = 1, 2
+RGB8, GRAY8, DEPTH16, SCAN16 = 1, 2, 3, 4
+BYTES_PER_PIXEL = {RGB8: 3, GRAY8: 1, DEPTH16: 2, SCAN16: 2}
+IMAGE_FORMATS = (RGB8, GRAY8)  # what a camera reader takes unless told otherwise
 HEADER = struct.Struct("<4sBBHHHHHIQQI")
 CHUNK_BYTES = 60000
 POLICY_SIZE = (FRAME_SIZE, FRAME_SIZE)  # (width, height) px: the simulator's default render (SPEC §1), what the policy sees
@@ -85,22 +94,30 @@ class Frame(NamedTuple):
     seq: int
     sim_time_us: int
     boot_time_us: int
-    image: np.ndarray  # uint8 (H, W, 3) RGB or (H, W) gray
+    image: np.ndarray  # uint8 (H, W, 3) RGB or (H, W) gray; uint16 (H, W) mm for DEPTH16 and SCAN16
 
     @property
     def t_s(self) -> float:
         return self.boot_time_us * 1e-6
 
 
-def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarray):
-    """The datagrams carrying ``image`` (uint8 RGB (H, W, 3) or gray (H, W))."""
-    image = np.ascontiguousarray(image, dtype=np.uint8)
-    if image.ndim == 3 and image.shape[2] == 3:
-        fmt = RGB8
-    elif image.ndim == 2:
-        fmt = GRAY8
+def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarray, fmt=None):
+    """The datagrams carrying ``image``: uint8 RGB (H, W, 3) or gray (H, W), or uint16 (H, W)
+    mm as ``fmt`` DEPTH16 (the default for uint16) or SCAN16 (height 1)."""
+    image = np.asarray(image)
+    if image.dtype == np.uint16:
+        fmt = DEPTH16 if fmt is None else fmt
+        if fmt not in (DEPTH16, SCAN16) or image.ndim != 2 or (fmt == SCAN16 and image.shape[0] != 1):
+            raise ValueError("uint16 images are DEPTH16 (H, W) or SCAN16 (1, beams), got %s %s" % (fmt, image.shape))
+        image = np.ascontiguousarray(image, dtype="<u2")
     else:
-        raise ValueError("image must be (H, W, 3) or (H, W), got %s" % (image.shape,))
+        image = np.ascontiguousarray(image, dtype=np.uint8)
+        if image.ndim == 3 and image.shape[2] == 3:
+            fmt = RGB8
+        elif image.ndim == 2:
+            fmt = GRAY8
+        else:
+            raise ValueError("image must be (H, W, 3) or (H, W), got %s" % (image.shape,))
     h, w = image.shape[:2]
     data = image.tobytes()
     count = max(1, -(-len(data) // CHUNK_BYTES))
@@ -123,10 +140,10 @@ class CameraStreamWriter(object):
         self.seq = 0
         self.dropped = 0
 
-    def send(self, sim_time_us: int, boot_time_us: int, image: np.ndarray) -> int:
-        """Publish one frame; returns its sequence number."""
+    def send(self, sim_time_us: int, boot_time_us: int, image: np.ndarray, fmt=None) -> int:
+        """Publish one frame (``fmt``: see :func:`encode_frame`); returns its sequence number."""
         seq = self.seq
-        for dgram in encode_frame(seq, sim_time_us, boot_time_us, image):
+        for dgram in encode_frame(seq, sim_time_us, boot_time_us, image, fmt):
             for addr in self.targets:
                 try:
                     self.sock.sendto(dgram, addr)
@@ -147,14 +164,16 @@ class CameraStreamReader(object):
 
     The port is open to anyone who can reach it, so the reader trusts nothing a header
     claims. It takes frames of one size only, ``size`` = (width, height) px (default the
-    policy's 84 x 84 render, SPEC §1; each side at most :data:`MAX_SIDE_PX`), RGB8 or GRAY8,
-    into one buffer allocated here, at construction: a datagram can never make it allocate
+    policy's 84 x 84 render, SPEC §1; each side at most :data:`MAX_SIDE_PX`), in the pixel
+    formats ``formats`` (default RGB8 or GRAY8; a depth reader takes DEPTH16, a scan reader
+    SCAN16), into one buffer allocated here, at construction: a datagram can never make it allocate
     (issue 11: one 140-byte datagram claiming 65535 x 65535 RGB used to cost 12.9 GB). A
     chunk must sit exactly where that size's layout puts it (chunk count, index, offset and
     length all as :func:`encode_frame` writes them), so a completed frame has no holes.
     Everything else is counted and dropped (:meth:`drops`):
 
-    - ``malformed``: shorter than the header, wrong magic, version or pixel format;
+    - ``malformed``: shorter than the header, wrong magic, version or pixel format (one not in
+      ``formats``);
     - ``oversized``: more pixel bytes than one chunk carries (``CHUNK_BYTES``);
     - ``wrong_size``: a width x height other than ``size``;
     - ``wrong_offset``: a chunk count, index, offset or length that is not the layout's, or
@@ -169,8 +188,16 @@ class CameraStreamReader(object):
     ``received == chunks + sum of the drop counters``.
     """
 
-    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", size=POLICY_SIZE):
-        width, height = check_size(size)
+    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", size=POLICY_SIZE, formats=IMAGE_FORMATS):
+        if not formats or any(f not in BYTES_PER_PIXEL for f in formats):
+            raise ValueError("pixel formats %r: each one of %s" % (formats, sorted(BYTES_PER_PIXEL)))
+        self.formats = tuple(formats)
+        if SCAN16 in self.formats:  # a scan's width is its beams, which may exceed an image's side
+            width, height = (int(v) for v in size)
+            if not (1 <= width <= CHUNK_BYTES // 2 and height == 1):
+                raise ValueError("scan size %dx%d: width 1..%d beams, height 1" % (width, height, CHUNK_BYTES // 2))
+        else:
+            width, height = check_size(size)
         self.size = (width, height)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
@@ -180,9 +207,9 @@ class CameraStreamReader(object):
         self.chunks = 0
         self.incomplete = 0
         self._drops = dict.fromkeys(DROP_KINDS, 0)
-        # The one pixel buffer, sized for an RGB frame of the expected size (a gray frame
-        # uses its first third), and the frame being assembled in it.
-        self._buf = bytearray(width * height * 3)
+        # The one pixel buffer, sized for the largest of the formats taken at the expected
+        # size (a smaller one uses its start), and the frame being assembled in it.
+        self._buf = bytearray(width * height * max(BYTES_PER_PIXEL[f] for f in self.formats))
         self._seq = None  # sequence number being assembled, or None
         self._meta = None  # its (fmt, count, sim time, boot time)
         self._got = set()  # chunk indices received for it
@@ -221,14 +248,14 @@ class CameraStreamReader(object):
         if len(dgram) < HEADER.size:
             return self._drop("malformed")
         magic, ver, fmt, w, h, idx, count, _, seq, t_sim, t_boot, off = HEADER.unpack_from(dgram)
-        if magic != MAGIC or ver != VERSION or fmt not in (RGB8, GRAY8):
+        if magic != MAGIC or ver != VERSION or fmt not in self.formats:
             return self._drop("malformed")
         n = len(dgram) - HEADER.size
         if n > CHUNK_BYTES:
             return self._drop("oversized")
         if (w, h) != self.size:
             return self._drop("wrong_size")
-        size = w * h * (3 if fmt == RGB8 else 1)
+        size = w * h * BYTES_PER_PIXEL[fmt]
         expect_count = -(-size // CHUNK_BYTES)
         if count != expect_count or idx >= count or off != idx * CHUNK_BYTES or n != min(CHUNK_BYTES, size - off):
             return self._drop("wrong_offset")
@@ -248,8 +275,11 @@ class CameraStreamReader(object):
         if len(self._got) < count:
             return None
         _, _, t_sim, t_boot = self._meta
-        shape = (h, w, 3) if fmt == RGB8 else (h, w)
-        image = np.frombuffer(self._buf, dtype=np.uint8, count=size).reshape(shape).copy()
+        if fmt in (DEPTH16, SCAN16):
+            image = np.frombuffer(self._buf, dtype="<u2", count=w * h).reshape(h, w).astype(np.uint16)
+        else:
+            shape = (h, w, 3) if fmt == RGB8 else (h, w)
+            image = np.frombuffer(self._buf, dtype=np.uint8, count=size).reshape(shape).copy()
         self._seq, self._meta, self._got = None, None, set()
         self._delivered = seq
         return Frame(seq, t_sim, t_boot, image)

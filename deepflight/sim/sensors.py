@@ -28,7 +28,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from deepflight.common.sensors import DEPTH_RANGE_M, encode_depth, encode_scan
+from deepflight.common.sensors import (DEPTH_RANGE_M, depth_frame_from_mm, depth_to_mm, scan_from_mm,
+                                       scan_to_mm)
 
 _SENSOR_STREAM = 0x5E45  # the episode seed's stream for the error models' draws and noise
 
@@ -126,21 +127,22 @@ def noise_rng(seed) -> np.random.Generator:
     return np.random.default_rng([int(seed), _SENSOR_STREAM, 2])
 
 
+def laser_mm(model: LaserModel, ranges: np.ndarray, rng, range_m: float) -> np.ndarray:
+    """The scan as the scanner delivers it: uint16 mm per beam (what ``sitl`` streams)."""
+    return scan_to_mm(model.read(ranges, rng, range_m))
+
+
 def laser_frame(model: LaserModel, ranges: np.ndarray, rng, range_m: float) -> np.ndarray:
-    return encode_scan(model.read(ranges, rng, range_m))
+    return scan_from_mm(laser_mm(model, ranges, rng, range_m))
+
+
+def depth_mm(model: DepthModel, z_true: np.ndarray, rng) -> np.ndarray:
+    """The depth image as the camera delivers it, at the render's size: uint16 mm, 0 = no depth."""
+    return depth_to_mm(model.read(z_true, rng))
 
 
 def depth_frame(model: DepthModel, z_true: np.ndarray, rng) -> np.ndarray:
-    import cv2
-
-    from deepflight.common.observation import FRAME_SIZE
-
-    z = model.read(z_true, rng)
-    if z.shape != (FRAME_SIZE, FRAME_SIZE):  # a larger render: the nearest valid depth per cell
-        z = cv2.resize(np.where(np.isnan(z), np.inf, z).astype(np.float32), (FRAME_SIZE, FRAME_SIZE),
-                       interpolation=cv2.INTER_NEAREST).astype(np.float64)
-        z[np.isinf(z)] = np.nan
-    return encode_depth(z)
+    return depth_frame_from_mm(depth_mm(model, z_true, rng))
 
 
 def model_for(sensor: str, looks: str, seed: int):

@@ -18,7 +18,7 @@ HOMES = {
     "FRAME_SIZE": "common/observation.py", "STACK": "common/observation.py", "SHAPE": "common/observation.py",
     "POLICY_FRAME_SIZE": None, "INPUT_SHAPE": None, "IN_CHANNELS": None,
     "OFFBOARD_API_PORT": "common/ports.py", "GROUND_STATION_PORT": "common/ports.py", "VEHICLE_PORT": "common/ports.py",
-    "CAMERA_PORT": "common/ports.py", "VIEW_CAMERA_PORT": "common/ports.py",
+    "CAMERA_PORT": "common/ports.py", "VIEW_CAMERA_PORT": "common/ports.py", "SCAN_PORT": "common/ports.py",
     "LOOKS": "common/looks.py", "TRAINING_LOOKS": "common/looks.py", "DEFAULT_LOOKS": "common/looks.py",
     "FORMATS": "common/modelfile.py", "RUNNER_FORMATS": "common/modelfile.py", "EVAL_FORMATS": "common/modelfile.py",
     "EXPORTED": "common/modelfile.py", "FILE_NAMES": "common/modelfile.py", "RUNTIMES": "common/modelfile.py",
@@ -63,7 +63,7 @@ def test_each_shared_fact_is_defined_once_in_its_home():
 
 def test_no_module_spells_a_port_of_spec_4_as_a_number():
     """The ports live in common/ports.py; code elsewhere names them (comments and docs may say them)."""
-    ports = {14540, 14550, 14580, 5600, 5601}
+    ports = {14540, 14550, 14580, 5600, 5601, 5602}
     found = []
     for path in PACKAGE.rglob("*.py"):
         if path.relative_to(PACKAGE).as_posix() == "common/ports.py":
