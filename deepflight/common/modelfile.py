@@ -32,7 +32,7 @@ import numpy as np
 
 from deepflight.common.actions import FORWARD_SPEED_M_S, N_ACTIONS, yaw_rate_of
 from deepflight.common.observation import FRAME_SIZE, SHAPE as INPUT_SHAPE, STACK
-from deepflight.common.sensors import DEFAULT_SENSOR, LASER_BEAMS
+from deepflight.common.sensors import DEFAULT_SENSOR, LASER_BEAMS, observation_shape
 
 # The formats: told apart by content (FORMATS), plus TensorRT engines, which only the runner
 # flies and only a name marks (ENGINE_SUFFIXES).
@@ -165,15 +165,17 @@ def first_line(e):
     return "%s: %s" % (type(e).__name__, text.splitlines()[0] if text else "")
 
 
-def check_io(path, run, fills=(0, 255)):
-    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation to finite float32
-    (1, 9). Every model passes it, whatever its record says (:func:`check_model`)."""
+def check_io(path, run, fills=(0, 255), sensor=DEFAULT_SENSOR):
+    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation of ``sensor``'s
+    shape (common/sensors.py) to finite float32 (1, 9). Every model passes it, whatever its
+    record says (:func:`check_model`)."""
+    shape = observation_shape(sensor)
     for fill in fills:
         try:
-            out = np.asarray(run(np.full((1,) + INPUT_SHAPE, fill, np.uint8)))
+            out = np.asarray(run(np.full((1,) + shape, fill, np.uint8)))
         except Exception as e:
-            raise ModelFileError("%s: the model does not take uint8 (1, %d, %d, %d) frames (%s)"
-                                 % ((path,) + INPUT_SHAPE + (first_line(e),)))
+            raise ModelFileError("%s: the model does not take uint8 %s observations of the %s sensor (%s)"
+                                 % (path, (1,) + shape, sensor, first_line(e)))
         if out.shape != (1, N_ACTIONS) or out.dtype != np.float32:
             raise ModelFileError("%s: the model gives %s %s for one observation; expected float32 (1, %d) Q-values"
                                  % (path, out.dtype, out.shape, N_ACTIONS))
@@ -344,14 +346,16 @@ def check_record(path, record, by="this build", expected=None):
                              "built for" % (path, "; ".join(found)))
 
 
-def check_model(path, run, record, by="this build"):
-    """The checks a loaded model passes before it flies or is evaluated, in this order: a
-    record that differs from this build's (what the model was built for explains a wrong
-    shape best), the I/O (:func:`check_io`), then that there is a record at all."""
+def check_model(path, run, record, by="this build", sensor=DEFAULT_SENSOR):
+    """The checks a loaded model passes before it flies or is evaluated, fed ``sensor``'s
+    observations, in this order: a record that differs from this build's for that sensor
+    (what the model was built for explains a wrong shape best: a model of another sensor is
+    refused by name), the I/O (:func:`check_io`), then that there is a record at all."""
+    expected = model_record(sensor=sensor)
     if record is not None:
-        check_record(path, record, by)
-    check_io(path, run)
-    check_record(path, record, by)
+        check_record(path, record, by, expected)
+    check_io(path, run, sensor=sensor)
+    check_record(path, record, by, expected)
 
 
 # -- writing the record ----------------------------------------------------------------------

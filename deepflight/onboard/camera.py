@@ -15,6 +15,18 @@
   frame was grabbed; a video file plays at its own frame rate, its times taken from the
   file's frame rate.
 
+Each sensor (``fly --sensor``, SPEC §1) reads its own source, and :func:`policy_frame_of`
+turns what it delivers into the policy's frame with the env's own function:
+
+- ``rgb``: the sources above; :func:`~deepflight.common.preprocess.to_policy_frame`;
+- ``depth``: 16-bit depth images in mm (0 = no depth): the sim stream's DEPTH16 frames, or a
+  depth camera through VideoCapture opened raw (``CAP_PROP_FORMAT`` -1, ``CAP_PROP_CONVERT_RGB``
+  off, as OpenCV delivers a V4L2 Z16 or a RealSense's depth stream as uint16); frames of
+  another type are counted (``wrong_format``) and dropped;
+  :func:`~deepflight.common.sensors.depth_frame_from_mm`;
+- ``laser``: the sim's scan stream only (``udp:[HOST:]PORT``, default ``udp:5602``: SCAN16,
+  1081 beams of uint16 mm); :func:`~deepflight.common.sensors.scan_from_mm`.
+
 Every source has ``fileno()`` (or None) for select, and ``read_latest()``: the newest
 complete frame waiting, older ones dropped (a late frame is worthless to a reactive
 policy), or None. Python 3.6 compatible.
@@ -22,10 +34,26 @@ policy), or None. Python 3.6 compatible.
 import threading
 from typing import NamedTuple
 
-from deepflight.link.camera_stream import POLICY_SIZE, CameraStreamReader
-from deepflight.common.ports import CAMERA_PORT
+import numpy as np
+
+from deepflight.link.camera_stream import DEPTH16, IMAGE_FORMATS, POLICY_SIZE, SCAN16, CameraStreamReader
+from deepflight.common.ports import CAMERA_PORT, SCAN_PORT
+from deepflight.common.preprocess import to_policy_frame
+from deepflight.common.sensors import DEFAULT_SENSOR, LASER_BEAMS, check_sensor, depth_frame_from_mm, scan_from_mm
 
 DEFAULT_SOURCE = "udp:%d" % CAMERA_PORT
+DEFAULT_SCAN_SOURCE = "udp:%d" % SCAN_PORT  # the laser's: sitl --sensor laser's scan stream
+STREAM_FORMATS = {"rgb": IMAGE_FORMATS, "depth": (DEPTH16,), "laser": (SCAN16,)}
+_POLICY_FRAME = {"rgb": to_policy_frame, "depth": depth_frame_from_mm, "laser": scan_from_mm}
+
+
+def policy_frame_of(sensor):
+    """The function from what ``sensor``'s source delivers to the policy's uint8 frame."""
+    return _POLICY_FRAME[check_sensor(sensor)]
+
+
+def default_source(sensor):
+    return DEFAULT_SCAN_SOURCE if sensor == "laser" else DEFAULT_SOURCE
 LOOPBACK = "127.0.0.1"  # where a udp: source without a HOST listens: this machine only
 
 
@@ -33,16 +61,19 @@ class CameraFrame(NamedTuple):
     t_s: float  # capture time, seconds on the source's clock: what the stacker spaces by
     recv_s: float  # the runner's clock when the loop took the frame: what staleness is judged by
     seq: int
-    image: object  # uint8 (H, W, 3) RGB or (H, W) gray
+    image: object  # uint8 (H, W, 3) RGB or (H, W) gray; uint16 (H, W) mm for depth, (1, 1081) mm for a scan
 
 
 class SimStreamCamera(object):
     """The simulator's UDP frame stream (see :mod:`deepflight.link.camera_stream`)."""
 
-    def __init__(self, clock, port=CAMERA_PORT, host=LOOPBACK, size=POLICY_SIZE):
+    def __init__(self, clock, port=CAMERA_PORT, host=LOOPBACK, size=POLICY_SIZE, sensor=DEFAULT_SENSOR):
         self.clock = clock
-        self.reader = CameraStreamReader(port, host, size)
-        self.description = "sim stream udp %s:%d (%dx%d frames)" % ((host, self.reader.port) + self.reader.size)
+        if sensor == "laser":
+            size = (LASER_BEAMS, 1)
+        self.reader = CameraStreamReader(port, host, size, STREAM_FORMATS[check_sensor(sensor)])
+        what = {"rgb": "frames", "depth": "16-bit depth frames", "laser": "beam scans"}[sensor]
+        self.description = "sim stream udp %s:%d (%dx%d %s)" % ((host, self.reader.port) + self.reader.size + (what,))
 
     def fileno(self):
         return self.reader.sock.fileno()
@@ -69,15 +100,20 @@ class VideoCaptureCamera(object):
     newest frame, so the control loop never blocks on the camera; a file is read in the loop.
     """
 
-    def __init__(self, clock, source, realtime=None, live=None):
+    def __init__(self, clock, source, realtime=None, live=None, depth=False):
         import cv2
 
         self._cv2 = cv2
         self.clock = clock
+        self.depth = depth  # 16-bit depth frames, delivered raw
+        self.wrong_format = 0
         target = int(source) if isinstance(source, str) and source.isdigit() else source
         self.cap = cv2.VideoCapture(target)
         if not self.cap.isOpened():
             raise IOError("camera %r: OpenCV cannot open it" % (source,))
+        if depth:  # raw frames: no conversion to 8-bit BGR (a V4L2 Z16 device gives uint16 mm)
+            self.cap.set(cv2.CAP_PROP_FORMAT, -1)
+            self.cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
         looks_like_file = isinstance(target, str) and "://" not in target and "!" not in target \
             and not target.startswith("/dev/")
         self.is_file = looks_like_file if live is None else not live
@@ -102,10 +138,27 @@ class VideoCaptureCamera(object):
             if not ok:
                 self.ended = True
                 return
-            image = self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else bgr
+            image = self._image(bgr)
+            if image is None:
+                continue
             with self._lock:
                 self._latest = CameraFrame(t_s, t_s, self._seq, image)
                 self._seq += 1
+
+    def _image(self, frame):
+        """The frame as the runner takes it: RGB, or a depth camera's uint16 (H, W) mm; None
+        for a depth frame of another type (counted in ``wrong_format``)."""
+        if not self.depth:
+            return self._cv2.cvtColor(frame, self._cv2.COLOR_BGR2RGB) if frame.ndim == 3 else frame
+        if frame.ndim == 3 and frame.shape[2] == 1:
+            frame = frame[:, :, 0]
+        if frame.dtype != np.uint16 or frame.ndim != 2:
+            self.wrong_format += 1
+            return None
+        return frame
+
+    def drops(self):
+        return {"wrong_format": self.wrong_format} if self.depth else None
 
     def fileno(self):
         return None
@@ -132,7 +185,9 @@ class VideoCaptureCamera(object):
             self.ended = True
             return None
         self._seq += 1
-        image = self._cv2.cvtColor(bgr, self._cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else bgr
+        image = self._image(bgr)
+        if image is None:
+            return None
         return CameraFrame(t_s, self.clock.now_s(), self._seq - 1, image)
 
     def next_due_s(self):
@@ -147,13 +202,18 @@ class VideoCaptureCamera(object):
         self.cap.release()
 
 
-def open_camera(source, clock, size=POLICY_SIZE):
-    """The camera for ``--camera SOURCE`` (see the module docstring); ``size`` (width,
-    height) px is the frame size a ``udp:`` stream must carry (other sources ignore it)."""
+def open_camera(source, clock, size=POLICY_SIZE, sensor=DEFAULT_SENSOR):
+    """The source of ``sensor`` for ``--camera SOURCE`` (see the module docstring); ``size``
+    (width, height) px is the frame size a ``udp:`` camera stream must carry (other sources,
+    and the scan stream, ignore it)."""
+    check_sensor(sensor)
     if source.startswith("udp:"):
         rest = source[len("udp:"):]
         host, _, port = rest.rpartition(":")
         if not port.isdigit() or int(port) > 65535:
             raise ValueError("camera %r: expected udp:PORT or udp:HOST:PORT" % source)
-        return SimStreamCamera(clock, int(port), host or LOOPBACK, size)
-    return VideoCaptureCamera(clock, source)
+        return SimStreamCamera(clock, int(port), host or LOOPBACK, size, sensor)
+    if sensor == "laser":
+        raise ValueError("camera %r: the laser's scans come from a scan stream, udp:[HOST:]PORT (sitl --sensor "
+                         "laser sends them to %s)" % (source, DEFAULT_SCAN_SOURCE))
+    return VideoCaptureCamera(clock, source, depth=sensor == "depth")

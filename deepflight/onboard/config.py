@@ -8,6 +8,8 @@ every unknown section or key an error, so a typo never silently flies the defaul
                signing_key = /etc/deepflight/signing.key (MAVLink 2 signing, SPEC §5; empty: none)
     [camera]   source = <udp:PORT | device index | /dev/videoN | file | URL | GStreamer pipeline>
                size = WIDTHxHEIGHT (the only frame size a udp: stream may carry; default 84x84)
+               sensor = rgb | depth | laser (what the model reads, SPEC §1; default rgb; laser's
+               default source is the scan stream, udp:5602)
     [model]    path = /opt/deepflight/models/dqn_int8.ts    backend = auto | ts | int8 | onnx | trt
     [flight]   arm, takeoff (yes/no), altitude_m, duration_s (empty: no limit), log (empty: none),
                mission (yes/no: fly the vehicle's mission), mission_weight (the goal rule's weight, [0, 20])
@@ -30,7 +32,8 @@ from deepflight.link.camera_stream import parse_size
 from deepflight.common.goal import DEFAULT_WEIGHT
 from deepflight.common.modelfile import FILE_NAMES, TS
 from deepflight.common.observation import FRAME_SIZE
-from deepflight.common.ports import CAMERA_PORT, OFFBOARD_API_PORT
+from deepflight.common.ports import CAMERA_PORT, OFFBOARD_API_PORT, SCAN_PORT
+from deepflight.common.sensors import DEFAULT_SENSOR, SENSORS
 from deepflight.onboard.inference import AUTO, BACKENDS
 from deepflight.onboard.safety import Limits
 
@@ -43,6 +46,7 @@ DEFAULT_MODEL = "models/" + FILE_NAMES[TS]
 # --mavlink udpin:0.0.0.0:14540 --camera udp:0.0.0.0:5600.
 DEFAULT_MAVLINK = "udpin:127.0.0.1:%d" % OFFBOARD_API_PORT
 DEFAULT_CAMERA = "udp:%d" % CAMERA_PORT
+DEFAULT_SCAN_CAMERA = "udp:%d" % SCAN_PORT  # the laser's source: `deepflight sitl --sensor laser`'s scan stream
 DEFAULT_CAMERA_SIZE = "%dx%d" % (FRAME_SIZE, FRAME_SIZE)  # the policy's render size (SPEC §1): what `deepflight sitl` sends
 
 # key -> (Limits field, lowest allowed (exclusive), highest allowed (inclusive), unit)
@@ -56,7 +60,7 @@ LIMIT_KEYS = {
 }
 KEYS = {
     "vehicle": ("mavlink", "on_link_loss", "signing_key"),
-    "camera": ("source", "size"),
+    "camera": ("source", "size", "sensor"),
     "model": ("path", "backend"),
     "flight": ("arm", "takeoff", "altitude_m", "duration_s", "log", "mission", "mission_weight"),
     "limits": tuple(LIMIT_KEYS),
@@ -93,6 +97,7 @@ class OnboardConfig(NamedTuple):
     signing_key: Optional[str] = None  # the key file's path (its content is read by fly, never here)
     mission: bool = False  # fly the vehicle's mission (fly --mission)
     mission_weight: float = DEFAULT_WEIGHT  # fly --mission-weight
+    sensor: str = DEFAULT_SENSOR  # fly --sensor
 
 
 def _host_port(rest, lowest_port, host_optional=False):
@@ -207,7 +212,8 @@ def from_parser(parser, path, check_model=True):
     signing_key = get("vehicle", "signing_key") or None
     if signing_key is not None and not os.path.isabs(signing_key):
         signing_key = os.path.join(os.path.dirname(os.path.abspath(path)), signing_key)
-    camera = get("camera", "source") or d["camera"]
+    sensor = choice("camera", "sensor", SENSORS, DEFAULT_SENSOR)
+    camera = get("camera", "source") or (DEFAULT_SCAN_CAMERA if sensor == "laser" else d["camera"])
     if camera.startswith("udp:") and not _host_port([camera[len("udp:"):]], 0, host_optional=True):
         raise ConfigError("%s: expected udp:PORT or udp:HOST:PORT (port 0..65535)" % where("camera", "source"))
     try:
@@ -239,7 +245,7 @@ def from_parser(parser, path, check_model=True):
         altitude_m=number("flight", "altitude_m", ALTITUDE_RANGE_M[0], ALTITUDE_RANGE_M[1], "m", 2.0,
                           low_inclusive=True),
         duration_s=duration, log=log, limits=Limits(**values), path=path, signing_key=signing_key,
-        mission=boolean("flight", "mission"),
+        mission=boolean("flight", "mission"), sensor=sensor,
         mission_weight=number("flight", "mission_weight", MISSION_WEIGHT_RANGE[0], MISSION_WEIGHT_RANGE[1],
                               "Q units per radian", DEFAULT_WEIGHT, low_inclusive=True))
 
@@ -253,7 +259,7 @@ FLY_ARGS = {
     "max_yaw_rate": lambda c: c.limits.max_yaw_rate_rad_s, "max_speed": lambda c: c.limits.max_forward_m_s,
     "max_flight_time": lambda c: c.limits.max_flight_s, "geofence": lambda c: c.limits.geofence_m,
     "stale_frame": lambda c: c.limits.stale_frame_s, "link_timeout": lambda c: c.limits.link_timeout_s,
-    "mission": lambda c: c.mission, "mission_weight": lambda c: c.mission_weight,
+    "mission": lambda c: c.mission, "mission_weight": lambda c: c.mission_weight, "sensor": lambda c: c.sensor,
 }
 
 

@@ -36,6 +36,7 @@ from deepflight.common.actions import N_ACTIONS  # noqa: F401  (check_cli reads 
 from deepflight.common.modelfile import (CHECKPOINT, ENGINE_SUFFIXES, FILE_NAMES, INT8, ONNX, RUNNER_FORMATS,
                                          RUNTIMES, TRT, TS, ModelFileError, first_line, quantized_engine)
 from deepflight.common.observation import SHAPE
+from deepflight.common.sensors import DEFAULT_SENSOR, check_sensor, observation_shape
 
 ONE_SAMPLE = (1,) + SHAPE  # a batch of one observation
 AUTO = "auto"
@@ -119,8 +120,9 @@ def resolve(path, backend=AUTO):
     return path, fmt
 
 
-def _load_trt(path):
-    """A deserialized engine run on torch's CUDA stream; float32 input (0..255, as the ONNX's uint8)."""
+def _load_trt(path, sample=ONE_SAMPLE):
+    """A deserialized engine run on torch's CUDA stream; float32 input (0..255, as the ONNX's uint8)
+    of the shape ``sample`` (a batch of one observation of the model's sensor)."""
     import tensorrt as trt
     import torch
 
@@ -150,11 +152,11 @@ def _load_trt(path):
         if dtype_of(n) not in torch_dtype:
             raise ModelRefused("%s: tensor %s is %s; build the engine with float32 I/O "
                                "(build_trt_engine.sh does)" % (path, n, dtype_of(n)))
-    x = torch.zeros(ONE_SAMPLE, dtype=torch_dtype[dtype_of(inputs[0])], device="cuda")
+    x = torch.zeros(sample, dtype=torch_dtype[dtype_of(inputs[0])], device="cuda")
     y = torch.zeros((1, N_ACTIONS), dtype=torch_dtype[dtype_of(outputs[0])], device="cuda")
     stream = torch.cuda.current_stream()
     if hasattr(engine, "num_io_tensors"):
-        context.set_input_shape(inputs[0], ONE_SAMPLE)
+        context.set_input_shape(inputs[0], sample)
         context.set_tensor_address(inputs[0], x.data_ptr())
         context.set_tensor_address(outputs[0], y.data_ptr())
 
@@ -163,7 +165,7 @@ def _load_trt(path):
     else:
         i_in = names.index(inputs[0])
         if -1 in tuple(engine.get_binding_shape(i_in)):
-            context.set_binding_shape(i_in, ONE_SAMPLE)
+            context.set_binding_shape(i_in, sample)
         bindings = [0] * len(names)
         bindings[i_in], bindings[names.index(outputs[0])] = x.data_ptr(), y.data_ptr()
 
@@ -197,37 +199,43 @@ def record_of(path, fmt):
 
 
 class Policy(object):
-    """``q_values(obs)`` and ``act(obs)`` for a ``uint8 (4, 84, 84)`` observation stack."""
+    """``q_values(obs)`` and ``act(obs)`` for an observation stack of ``sensor``'s
+    (``uint8 (4, 84, 84)`` for rgb and depth, ``(4, 1081)`` for laser); a model whose record
+    names another sensor is refused (:class:`ModelRefused`, naming both)."""
 
-    def __init__(self, path, backend=AUTO, warmup=20):
+    def __init__(self, path, backend=AUTO, warmup=20, sensor=DEFAULT_SENSOR):
         self.requested = path
+        self.sensor = check_sensor(sensor)
+        self.sample_shape = (1,) + observation_shape(sensor)
         self.path, self.format = resolve(path, backend)
         try:
             self.record = record_of(self.path, self.format)
             try:
-                self._run = _LOADERS[self.format](self.path)
+                self._run = (_load_trt(self.path, self.sample_shape) if self.format == TRT
+                             else _LOADERS[self.format](self.path))
             except ModelFileError:
                 raise
             except Exception as e:
                 raise ModelRefused("%s: cannot load as %s (%s)" % (self.path, self.format, first_line(e)))
-            modelfile.check_model(self.path, self._run, self.record, BY)
+            modelfile.check_model(self.path, self._run, self.record, BY, sensor)
         except ModelRefused:
             raise
         except ModelFileError as e:
             raise ModelRefused(str(e))
         self.engine = quantized_engine() if self.format == INT8 else None
         t0 = time.perf_counter()
-        dummy = np.zeros(ONE_SAMPLE, np.uint8)
+        dummy = np.zeros(self.sample_shape, np.uint8)
         for _ in range(warmup):
             self._run(dummy)
         self.warmup_ms = (time.perf_counter() - t0) * 1e3 / max(1, warmup)
 
     def describe(self):
         extra = " (%s engine)" % self.engine if self.engine else ""
-        return "%s on %s%s" % (self.path, self.format, extra)
+        sensor = "" if self.sensor == DEFAULT_SENSOR else ", %s sensor" % self.sensor
+        return "%s on %s%s%s" % (self.path, self.format, extra, sensor)
 
     def q_values(self, obs):
-        return self._run(np.ascontiguousarray(obs, dtype=np.uint8).reshape(ONE_SAMPLE))[0]
+        return self._run(np.ascontiguousarray(obs, dtype=np.uint8).reshape(self.sample_shape))[0]
 
     def act(self, obs):
         return int(np.argmax(self.q_values(obs)))

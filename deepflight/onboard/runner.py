@@ -3,8 +3,9 @@
 One thread, in this order every turn:
 
 1. read the vehicle link (heartbeat, mode, position) and the newest camera frame;
-2. preprocess the frame with :func:`~deepflight.common.preprocess.to_policy_frame` (the
-   environment's own function) into the :class:`~deepflight.onboard.stacker.FrameStacker`,
+2. preprocess the frame with the environment's own function for the policy's sensor
+   (:func:`~deepflight.onboard.camera.policy_frame_of`: ``to_policy_frame`` for the camera,
+   ``depth_frame_from_mm``, ``scan_from_mm``) into the :class:`~deepflight.onboard.stacker.FrameStacker`,
    which spaces the stack by capture time (4 frames 0.1 s apart whatever the camera rate);
 3. ask :class:`~deepflight.onboard.safety.SafetyMonitor` for a verdict;
 4. FLY: when the newest frame reaches the next 0.1 s decision time (10 Hz of camera
@@ -53,8 +54,8 @@ from deepflight.link.errors import CommandError, LinkError, SigningMismatch
 from deepflight.link.modes import Mode
 from deepflight.common.actions import FORWARD_SPEED_M_S, yaw_rate_of
 from deepflight.common.goal import DEFAULT_WEIGHT, goal_action, goal_relative
-from deepflight.common.preprocess import to_policy_frame
 from deepflight.onboard import mission as missions
+from deepflight.onboard.camera import policy_frame_of
 from deepflight.onboard.records import Command, DecisionRecord, SafetyRecord
 from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, SafetyMonitor
 from deepflight.onboard.stacker import FrameStacker
@@ -106,6 +107,7 @@ class Runner(object):
         if config.on_link_loss not in ("wait", "exit"):
             raise ValueError("on_link_loss must be 'wait' or 'exit', got %r" % config.on_link_loss)
         self.policy, self.camera, self.link, self.clock, self.cfg = policy, camera, link, clock, config
+        self._policy_frame = policy_frame_of(getattr(policy, "sensor", "rgb"))  # the sensor the model reads
         self.log = log or JsonLog(None)
         self._say = say or (lambda text: None)
         self.safety = SafetyMonitor(config.limits)
@@ -376,7 +378,7 @@ class Runner(object):
         newest = self.stacker.newest_time_s
         if newest is not None and frame.t_s <= newest:
             return None  # a repeated or reordered frame carries nothing new
-        self.stacker.push(frame.t_s, to_policy_frame(frame.image))
+        self.stacker.push(frame.t_s, self._policy_frame(frame.image))
         self.safety.frame(frame.recv_s)
         self.frames += 1
         return frame
@@ -451,7 +453,8 @@ class Runner(object):
         self._command = Command(forward, rate, frame.t_s)
         self._send(self._command)
         latency_ms = (self.clock.now_s() - frame.recv_s) * 1e3
-        kept = self.recorder.write(obs[-1]) if self.recorder is not None else None  # after the setpoint
+        newest = obs[-1].reshape(1, -1) if obs.ndim == 2 else obs[-1]  # a scan is kept as a 1-row frame
+        kept = self.recorder.write(newest) if self.recorder is not None else None  # after the setpoint
         self.decisions += 1
         self.latencies_ms.append(latency_ms)
         if self._first_decision_t is None:

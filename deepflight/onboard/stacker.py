@@ -24,7 +24,7 @@ class FrameStacker(object):
         self._frames.clear()
 
     def push(self, t_s, frame):
-        """Add a preprocessed ``uint8 (84, 84)`` frame captured at ``t_s`` (seconds, any epoch)."""
+        """Add a preprocessed frame (``uint8 (84, 84)``, or a scan's ``(1081,)``) captured at ``t_s`` (seconds, any epoch)."""
         if self._frames and t_s <= self._frames[-1][0]:
             raise ValueError("frame times must increase (got %.6f after %.6f)" % (t_s, self._frames[-1][0]))
         self._frames.append((float(t_s), frame))
@@ -36,7 +36,7 @@ class FrameStacker(object):
         return self._frames[-1][0] if self._frames else None
 
     def stack_now(self):
-        """The ``uint8 (stack, 84, 84)`` observation for a decision at the newest frame."""
+        """The ``uint8 (stack, ...)`` observation (the frames' shape) for a decision at the newest frame."""
         if not self._frames:
             raise RuntimeError("no frame yet")
         times = np.array([t for t, _ in self._frames])

@@ -59,8 +59,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from deepflight.common.looks import LOOKS, TRAINING_LOOKS
-from deepflight.common.modelfile import (CHECKPOINT, EXPORTED, FILE_NAMES, check_record, read_record,
-                                         save_torchscript, set_onnx_record)
+from deepflight.common.modelfile import (CHECKPOINT, EXPORTED, FILE_NAMES, check_record, model_record, read_record,
+                                         record_sensor, save_torchscript, set_onnx_record)
+from deepflight.common.sensors import DEFAULT_SENSOR, observation_shape
 from deepflight.common.seeds import CALIBRATION_SEED_BASE, HELDOUT_SEED_BASE
 from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
 from deepflight.policy.network import FRAME_SIZE, IN_CHANNELS, N_ACTIONS, QNetwork
@@ -130,8 +131,10 @@ def quantized_engine(name: str):
 
 # -- frames from the simulator ---------------------------------------------------------------
 def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, epsilon: float = 0.3,
-                   max_episode_steps: int = 200, forests=None, looks=TRAINING_LOOKS) -> np.ndarray:
-    """``count`` observations ``uint8 (count, 4, 84, 84)`` from rollouts in fresh forests.
+                   max_episode_steps: int = 200, forests=None, looks=TRAINING_LOOKS,
+                   sensor: str = DEFAULT_SENSOR) -> np.ndarray:
+    """``count`` observations ``uint8 (count, 4, 84, 84)`` (a laser's ``(count, 4, 1081)``) of
+    ``sensor`` from rollouts in fresh forests.
 
     The network flies (greedy, with ``epsilon`` random actions), so the frames are the ones it
     meets in flight, mixed with what off-policy actions lead to; every ``stride``-th step is
@@ -142,7 +145,7 @@ def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, 
     from deepflight.sim.config import FORESTS
     from deepflight.sim.env import ForestEnv
 
-    envs = [ForestEnv(forest=name, looks=look) for name in (forests or list(FORESTS)) for look in looks]
+    envs = [ForestEnv(forest=name, looks=look, sensor=sensor) for name in (forests or list(FORESTS)) for look in looks]
     frames = []
     try:
         for k in range(10 * count + 10):
@@ -169,7 +172,7 @@ def collect_frames(net: nn.Module, count: int, seed_base: int, stride: int = 3, 
     raise ExportError(f"collected only {len(frames)} of {count} frames")  # unreachable in practice
 
 
-def heldout_frames(net: nn.Module, count: int) -> dict:
+def heldout_frames(net: nn.Module, count: int, sensor: str = DEFAULT_SENSOR) -> dict:
     """The export's held-out frames, ``{"forest/look": frames}``: ``count`` in all, an equal
     share from each forest of SPEC §1 in each look, ``unseen`` included (seeds
     ``HELDOUT_SEED_BASE`` up)."""
@@ -177,7 +180,7 @@ def heldout_frames(net: nn.Module, count: int) -> dict:
 
     groups = [(forest, look) for forest in FORESTS for look in LOOKS]
     return {f"{forest}/{look}": collect_frames(net, count // len(groups) + (i < count % len(groups)),
-                                               HELDOUT_SEED_BASE, forests=[forest], looks=(look,))
+                                               HELDOUT_SEED_BASE, forests=[forest], looks=(look,), sensor=sensor)
             for i, (forest, look) in enumerate(groups)}
 
 
@@ -234,7 +237,7 @@ def equalize_activations(net: QNetwork, calibration: np.ndarray, alpha: float = 
     with torch.no_grad():
         for src_seq, src, dst_seq, dst in EQUALIZED_PAIRS:
             a, b = getattr(net, src_seq)[src], getattr(net, dst_seq)[dst]
-            peak = torch.zeros(a.out_channels if isinstance(a, nn.Conv2d) else a.out_features)
+            peak = torch.zeros(a.out_channels if isinstance(a, (nn.Conv1d, nn.Conv2d)) else a.out_features)
             for batch in np.array_split(calibration, max(1, len(calibration) // 64)):
                 x = torch.from_numpy(batch).float() * (1.0 / 255.0)
                 if src_seq == "head":
@@ -242,7 +245,7 @@ def equalize_activations(net: QNetwork, calibration: np.ndarray, alpha: float = 
                     y = torch.relu(a(x))
                 else:
                     y = torch.relu(a(net.features[:src](x)))
-                dims = (0, 2, 3) if y.dim() == 4 else (0,)
+                dims = (0,) + tuple(range(2, y.dim()))  # every axis but the channels
                 peak = torch.maximum(peak, y.amax(dim=dims))
             scale = (peak.max() / peak.clamp_min(1e-12)) ** alpha
             scale = scale.clamp(1.0, max_scale)
@@ -274,8 +277,14 @@ def _adaround_layer(layer: nn.Module, inputs: torch.Tensor, iterations: int, see
     first 20 % of the steps; then each is rounded. Each weight moves less than one step. Each
     channel's largest-magnitude weight keeps its float value, so the observer derives the same
     step from the rounded weights and quantizes every other one to the chosen integer."""
-    forward = ((lambda x, w: F.conv2d(x, w, layer.bias, layer.stride, layer.padding))
-               if isinstance(layer, nn.Conv2d) else (lambda x, w: F.linear(x, w, layer.bias)))
+    if isinstance(layer, (nn.Conv1d, nn.Conv2d)):
+        conv = F.conv1d if isinstance(layer, nn.Conv1d) else F.conv2d
+
+        def forward(x, w):
+            return conv(x, w, layer.bias, layer.stride, layer.padding)
+    else:
+        def forward(x, w):
+            return F.linear(x, w, layer.bias)
     w = layer.weight.detach()
     step = _int8_step(w)
     low = torch.floor(w / step)
@@ -395,14 +404,18 @@ def _check_output_dir(out_dir: str) -> bool:
 
 
 def load_exportable(checkpoint: str) -> QNetwork:
-    """The checkpoint's network, refused unless it has the exported shape (4 frames in, 9 out)
-    and its record is this build's action table and observation."""
+    """The checkpoint's network (its sensor's: QNetwork for rgb and depth, ScanQNetwork for
+    laser), refused unless it has the exported shape (4 frames in, 9 out) and its record is
+    this build's action table and observation of the sensor it names."""
     net = load_qnetwork(checkpoint)
+    record = read_record(checkpoint, CHECKPOINT)
+    sensor = record_sensor(record) if isinstance(record, dict) else DEFAULT_SENSOR
     if net.head[2].out_features != N_ACTIONS or net.features[0].in_channels != IN_CHANNELS:
+        what = "scans of 1081 beams" if sensor == "laser" else f"frames of {FRAME_SIZE}x{FRAME_SIZE}"
         raise ModelFileError(f"{checkpoint}: network has {net.features[0].in_channels} input frames and "
                              f"{net.head[2].out_features} actions; the exported model must take "
-                             f"{IN_CHANNELS} frames of {FRAME_SIZE}x{FRAME_SIZE} and give {N_ACTIONS} Q-values")
-    check_record(checkpoint, read_record(checkpoint, CHECKPOINT), BY)
+                             f"{IN_CHANNELS} {what} and give {N_ACTIONS} Q-values")
+    check_record(checkpoint, record, BY, model_record(sensor=sensor))
     return net
 
 
@@ -422,6 +435,7 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
         raise ExportError(f"AdaRound iterations {adaround_iterations}: must be in [0, 100000] (0: nearest rounding)")
     net = load_exportable(checkpoint)  # before touching the disk
     record = read_record(checkpoint, CHECKPOINT)
+    sensor = record_sensor(record)
     created = _check_output_dir(out_dir)
     try:
         tmp = tempfile.mkdtemp(prefix=".export-", dir=out_dir)
@@ -430,7 +444,7 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
     try:
         report = _export_into(net, record, tmp, calibration_frames, heldout_frames, min_int8_agreement,
                               int8_float_hidden or int8_float_conv3, int8_float_conv3,
-                              adaround_iterations, log)
+                              adaround_iterations, log, sensor)
         report["checkpoint"] = os.path.abspath(checkpoint)
         with open(os.path.join(tmp, REPORT_FILE), "w") as f:
             json.dump(report, f, indent=1)
@@ -446,7 +460,8 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
 
 
 def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout: int, min_agreement: float,
-                 float_hidden: bool, float_conv3: bool, adaround_iterations: int, log) -> dict:
+                 float_hidden: bool, float_conv3: bool, adaround_iterations: int, log,
+                 sensor: str = DEFAULT_SENSOR) -> dict:
     import onnx
     import onnxruntime
 
@@ -454,13 +469,13 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
 
     torch.set_num_threads(1)
     log(f"collecting {n_calib} calibration frames (seeds {CALIBRATION_SEED_BASE}+) and "
-        f"{n_heldout} held-out frames (seeds {HELDOUT_SEED_BASE}+)")
-    calib = collect_frames(net, n_calib, CALIBRATION_SEED_BASE)
-    by_forest = heldout_frames(net, n_heldout)
+        f"{n_heldout} held-out frames (seeds {HELDOUT_SEED_BASE}+) of the {sensor} sensor")
+    calib = collect_frames(net, n_calib, CALIBRATION_SEED_BASE, sensor=sensor)
+    by_forest = heldout_frames(net, n_heldout, sensor)
     held = np.concatenate(list(by_forest.values()))
     q_float = _q(net, held)
     report = {**{m.__name__: m.__version__ for m in (torch, onnx, onnxruntime)},
-              "calibration_frames": n_calib, "calibration_seed_base": CALIBRATION_SEED_BASE,
+              "sensor": sensor, "calibration_frames": n_calib, "calibration_seed_base": CALIBRATION_SEED_BASE,
               "heldout_frames": n_heldout, "heldout_seed_base": HELDOUT_SEED_BASE,
               "heldout_groups": {name: len(f) for name, f in by_forest.items()},
               "frames_policy": "the network flies with 30 % random actions (epsilon 0.3)"}
@@ -469,7 +484,7 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
     ts_path = os.path.join(tmp, TS_FILE)
     save_torchscript(torch.jit.script(copy.deepcopy(net)), ts_path, record)
     report[TS_FILE] = {"file_version": check_torchscript_version(ts_path)}
-    ts = load_model(ts_path)
+    ts = load_model(ts_path, sensor=sensor)
     diff = float(np.abs(ts(held) - q_float).max())
     if not diff <= TS_MAX_ABS_DIFF:
         raise ExportError(f"dqn.ts differs from the network by {diff:.3g} (> {TS_MAX_ABS_DIFF})")
@@ -490,7 +505,7 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
     for engine in ("qnnpack", "fbgemm"):
         if engine not in torch.backends.quantized.supported_engines:
             continue
-        q8 = load_model(int8_path, engine=engine)
+        q8 = load_model(int8_path, engine=engine, sensor=sensor)
         same = q8(held).argmax(1) == float_actions
         agreement = float(np.mean(same))
         entry[f"argmax_agreement_{engine}"] = agreement
@@ -517,7 +532,7 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
 
     # ONNX, against the TorchScript file
     onnx_path = os.path.join(tmp, ONNX_FILE)
-    _export_onnx(net, onnx_path)
+    _export_onnx(net, onnx_path, sensor)
     model = onnx.load(onnx_path)
     set_onnx_record(model, record)
     onnx.save(model, onnx_path)
@@ -525,7 +540,7 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
     opset = max(o.version for o in model.opset_import if o.domain in ("", "ai.onnx"))
     if opset > ONNX_OPSET:
         raise ExportError(f"dqn.onnx has opset {opset}; TensorRT 8.2 takes at most {ONNX_OPSET}")
-    ort = load_model(onnx_path)
+    ort = load_model(onnx_path, sensor=sensor)
     q_ts = ts(held)
     worst = 0.0
     for batch in ONNX_BATCHES:
@@ -539,10 +554,10 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
     return report
 
 
-def _export_onnx(net: QNetwork, path: str) -> None:
+def _export_onnx(net: QNetwork, path: str, sensor: str = DEFAULT_SENSOR) -> None:
     import warnings
 
-    dummy = torch.zeros(1, IN_CHANNELS, FRAME_SIZE, FRAME_SIZE, dtype=torch.uint8)
+    dummy = torch.zeros((1,) + observation_shape(sensor), dtype=torch.uint8)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         torch.onnx.export(copy.deepcopy(net).eval(), (dummy,), path, dynamo=False, opset_version=ONNX_OPSET,

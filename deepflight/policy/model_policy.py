@@ -15,7 +15,8 @@ import numpy as np
 
 from deepflight.common import modelfile
 from deepflight.common.goal import check_weight, goal_action
-from deepflight.common.modelfile import INPUT_SHAPE, INT8, ONNX, TORCHSCRIPT, TS, ModelFileError
+from deepflight.common.modelfile import INT8, ONNX, TORCHSCRIPT, TS, ModelFileError, record_sensor
+from deepflight.common.sensors import DEFAULT_SENSOR, observation_shape
 from deepflight.policy.baselines import goal_bearing
 
 BY = "this evaluator"  # who flies, in the record check's messages
@@ -27,14 +28,22 @@ def detect_format(path: str) -> str:
     return TORCHSCRIPT if kind in (TS, INT8) else kind
 
 
-def load_model(path: str, engine: str | None = None):
-    """A function ``uint8 (N, 4, 84, 84) -> float32 (N, 9)`` (numpy) for the model in ``path``.
+def model_sensor(record) -> str:
+    """The sensor a record names (rgb: none, or a record written before sensors)."""
+    return record_sensor(record) if isinstance(record, dict) else DEFAULT_SENSOR
+
+
+def load_model(path: str, engine: str | None = None, sensor: str | None = None):
+    """A function ``uint8 (N, 4, 84, 84) -> float32 (N, 9)`` (numpy; a laser's ``(N, 4, 1081)``)
+    for the model in ``path``.
 
     ``engine`` is the quantized engine a TorchScript int8 model is loaded for (default: see
-    :func:`deepflight.common.modelfile.quantized_engine`); float models ignore it.
+    :func:`deepflight.common.modelfile.quantized_engine`); float models ignore it. ``sensor``:
+    the sensor the caller feeds it (a model of another is refused); None: the model's own.
     """
     kind = detect_format(path)
     record = modelfile.read_record(path, kind)
+    sensor = model_sensor(record) if sensor is None else sensor
     try:
         if kind == ONNX:
             run = modelfile.load_onnx(path)
@@ -51,7 +60,7 @@ def load_model(path: str, engine: str | None = None):
         raise
     except Exception as e:
         raise ModelFileError(f"{path}: cannot load as {kind} ({modelfile.first_line(e)})") from None
-    modelfile.check_model(path, run, record, BY)
+    modelfile.check_model(path, run, record, BY, sensor)
     return run
 
 
@@ -62,7 +71,8 @@ class QPolicy:
         self.path = path
         self.name = os.path.basename(path)
         self.format = detect_format(path)
-        self._run = load_model(path, engine)
+        self.sensor = model_sensor(modelfile.read_record(path))
+        self._run = load_model(path, engine, self.sensor)
 
     def reset(self, seed: int | None = None) -> None:
         pass  # greedy and stateless: the env supplies the frame stack
@@ -73,8 +83,9 @@ class QPolicy:
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """The network's nine Q-values for one observation."""
         obs = np.asarray(obs)
-        if obs.shape != INPUT_SHAPE or obs.dtype != np.uint8:
-            raise ValueError(f"observation must be uint8 {INPUT_SHAPE}, got {obs.dtype} {obs.shape}")
+        shape = observation_shape(self.sensor)
+        if obs.shape != shape or obs.dtype != np.uint8:
+            raise ValueError(f"observation must be uint8 {shape} ({self.sensor}), got {obs.dtype} {obs.shape}")
         return self._run(obs[None])[0]
 
 

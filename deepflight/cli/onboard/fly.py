@@ -6,7 +6,9 @@ import argparse
 import math
 
 from deepflight.common.goal import DEFAULT_WEIGHT
-from deepflight.onboard.config import DEFAULT_CAMERA, DEFAULT_CAMERA_SIZE, DEFAULT_MAVLINK, DEFAULT_MODEL
+from deepflight.common.sensors import DEFAULT_SENSOR, SENSORS
+from deepflight.onboard.config import (DEFAULT_CAMERA, DEFAULT_CAMERA_SIZE, DEFAULT_MAVLINK, DEFAULT_MODEL,
+                                       DEFAULT_SCAN_CAMERA)
 from deepflight.onboard.frame_record import FrameRecorder  # --record-frames; numpy only, and shipped (deploy.sh)
 from deepflight.onboard.inference import AUTO, BACKENDS
 
@@ -60,6 +62,11 @@ def configure(parser):
                              "udp:0.0.0.0:PORT for every interface), or anything OpenCV opens: "
                              "device index, /dev/videoN, video file, URL, GStreamer pipeline (default %s)"
                              % DEFAULT_CAMERA)
+    parser.add_argument("--sensor", choices=SENSORS, default=DEFAULT_SENSOR,
+                        help="what the model reads (SPEC §1; its record must name it, else exit 2): rgb (default: "
+                             "camera frames), depth (16-bit depth images in mm: the sim stream's, or a depth camera "
+                             "opened raw by VideoCapture) or laser (the scan stream; --camera defaults to %s)"
+                             % DEFAULT_SCAN_CAMERA)
     parser.add_argument("--camera-size", type=_camera_size, default=DEFAULT_CAMERA_SIZE, metavar="WxH",
                         help="the only frame size a udp: stream may carry, each side at most %d px; "
                              "other frames are dropped and counted (default %s, the policy's render)"
@@ -137,7 +144,7 @@ def main(args):
     try:
         limits = Limits(args.max_yaw_rate, args.max_speed, args.max_flight_time, args.geofence,
                         args.stale_frame, args.link_timeout)
-        policy = Policy(args.model, args.backend)
+        policy = Policy(args.model, args.backend, sensor=args.sensor)
     except (ModelRefused, ValueError) as e:
         say("refusing to start: %s" % e)
         return EXIT_REFUSED
@@ -160,7 +167,8 @@ def main(args):
             log.close()
             return EXIT_REFUSED
     try:
-        camera = open_camera(args.camera, clock, args.camera_size)
+        source = DEFAULT_SCAN_CAMERA if args.sensor == "laser" and args.camera == DEFAULT_CAMERA else args.camera
+        camera = open_camera(source, clock, args.camera_size, args.sensor)
     except (IOError, OSError, ValueError) as e:
         say("refusing to start: %s" % e)
         log.close()
