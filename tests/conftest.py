@@ -32,6 +32,42 @@ def models(tmp_path_factory):
     return out
 
 
+def sensor_network(sensor, seed=7):
+    """A seeded, untrained network of ``sensor``'s whose argmax follows its input: the output
+    layer's bias zeroed and its weights scaled up, so the features, not the biases, pick the
+    action (an untrained network's Q-values otherwise tie on one action everywhere)."""
+    import torch
+
+    from deepflight.policy.network import make_qnetwork
+
+    torch.manual_seed(seed)
+    net = make_qnetwork(sensor)
+    with torch.no_grad():
+        net.head[2].bias.zero_()
+        net.head[2].weight.mul_(30.0)
+    return net.eval()
+
+
+@pytest.fixture(scope="session")
+def sensor_models(tmp_path_factory):
+    """``{sensor: (checkpoint, folder)}`` for depth and laser: a checkpoint of
+    :func:`sensor_network` as the trainer writes it (sensor, record) and its exported files."""
+    from deepflight.common.modelfile import model_record
+    from deepflight.policy.checkpoint import save_checkpoint
+    from deepflight.policy.export import export
+
+    out = {}
+    for sensor in ("depth", "laser"):
+        root = tmp_path_factory.mktemp("models_" + sensor)
+        ckpt = str(root / "net.pt")
+        save_checkpoint(ckpt, {"model": sensor_network(sensor).state_dict(), "n_actions": 9, "in_channels": 4,
+                               "sensor": sensor, "record": model_record(sensor=sensor)})
+        export(ckpt, str(root / "models"), calibration_frames=16, heldout_frames=12, min_int8_agreement=0.0,
+               adaround_iterations=20, log=lambda *_: None)
+        out[sensor] = (ckpt, root / "models")
+    return out
+
+
 @pytest.fixture(scope="session")
 def shipped_model():
     from pathlib import Path

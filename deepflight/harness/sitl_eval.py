@@ -167,8 +167,12 @@ class EpisodeRun(object):
 
 def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
                 boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None, looks=("plain", None),
-                mission=None, mission_weight=None):
+                mission=None, mission_weight=None, sensor="rgb"):
     """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`.
+
+    ``sensor``: what the vehicle streams and the runner's model reads (SPEC §1: ``sitl
+    --sensor``, ``fly --sensor``): rgb frames or depth images on the camera stream, or the
+    laser's scans on the scan stream (sent to the port the camera's would use).
 
     ``mission``: a :class:`~deepflight.harness.ground_station.GroundMission`, uploaded through
     the watching ground station's client once the vehicle is up and before the runner starts
@@ -196,22 +200,23 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     py = [sys.executable, "-m", "deepflight.cli"]
     if lockstep is None:
         world = ["--obstacles", scene, "--speed", str(speed)]
-        if looks[0] != "plain":  # the seed draws the look; the scene file holds the forest
-            world += ["--seed", str(looks[1])]
+        if (looks[0] != "plain" or sensor != "rgb") and looks[1] is not None:
+            world += ["--seed", str(looks[1])]  # the seed draws the look and the sensor's errors; the scene file holds the forest
         takeoff = ["--arm", "--takeoff"]
     else:
         flown_s = float(max_s) + (0.1 if mission is not None else 0.0)
         world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
                  "--exit-on-collision", "--duration", repr(flown_s), "--linger", repr(LINGER_S)]
         takeoff = []  # already flying: the runner takes over as from a pilot
-    world += ["--looks", looks[0]]
+    world += ["--looks", looks[0], "--sensor", sensor]
     limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
     for attempt in range(PORT_ATTEMPTS):
         listen, runner_port, watch_port, cam_port = free_udp_ports(4)
         vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
                                          "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
                                          "--target", "127.0.0.1:%d" % watch_port,
-                                         "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
+                                         "--camera-target", "127.0.0.1:%d" % cam_port,
+                                         "--scan-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
                                    stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"),
                                    preexec_fn=_CHILD_SETUP)
         watch = VehicleClient("udpin:127.0.0.1:%d" % watch_port, MonotonicClock(), source_system=254,
@@ -227,7 +232,7 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
             t_control = None
             if ended is None:
                 runner = subprocess.Popen(
-                    py + ["fly", "--model", str(model), "--backend", backend] + takeoff + [
+                    py + ["fly", "--model", str(model), "--backend", backend, "--sensor", sensor] + takeoff + [
                         "--mavlink", "udpin:127.0.0.1:%d" % runner_port, "--camera", "udp:127.0.0.1:%d" % cam_port,
                         "--log", rlog, "--max-flight-time", "100000", "--geofence", "100000"]
                     + (["--record-frames", str(record_frames)] if record_frames else [])
@@ -351,7 +356,7 @@ def fly_seed(index, seed, model, env_config, workdir, speed=1.0, backend="auto",
         max_s = env_config.goal_time_limit_steps(straight_m) / env_config.policy_hz
     run = fly_episode(model, forest, start, workdir, speed=speed, max_s=max_s, backend=backend, autopilot=autopilot,
                       lockstep=(seed, env_config.forest.name) if lockstep else None, looks=(env_config.looks, seed),
-                      mission=mission, mission_weight=mission_weight)
+                      mission=mission, mission_weight=mission_weight, sensor=env_config.sensor)
     try:
         result, error = episode_result(seed, run, forest, env_config, max_s=max_s, goal=goal), None
     except RuntimeError as e:
