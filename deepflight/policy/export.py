@@ -4,7 +4,9 @@
   ``float32 (N, 9)``; loads with plain ``torch.jit.load``, no deepflight needed. torch 1.10
   (JetPack 4.6, Jetson TX2) reads archives up to file format version 6, so the version
   record of the written archive is read back and anything above 6 is refused.
-* ``dqn_int8.ts`` — eager-mode static int8: conv+ReLU and linear+ReLU fused, activations
+* ``dqn_int8.ts`` — eager-mode static int8 (a laser checkpoint's scan network too: quantized
+  Conv1d; where its argmax misses the gate the export writes the float files only, says so,
+  and ``export.json`` records the figures with ``"written": false``, as issue 29 allows): conv+ReLU and linear+ReLU fused, activations
   calibrated on real simulator frames, qnnpack qconfig (ARM). The 1/255 scaling stays in the
   model, so the file takes the same raw uint8 frames, and its input is quantized with scale
   1/255 and zero point 0, which holds every frame value exactly. Before calibration each
@@ -449,6 +451,11 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
         with open(os.path.join(tmp, REPORT_FILE), "w") as f:
             json.dump(report, f, indent=1)
         for name in FILES:
+            if name == INT8_FILE and not os.path.exists(os.path.join(tmp, name)):  # laser: int8 missed its gate
+                stale = os.path.join(out_dir, name)  # an earlier export's int8 would fly with the new float files
+                if os.path.exists(stale):
+                    os.remove(stale)
+                continue
             os.replace(os.path.join(tmp, name), os.path.join(out_dir, name))
         return report
     except BaseException:
@@ -493,42 +500,52 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
 
     # int8 TorchScript, checked as a loaded file under both engines
     int8_path = os.path.join(tmp, INT8_FILE)
-    if adaround_iterations:
-        log(f"rounding the int8 weights with AdaRound ({adaround_iterations} steps per layer)")
-    save_torchscript(quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations,
-                                   float_conv3=float_conv3), int8_path, record)
-    float_layers = (["conv3"] if float_conv3 else []) + (["hidden"] if float_hidden else []) + ["out"]
-    entry = {"file_version": check_torchscript_version(int8_path), "qconfig": INT8_ENGINE,
-             "float_layers": float_layers, "min_agreement": min_agreement,
-             "weight_rounding": f"adaround, {adaround_iterations} steps per layer" if adaround_iterations else "nearest"}
-    float_actions = q_float.argmax(1)
-    for engine in ("qnnpack", "fbgemm"):
-        if engine not in torch.backends.quantized.supported_engines:
-            continue
-        q8 = load_model(int8_path, engine=engine, sensor=sensor)
-        same = q8(held).argmax(1) == float_actions
-        agreement = float(np.mean(same))
-        entry[f"argmax_agreement_{engine}"] = agreement
-        start, by_look = 0, {}
-        for name, f in by_forest.items():
-            entry[f"argmax_agreement_{engine}_{name}"] = float(np.mean(same[start:start + len(f)]))
-            by_look.setdefault(name.split("/")[1], []).append(same[start:start + len(f)])
-            start += len(f)
-        for look, parts in by_look.items():
-            entry[f"argmax_agreement_{engine}_{look}"] = float(np.mean(np.concatenate(parts)))
-        log(f"dqn_int8.ts ({engine}): argmax agrees with float32 on {100 * agreement:.2f} % of "
-            f"{n_heldout} held-out frames" + ("" if engine == INT8_ENGINE else " (reported; the file is made for "
-                                               f"{INT8_ENGINE})"))
-        if engine == INT8_ENGINE and not agreement >= min_agreement:
-            raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
-                              f"{100 * agreement:.2f} % of held-out frames (need {100 * min_agreement:.1f} %)")
-        worst_look = min(by_look, key=lambda k: entry[f"argmax_agreement_{engine}_{k}"])
-        if engine == INT8_ENGINE and not entry[f"argmax_agreement_{engine}_{worst_look}"] >= min_agreement:
-            raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
-                              f"{100 * entry[f'argmax_agreement_{engine}_{worst_look}']:.2f} % of the held-out "
-                              f"frames in {worst_look} looks (need {100 * min_agreement:.1f} % in every look)")
-    entry["argmax_agreement"] = entry[f"argmax_agreement_{INT8_ENGINE}"]
-    report[INT8_FILE] = entry
+    entry = {}
+    try:
+        if adaround_iterations:
+            log(f"rounding the int8 weights with AdaRound ({adaround_iterations} steps per layer)")
+        save_torchscript(quantize_int8(net, calib, float_hidden=float_hidden, adaround_iterations=adaround_iterations,
+                                       float_conv3=float_conv3), int8_path, record)
+        float_layers = (["conv3"] if float_conv3 else []) + (["hidden"] if float_hidden else []) + ["out"]
+        entry = {"file_version": check_torchscript_version(int8_path), "qconfig": INT8_ENGINE,
+                 "float_layers": float_layers, "min_agreement": min_agreement,
+                 "weight_rounding": f"adaround, {adaround_iterations} steps per layer" if adaround_iterations else "nearest"}
+        float_actions = q_float.argmax(1)
+        for engine in ("qnnpack", "fbgemm"):
+            if engine not in torch.backends.quantized.supported_engines:
+                continue
+            q8 = load_model(int8_path, engine=engine, sensor=sensor)
+            same = q8(held).argmax(1) == float_actions
+            agreement = float(np.mean(same))
+            entry[f"argmax_agreement_{engine}"] = agreement
+            start, by_look = 0, {}
+            for name, f in by_forest.items():
+                entry[f"argmax_agreement_{engine}_{name}"] = float(np.mean(same[start:start + len(f)]))
+                by_look.setdefault(name.split("/")[1], []).append(same[start:start + len(f)])
+                start += len(f)
+            for look, parts in by_look.items():
+                entry[f"argmax_agreement_{engine}_{look}"] = float(np.mean(np.concatenate(parts)))
+            log(f"dqn_int8.ts ({engine}): argmax agrees with float32 on {100 * agreement:.2f} % of "
+                f"{n_heldout} held-out frames" + ("" if engine == INT8_ENGINE else " (reported; the file is made for "
+                                                   f"{INT8_ENGINE})"))
+            if engine == INT8_ENGINE and not agreement >= min_agreement:
+                raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
+                                  f"{100 * agreement:.2f} % of held-out frames (need {100 * min_agreement:.1f} %)")
+            worst_look = min(by_look, key=lambda k: entry[f"argmax_agreement_{engine}_{k}"])
+            if engine == INT8_ENGINE and not entry[f"argmax_agreement_{engine}_{worst_look}"] >= min_agreement:
+                raise ExportError(f"dqn_int8.ts ({engine} engine): argmax agrees with float32 on only "
+                                  f"{100 * entry[f'argmax_agreement_{engine}_{worst_look}']:.2f} % of the held-out "
+                                  f"frames in {worst_look} looks (need {100 * min_agreement:.1f} % in every look)")
+        entry["argmax_agreement"] = entry[f"argmax_agreement_{INT8_ENGINE}"]
+        report[INT8_FILE] = entry
+    except ExportError as e:
+        if sensor != "laser":
+            raise
+        # the issue allows int8 only where it keeps the argmax: the scan network exports float only then
+        if os.path.exists(int8_path):
+            os.remove(int8_path)
+        report[INT8_FILE] = dict(entry, written=False, reason=str(e))
+        log(f"dqn_int8.ts not written (laser: float files only): {e}")
 
     # ONNX, against the TorchScript file
     onnx_path = os.path.join(tmp, ONNX_FILE)

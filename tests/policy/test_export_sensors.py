@@ -46,3 +46,22 @@ def test_an_exported_sensor_model_is_its_checkpoint_on_that_sensors_observations
     assert report["sensor"] == sensor
     with pytest.raises(ModelFileError, match=f"reads the {sensor} sensor"):  # fed the camera: refused
         load_model(str(folder / "dqn.ts"), sensor="rgb")
+
+
+def test_a_laser_int8_that_misses_the_gate_is_left_out_and_the_float_files_written(sensor_models, tmp_path,
+                                                                                     monkeypatch):
+    """Issue 29: int8 where it keeps the argmax; the scan network exports float only otherwise."""
+    from deepflight.policy import export as ex
+
+    ckpt = sensor_models["laser"][0]
+    out = tmp_path / "models"
+    out.mkdir()
+    (out / "dqn_int8.ts").write_bytes(b"an earlier export's")  # must not fly beside the new float files
+    quantize = ex.quantize_int8
+    monkeypatch.setattr(ex, "quantize_int8", lambda net, frames, **kw: quantize(net, np.zeros_like(frames), **kw))
+    lines = []
+    report = ex.export(ckpt, str(out), calibration_frames=16, heldout_frames=12, adaround_iterations=0,
+                       min_int8_agreement=1.01, log=lines.append)
+    assert sorted(p.name for p in out.iterdir()) == ["dqn.onnx", "dqn.ts", "export.json"]
+    assert report["dqn_int8.ts"]["written"] is False and "need 101.0 %" in report["dqn_int8.ts"]["reason"]
+    assert any("dqn_int8.ts not written" in line for line in lines)
