@@ -165,16 +165,17 @@ def first_line(e):
     return "%s: %s" % (type(e).__name__, text.splitlines()[0] if text else "")
 
 
-def check_io(path, run, fills=(0, 255), shape=INPUT_SHAPE):
-    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation of ``shape`` (a
-    sensor's, common/sensors.py; default the camera's) to finite float32 (1, 9). Every model
-    passes it, whatever its record says (:func:`check_model`)."""
+def check_io(path, run, fills=(0, 255), sensor=DEFAULT_SENSOR):
+    """Raise ModelFileError unless ``run`` maps one all-``fill`` observation of ``sensor``'s
+    shape (common/sensors.py) to finite float32 (1, 9). Every model passes it, whatever its
+    record says (:func:`check_model`)."""
+    shape = observation_shape(sensor)
     for fill in fills:
         try:
-            out = np.asarray(run(np.full((1,) + tuple(shape), fill, np.uint8)))
+            out = np.asarray(run(np.full((1,) + shape, fill, np.uint8)))
         except Exception as e:
-            raise ModelFileError("%s: the model does not take uint8 %s observations (%s)"
-                                 % (path, (1,) + tuple(shape), first_line(e)))
+            raise ModelFileError("%s: the model does not take uint8 %s observations of the %s sensor (%s)"
+                                 % (path, (1,) + shape, sensor, first_line(e)))
         if out.shape != (1, N_ACTIONS) or out.dtype != np.float32:
             raise ModelFileError("%s: the model gives %s %s for one observation; expected float32 (1, %d) Q-values"
                                  % (path, out.dtype, out.shape, N_ACTIONS))
@@ -205,7 +206,7 @@ def model_record(yaw_rates_rad_s=None, forward_m_s=FORWARD_SPEED_M_S, stack=STAC
 
 def record_sensor(record):
     """The sensor a model's record names (``rgb`` for a record written before sensors)."""
-    return record.get("sensor", DEFAULT_SENSOR) if isinstance(record, dict) else DEFAULT_SENSOR
+    return record.get("sensor", DEFAULT_SENSOR)
 
 
 def record_json(record):
@@ -346,14 +347,14 @@ def check_record(path, record, by="this build", expected=None):
 
 
 def check_model(path, run, record, by="this build", sensor=DEFAULT_SENSOR):
-    """The checks a loaded model passes before it flies or is evaluated, in this order: a
-    record that differs from this build's for ``sensor`` (what the model was built for explains
-    a wrong shape best), the I/O (:func:`check_io`), then that there is a record at all. The
-    evaluator passes the record's own sensor (it feeds any); the runner the sensor it is fed."""
+    """The checks a loaded model passes before it flies or is evaluated, fed ``sensor``'s
+    observations, in this order: a record that differs from this build's for that sensor
+    (what the model was built for explains a wrong shape best: a model of another sensor is
+    refused by name), the I/O (:func:`check_io`), then that there is a record at all."""
     expected = model_record(sensor=sensor)
     if record is not None:
         check_record(path, record, by, expected)
-    check_io(path, run, shape=observation_shape(sensor))
+    check_io(path, run, sensor=sensor)
     check_record(path, record, by, expected)
 
 
