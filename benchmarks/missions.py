@@ -30,6 +30,7 @@ from deepflight.common.goal import DEFAULT_WEIGHT
 from deepflight.common.seeds import EVAL_SEED_BASE
 from deepflight.policy import evaluate as ev
 from deepflight.policy.baselines import is_model_path, make_policy, policy_label
+from deepflight.policy.model_policy import path_sensor
 from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
 
 MODEL = os.path.join(os.path.dirname(__file__), "..", "models", "dqn.ts")
@@ -58,9 +59,11 @@ def main() -> int:
         ap.error("--episodes and --workers must be >= 1")
     try:
         goal = GoalConfig(distance_m=args.goal)
-        configs = [replace(EnvConfig(forest=forest_config(f)), goal=goal) for f in args.forest]
         if "model" in args.policies and not is_model_path(args.model):
             raise ValueError(f"--model {args.model}: not a model file")
+        # the env feeds the sensor the model reads (its record's); the baselines fly the same missions
+        sensor = path_sensor(args.model) if "model" in args.policies else "rgb"
+        configs = [replace(EnvConfig(forest=forest_config(f), sensor=sensor), goal=goal) for f in args.forest]
         runs = []  # (policy name, goal weight)
         for p in args.policies:
             runs += [(args.model, w) for w in args.weights] if p == "model" else [(p, None)]
@@ -72,7 +75,7 @@ def main() -> int:
 
     t0 = time.time()
     out = {"command": " ".join(["python", "benchmarks/missions.py"] + sys.argv[1:]), "platform": platform.platform(),
-           "episodes": args.episodes, "seed": args.seed, "goal": vars(goal), "forests": {}}
+           "sensor": sensor, "episodes": args.episodes, "seed": args.seed, "goal": vars(goal), "forests": {}}
     tables, drawn = [], []
     keep = args.plot_count if args.plot else 0
     for config in configs:

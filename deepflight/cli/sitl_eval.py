@@ -62,6 +62,8 @@ def _workdir(args):
 
 
 def main(args):
+    from dataclasses import replace
+
     from deepflight.onboard.inference import ModelRefused, Policy
 
     if args.lockstep and args.speed is not None:
@@ -81,7 +83,9 @@ def main(args):
         print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
         return 2
     try:
-        Policy(args.model, args.backend, warmup=1)  # refuse here, not in every episode
+        # the vehicle streams, and the runner reads, the sensor the model's record names
+        config = replace(config, sensor=_model_sensor(args.model))
+        Policy(args.model, args.backend, warmup=1, sensor=config.sensor)  # refuse here, not in every episode
     except ModelRefused as e:
         print("deepflight sitl-eval: error: %s" % e, file=sys.stderr)
         return 2
@@ -182,6 +186,16 @@ def main(args):
     return 0
 
 
+def _model_sensor(path):
+    """The sensor the model's record names (rgb for a file without a record: the runner refuses it)."""
+    from deepflight.common import modelfile
+
+    try:
+        return modelfile.record_sensor(modelfile.read_record(path))
+    except (OSError, ValueError):
+        return "rgb"  # an unreadable file: the runner's own check says why
+
+
 def _config(args):
     """(EnvConfig, goal weight or None without --mission); ValueError naming the option."""
     from dataclasses import replace
@@ -205,26 +219,3 @@ def _config(args):
     except ValueError as e:
         raise ValueError("--mission %g: %s" % (args.mission, e)) from None
 
-
-def _config(args):
-    """(EnvConfig, goal weight or None without --mission); ValueError naming the option."""
-    from dataclasses import replace
-
-    from deepflight.common.goal import check_weight
-    from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
-
-    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
-    if args.mission is None:
-        if args.goal_weight is not None:
-            raise ValueError("--goal-weight applies to missions: add --mission")
-        return config, None
-    if not args.mission > 0:
-        raise ValueError("--mission %g: the goal's distance must be > 0 m" % args.mission)
-    try:
-        weight = check_weight(DEFAULT_WEIGHT if args.goal_weight is None else args.goal_weight)
-    except ValueError as e:
-        raise ValueError("--goal-weight: %s" % e) from None
-    try:
-        return replace(config, goal=GoalConfig(distance_m=args.mission)), weight
-    except ValueError as e:
-        raise ValueError("--mission %g: %s" % (args.mission, e)) from None
