@@ -270,7 +270,7 @@ class Sitl:
     def _event(self, kind: str, **fields) -> None:
         if kind == "statustext":
             self.log.write({"type": "statustext", "t_s": self.clock.now_s(), **fields})
-        elif kind in ("command", "param", "handler_error"):
+        elif kind in ("command", "param", "handler_error", "stale_setpoint", "companion_statustext"):
             self.log.write({"type": kind, "t_s": self.clock.now_s(), **fields})
 
     @property

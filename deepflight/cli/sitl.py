@@ -166,6 +166,9 @@ def main(args) -> int:
         print(f"deepflight sitl: {summary['sim_s']:.1f} s simulated in {summary['wall_s']:.1f} s "
               f"({summary['speed_held']:.2f}x), {summary['collisions']} collision(s), "
               f"{summary['lag_events']} lag event(s)", file=sys.stderr)
+        if summary["counters"]["stale_setpoints"]:
+            print(f"deepflight sitl: {summary['counters']['stale_setpoints']} stale setpoint(s) dropped (stamped "
+                  "earlier than one already taken: duplicated or reordered on the link)", file=sys.stderr)
         if summary["lockstep_timeouts"]:
             return 1  # the runner stopped answering: said on stderr and in the run log
         if summary["signing_drops"] is not None:

@@ -167,7 +167,7 @@ class EpisodeRun(object):
 
 def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="auto", autopilot="px4",
                 boot_timeout_s=60.0, say=None, lockstep=None, record_frames=None, looks=("plain", None),
-                mission=None, mission_weight=None):
+                mission=None, mission_weight=None, link_relay=None):
     """Run the vehicle and the runner for one episode; returns an :class:`EpisodeRun`.
 
     ``mission``: a :class:`~deepflight.harness.ground_station.GroundMission`, uploaded through
@@ -182,6 +182,10 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
 
     ``record_frames``: a folder where the runner keeps its policy frames (``fly
     --record-frames``), for ``deepflight replay``; None: not kept.
+
+    ``link_relay``: None, or the keywords of a :class:`~deepflight.harness.relay.Relay`
+    (``forward``, ``back``: :class:`~deepflight.harness.relay.Impairment`; ``seed``): the
+    MAVLink link from the vehicle to the runner runs through that relay, in this process.
 
     ``lockstep``: None (real time at ``speed``: the runner arms, takes off and takes over), or
     ``(seed, forest_name)``: the vehicle flies that seed's forest in lockstep from the env's
@@ -208,8 +212,14 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
     for attempt in range(PORT_ATTEMPTS):
         listen, runner_port, watch_port, cam_port = free_udp_ports(4)
+        relay, vehicle_target = None, runner_port
+        if link_relay is not None:
+            from deepflight.harness.relay import Relay
+
+            relay = Relay(("127.0.0.1", runner_port), **link_relay).start()
+            vehicle_target = relay.port
         vehicle = subprocess.Popen(py + ["sitl"] + world + ["--autopilot", autopilot,
-                                         "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
+                                         "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % vehicle_target,
                                          "--target", "127.0.0.1:%d" % watch_port,
                                          "--camera-target", "127.0.0.1:%d" % cam_port, "--log", vlog],
                                    stdout=subprocess.DEVNULL, stderr=open(os.path.join(workdir, "vehicle.err"), "w"),
@@ -242,6 +252,8 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
                 _stop(runner)
             _stop(vehicle)
             watch.close()
+            if relay is not None:
+                relay.stop()
         # A process that finds its port taken (another process bound that port itself, after
         # free_udp_ports saw it free) exits before the runner takes control, and the episode
         # starts again on other ports.

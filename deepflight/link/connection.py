@@ -65,6 +65,7 @@ class Connection(object):
         self.target_component = M.MAV_COMP_ID_AUTOPILOT1
         self.autopilot = None  # an autopilots.Autopilot once its heartbeat arrived
         self.heartbeat_t_s = None  # when the autopilot's last heartbeat arrived
+        self.heard_t_s = None  # when the autopilot's last message of any kind arrived: the link's liveness
         self.vehicle_time_s = None  # the autopilot's boot time (time_boot_ms) in its newest telemetry
         self.statustexts = []  # (t_s, severity, text) not yet taken by the caller
         self.listeners = []  # f(msg, now_s) for every message of the autopilot (heartbeats included)
@@ -117,11 +118,12 @@ class Connection(object):
                 return
             if self.autopilot is None or self.autopilot.name != autopilots.for_heartbeat(msg).name:
                 self.autopilot = autopilots.for_heartbeat(msg)
-            self.heartbeat_t_s = now
+            self.heartbeat_t_s = self.heard_t_s = now
             self.autopilot_signs = self.autopilot_signs or is_signed(msg)
         elif self.target_system is None or src != self.target_system:
             return
         else:
+            self.heard_t_s = now
             boot_ms = getattr(msg, "time_boot_ms", None)
             if boot_ms is not None:
                 self.vehicle_time_s = boot_ms / 1000.0
@@ -183,6 +185,17 @@ class Connection(object):
     def may_send(self):
         if self.listen_only:
             raise LinkError("a listen-only client sends nothing to the vehicle")
+
+    def send_statustext(self, severity, text):
+        """A STATUSTEXT (MAV_SEVERITY ``severity``) to the autopilot, which logs and forwards it
+        to the ground station; ``text`` is cut to the message's 50 characters. Never raises: a
+        report that does not go out must not stop what it reports."""
+        if self.listen_only:
+            return
+        try:
+            self.conn.mav.statustext_send(severity, text.encode("ascii", "replace")[:50])
+        except (OSError, ValueError):
+            pass
 
     def send_command(self, command, params, confirmation=0):
         """One COMMAND_LONG, not waiting for its answer."""

@@ -39,6 +39,8 @@ class CameraFrame(NamedTuple):
 class SimStreamCamera(object):
     """The simulator's UDP frame stream (see :mod:`deepflight.link.camera_stream`)."""
 
+    on_vehicle_clock = True  # capture times on the vehicle's boot clock, as its telemetry's time_boot_ms
+
     def __init__(self, clock, port=CAMERA_PORT, host=LOOPBACK, size=POLICY_SIZE):
         self.clock = clock
         self.reader = CameraStreamReader(port, host, size)

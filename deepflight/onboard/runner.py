@@ -9,8 +9,8 @@ One thread, in this order every turn:
 3. ask :class:`~deepflight.onboard.safety.SafetyMonitor` for a verdict;
 4. FLY: when the newest frame reaches the next 0.1 s decision time (10 Hz of camera
    time), run the policy on the stack and send forward 1.0 m/s and its yaw rate at once;
-   HOVER: zero forward speed and zero yaw rate; PAUSE (link lost): send nothing, then wait
-   or exit as configured; HAND_BACK: a limit commands hold, a pilot's takeover sends
+   HOVER (no fresh frame, or a frozen camera): zero forward speed and zero yaw rate; PAUSE
+   (nothing heard from the autopilot): send nothing, then wait or exit as configured; HAND_BACK: a limit commands hold, a pilot's takeover sends
    nothing more, ever;
 5. between decisions the current setpoint is repeated at ``setpoint_hz`` (20 Hz), so the
    autopilot's offboard stream never starves.
@@ -36,6 +36,14 @@ holds simulated time at each frame until its answer is in. Nothing else here kno
 With a :class:`~deepflight.onboard.frame_record.FrameRecorder` (``fly --record-frames DIR``)
 each decision's newest policy frame is kept for ``deepflight replay``, written after the
 setpoint has gone out.
+
+Camera frames that carry nothing new are not flown: one whose capture time is not newer than
+the newest taken (repeated or out of order), and one on the vehicle's clock (the simulator's
+stream) older than the vehicle's newest telemetry by more than one decision period (0.1 s):
+a decision on it would answer a world one step gone, so it is dropped, and a stream of only
+such frames goes stale and hovers. Both are counted with the camera's drops (``not_newer``,
+``late``). Each verdict that changes what the runner does is also sent to the autopilot as a
+STATUSTEXT, for the ground station.
 
 Latency is measured from the moment a frame is in hand to the moment its setpoint is
 written to the link. Time comes from the injected clock. Python 3.6 compatible: imports
@@ -127,6 +135,8 @@ class Runner(object):
         self._next_drops_log_s = -math.inf
         self._signing_logged = None  # the link's signing drop counters as last written to the log
         self._next_signing_log_s = -math.inf
+        self._last_image = None  # the newest policy frame taken (a frozen camera repeats it)
+        self._frame_drops = {"not_newer": 0, "late": 0}  # frames read but not flown (module docstring)
         self.mission = None  # a mission.MissionProgress while flying a mission
         self._mission_end = None  # how the mission ended ("LAND handed to AUTO.MISSION", ...)
         self._progress = None  # the newest mission.Progress
@@ -318,7 +328,7 @@ class Runner(object):
             link.connection.poll()
             now = clock.now_s()
             if link.connection.heartbeat_t_s is not None:
-                self.safety.heartbeat(link.connection.heartbeat_t_s)
+                self.safety.heard(link.connection.heard_t_s)
                 if link.connection.heartbeat_t_s != last_hb:  # a fresh heartbeat: its mode is the vehicle's now
                     last_hb = link.connection.heartbeat_t_s
                     if not link.telemetry.in_command_mode:
@@ -334,6 +344,7 @@ class Runner(object):
                 self.log.write(SafetyRecord(now, verdict.action, verdict.reason).as_json())
                 if verdict.reason:
                     self._say(verdict.reason)
+                    link.connection.send_statustext(4, verdict.reason)  # MAV_SEVERITY_WARNING
             if verdict.action == HAND_BACK:
                 self._command = None
                 if not self.safety.pilot_took_over:
@@ -375,15 +386,26 @@ class Runner(object):
             return None
         newest = self.stacker.newest_time_s
         if newest is not None and frame.t_s <= newest:
+            self._frame_drops["not_newer"] += 1
             return None  # a repeated or reordered frame carries nothing new
-        self.stacker.push(frame.t_s, to_policy_frame(frame.image))
-        self.safety.frame(frame.recv_s)
+        vehicle_t = self.link.connection.vehicle_time_s
+        if getattr(self.camera, "on_vehicle_clock", False) and vehicle_t is not None and \
+                vehicle_t - frame.t_s > self.cfg.policy_period_s:
+            self._frame_drops["late"] += 1
+            return None  # older than one decision period (module docstring)
+        image = to_policy_frame(frame.image)
+        same = self._last_image is not None and np.array_equal(image, self._last_image)
+        self._last_image = image
+        self.stacker.push(frame.t_s, image)
+        self.safety.frame(frame.recv_s, frame.t_s, same)
         self.frames += 1
         return frame
 
     def _camera_drops(self):
         drops = getattr(self.camera, "drops", None)
-        return drops() if drops is not None else None
+        if drops is None:
+            return dict(self._frame_drops) if any(self._frame_drops.values()) else None
+        return dict(drops(), **self._frame_drops)
 
     def _log_camera_drops(self, now):
         """A ``camera_drops`` log record when the camera dropped more datagrams (malformed,

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from deepflight.harness.relay import CameraFaults, Relay, camera_relay
 from sitl_helpers import Client, Vehicle, free_udp_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -28,18 +29,31 @@ class Flight:
 
     ``camera``: the vehicle streams its camera to the runner; False leaves the runner's camera
     port to the test (see :attr:`camera_port`). ``gcs``: a ground-station client on the
-    vehicle's second telemetry port.
+    vehicle's second telemetry port. ``relay``: the MAVLink link between vehicle and runner runs
+    through a :class:`~deepflight.harness.relay.Relay` (:attr:`relay`, clean until the test
+    impairs it). ``camera_faults``: the vehicle's camera reaches the runner through a
+    :class:`~deepflight.harness.relay.CameraFaults` relay (set its ``mode``).
     """
 
     def __init__(self, tmp_path, model, *runner_args, autopilot="px4", speed=3.0, camera=True, gcs=False,
-                 vehicle_args=(), run_runner=True):
+                 vehicle_args=(), run_runner=True, relay=False, camera_faults=None, seed=0):
         self.tmp = Path(tmp_path)
         self.camera_port = free_udp_port()
+        self.camera_relay = None
+        vehicle_camera = self.camera_port
+        if camera_faults is not None:
+            self.camera_relay = camera_relay(("127.0.0.1", self.camera_port), camera_faults, seed=seed).start()
+            vehicle_camera = self.camera_relay.port
         self.vehicle_log = self.tmp / "vehicle.jsonl"
         self.runner_log = self.tmp / "runner.jsonl"
         extra = list(vehicle_args) + (["--autopilot", "ardupilot"] if autopilot == "ardupilot" else [])
         self.vehicle = Vehicle(*extra, speed=speed, client_ports=2, log=self.vehicle_log,
-                               camera_port=self.camera_port if camera else None)
+                               camera_port=vehicle_camera if camera else None)
+        self.mavlink_port = self.vehicle.client_ports[0]
+        self.relay = None
+        if relay:  # binds the port the vehicle sends to; the runner listens behind it
+            self.mavlink_port = free_udp_port()
+            self.relay = Relay(("127.0.0.1", self.mavlink_port), port=self.vehicle.client_ports[0], seed=seed).start()
         self.gcs = Client(self.vehicle.client_ports[1], self.vehicle.port) if gcs else None
         self.runner = None
         self._vehicle_stopped = False
@@ -48,7 +62,7 @@ class Flight:
 
     def runner_cmd(self, model, *args):
         return [sys.executable, "-m", "deepflight.cli", "fly", "--model", str(model),
-                "--mavlink", "udpin:127.0.0.1:%d" % self.vehicle.client_ports[0],
+                "--mavlink", "udpin:127.0.0.1:%d" % self.mavlink_port,
                 "--camera", "udp:127.0.0.1:%d" % self.camera_port, "--log", str(self.runner_log)] + list(args)
 
     def start_runner(self, model, *args):
@@ -106,6 +120,9 @@ class Flight:
         if self.gcs is not None:
             self.gcs.close()
         self.stop_vehicle()
+        for relay in (self.relay, self.camera_relay):
+            if relay is not None:
+                relay.stop()
 
 
 def states(vlog, since_t=None):

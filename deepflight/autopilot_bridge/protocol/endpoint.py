@@ -41,6 +41,7 @@ class Counters:
     errors: int = 0  # handler exceptions (must stay 0; counted so tests can see them)
     signing_drops: int = 0  # with a signing key: unsigned, wrongly signed or replayed (signing.drops says which)
     setpoints: int = 0
+    stale_setpoints: int = 0  # dropped: stamped earlier than the newest taken (duplicated or reordered)
     commands: int = 0
     by_type: dict = field(default_factory=dict)
 

@@ -4,6 +4,18 @@ Decoded into the simulator's frames as a :class:`~deepflight.autopilot_bridge.to
 (MAV_FRAME_LOCAL_NED / LOCAL_OFFSET_NED: world; the body frames: heading-relative, as PX4's and
 ArduPilot's body frames are). Its reflection, POSITION_TARGET_LOCAL_NED, is a stream
 (``streams.position_target_local_ned``), sent at once after each accepted setpoint.
+
+A setpoint's ``time_boot_ms`` is its stamp: the onboard runner puts there the capture time of
+the frame its command was chosen on (a lockstep vehicle waits for it). A link that duplicates
+or reorders datagrams can deliver a setpoint after a newer one from the same sender; flown, it
+would undo the newer command for a stream period. So a setpoint stamped earlier than the newest
+one taken from its sender (system and component), by at most ``STALE_WINDOW_MS``, is dropped
+and counted (``counters.stale_setpoints``, and a ``stale_setpoint`` event for the run log); one
+with the same stamp is the stream's repeat of the same command and is taken. A stamp further
+behind than the window is a new clock (a restarted sender, or the runner's own clock giving way
+to the camera's when the first frame arrives) and starts the count afresh; stamps compare
+modulo 2**32 ms, as the field wraps. MAVSDK and most senders stamp with their own boot clock,
+which only moves forward, so they are never dropped.
 """
 from __future__ import annotations
 
@@ -17,6 +29,7 @@ from deepflight.autopilot_bridge.topics import Setpoint
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits (POSITION_TARGET_TYPEMASK)
 IGN_PX, IGN_PY, IGN_PZ, IGN_VX, IGN_VY, IGN_VZ = 1, 2, 4, 8, 16, 32
 IGN_ACC, IGN_YAW, IGN_YAW_RATE = 64 | 128 | 256, 1024, 2048
+STALE_WINDOW_MS = 1000  # a datagram held back longer than this on the link has missed COM_OF_LOSS_T anyway
 BODY_FRAMES = (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD)
 WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED)
 
@@ -29,6 +42,7 @@ class Setpoints:
         # on_taken(time_boot_ms) after each setpoint the autopilot took: a lockstep vehicle
         # (sitl.Sitl) reads the stamp to know which camera frame the setpoint answers
         self.on_taken = None
+        self._newest_ms = {}  # (system, component) -> the newest stamp taken from that sender
 
     def handlers(self) -> dict:
         return {"SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target}
@@ -75,9 +89,19 @@ class Setpoints:
         if pos is None and vel is None and (mask & IGN_ACC) != IGN_ACC and alt is None and climb is None:
             self._say("Setpoint rejected: acceleration setpoints not supported", "sp_acc")
             return
+        sender = (msg.get_srcSystem(), msg.get_srcComponent())
+        newest = self._newest_ms.get(sender)
+        stamp = msg.time_boot_ms
+        if newest is not None:
+            behind = (newest - stamp) % (1 << 32)
+            if 0 < behind <= STALE_WINDOW_MS:
+                self.proto.counters.stale_setpoints += 1
+                self.proto.on_event("stale_setpoint", stamp_ms=stamp, newest_ms=newest)
+                return
         sp = Setpoint(self.proto.clock.now_s(), "heading" if frame in BODY_FRAMES else "world", vel, pos, climb,
                       alt, yaw, rate)
         if self.ap.on_setpoint(sp):
+            self._newest_ms[sender] = stamp
             self.dirty = True
             if self.on_taken is not None:
                 self.on_taken(msg.time_boot_ms)
