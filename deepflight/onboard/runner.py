@@ -334,7 +334,9 @@ class Runner(object):
                     if not link.telemetry.in_command_mode:
                         self.safety.mode_left(link.telemetry.mode_name)
             s = link.telemetry.state
-            self.safety.motion(now, s.forward_m_s, s.yaw_rate_rad_s)
+            pos_t = link.telemetry.position_t_s
+            self.safety.motion(now, s.forward_m_s, s.yaw_rate_rad_s,
+                               fresh=pos_t is not None and now - pos_t < self.cfg.policy_period_s * 3)
             frame = self._take_frame()
             self._log_camera_drops(now)
             self._log_signing_drops(now)

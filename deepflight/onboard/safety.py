@@ -103,10 +103,11 @@ class SafetyMonitor(object):
             self._final = Verdict(HAND_BACK, "mode changed to %s: pilot or ground station took over" % mode_name)
             self.pilot_took_over = True
 
-    def motion(self, t_s, speed_m_s, yaw_rate_rad_s):
-        """The vehicle's measured horizontal speed and yaw rate (any sign) at ``t_s``."""
+    def motion(self, t_s, speed_m_s, yaw_rate_rad_s, fresh=True):
+        """The vehicle's measured horizontal speed and yaw rate (any sign) at ``t_s``; ``fresh``:
+        measured just now (a silent link's last word is no evidence that the vehicle moves)."""
         lim = self.limits
-        self._moving = speed_m_s > MOVING_M_S or abs(yaw_rate_rad_s) > MOVING_RAD_S
+        self._moving = fresh and (speed_m_s > MOVING_M_S or abs(yaw_rate_rad_s) > MOVING_RAD_S)
         over = speed_m_s > lim.max_forward_m_s * MOTION_MARGIN or \
             abs(yaw_rate_rad_s) > lim.max_yaw_rate_rad_s * MOTION_MARGIN
         if not over or self._start_t is None:

@@ -225,6 +225,65 @@ def test_the_first_setpoint_stamped_with_the_held_frame_is_its_answer():
         sitl.close()
 
 
+def test_a_setpoint_stamped_earlier_than_one_taken_is_dropped_and_counted():
+    # A duplicated or overtaken setpoint (issue 30) must never fly a stale command: the vehicle
+    # takes a sender's setpoints in stamp order; the same stamp (the stream's repeat) is taken,
+    # a stamp far behind is a new clock (a restarted runner) and is taken too.
+    from pymavlink import mavutil
+
+    from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
+    from deepflight.link.offboard import VELOCITY_YAW_RATE_MASK
+
+    sitl = Sitl(SitlConfig(autopilot="ardupilot", in_flight=True, camera_rate_hz=0.0, seed=5, speed=0,
+                           listen_host="127.0.0.1", listen_port=0, targets=(("127.0.0.1", free_udp_port()),)))
+    out = mavutil.mavlink_connection("udpout:127.0.0.1:%d" % sitl.port, source_system=1, source_component=191)
+    try:
+        def send(stamp_ms, forward):
+            out.mav.set_position_target_local_ned_send(stamp_ms, 1, 1, mavutil.mavlink.MAV_FRAME_BODY_NED,
+                                                       VELOCITY_YAW_RATE_MASK, 0, 0, 0, forward, 0, 0, 0, 0, 0, 0, 0)
+            time.sleep(0.05)
+            sitl.poll(0.05)
+            return sitl.autopilot.setpoint.velocity[0]
+
+        assert send(10_000, 0.7) == pytest.approx(0.7)
+        assert send(9_900, 0.2) == pytest.approx(0.7)  # overtaken: dropped
+        assert sitl.protocol.counters.stale_setpoints == 1
+        assert send(10_000, 0.7) == pytest.approx(0.7) and sitl.protocol.counters.stale_setpoints == 1  # a repeat
+        assert send(10_100, 0.5) == pytest.approx(0.5)
+        assert send(3_000, 0.3) == pytest.approx(0.3)  # 7 s behind: a new clock, taken
+        assert send(0xFFFFFFFF - 100, 0.4) == pytest.approx(0.4)  # far behind modulo 2**32: new clock
+        assert send(50, 0.6) == pytest.approx(0.6)  # the stamp wrapped: newer, taken
+        assert send(0xFFFFFFFF - 50, 0.1) == pytest.approx(0.6) and sitl.protocol.counters.stale_setpoints == 2
+        for i in range(8):  # a runner whose clock moved back by less than the window: 9 dropped, the 10th taken
+            assert send(0x100 - 50, 0.2) == pytest.approx(0.6)
+        assert send(0x100 - 50, 0.2) == pytest.approx(0.2) and sitl.protocol.counters.stale_setpoints == 11
+    finally:
+        out.close()
+        sitl.close()
+
+
+@pytest.mark.slow
+def test_duplication_and_reordering_on_the_link_change_nothing_in_lockstep(shipped_model, tmp_path):
+    from deepflight.harness.relay import Impairment
+    from deepflight.sim.env import ForestEnv
+
+    seed, max_s = SEEDS[1], 6.0
+    env = ForestEnv(EnvConfig(forest=FORESTS["paper"]))
+    forest, start = scene_for_seed(env, seed)
+    env.close()
+    both = Impairment(duplicate=0.3, reorder=0.3, reorder_s=0.03, delay_s=0.005, jitter_s=0.005)
+    runs = [fly_episode(str(shipped_model), forest, start, str(tmp_path / name), max_s=max_s,
+                        lockstep=(seed, "paper"), link_relay=relay)
+            for name, relay in (("clean", None), ("relayed", dict(forward=both, back=both, seed=30)))]
+    assert [r.ended for r in runs] == ["time limit"] * 2, (tmp_path / "relayed" / "vehicle.err").read_text()
+    clean, relayed = (_without_wall_clock(r.vehicle_log) for r in runs)
+    stale = [r for r in relayed if r["type"] == "stale_setpoint"]
+    assert stale  # overtaken setpoints reached the vehicle, and it dropped them
+    keep = ("scene", "state", "collision", "command")
+    assert [r for r in relayed if r["type"] in keep] == [r for r in clean if r["type"] in keep]
+    assert _decisions(runs[0].runner_log) == _decisions(runs[1].runner_log)
+
+
 def test_with_nobody_in_control_a_lockstep_vehicle_runs_in_real_time():
     # On the ground (no --in-flight) there is no runner to wait for: time runs as for a pilot
     # about to arm, not unpaced (which would flood a client with 50 Hz streams at 1000x).

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from deepflight.link.camera_stream import CameraStreamWriter
+from deepflight.harness.relay import CameraFaults
 from runner_helpers import states
 
 pytestmark = pytest.mark.slow
@@ -97,25 +97,15 @@ def test_wrong_output_shape_is_refused(flight, tmp_path):
 
 
 def test_stale_frames_hover_and_say_so_until_fresh_frames_return(flight, models, tmp_path):
-    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "8", camera=False)
-    cam = CameraStreamWriter((("127.0.0.1", f.camera_port),))
-    img = np.random.default_rng(0).integers(0, 256, (84, 84, 3), dtype=np.uint8)
-    t0 = time.monotonic()
-
-    def stream(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            us = int((time.monotonic() - t0) * 1e6)
-            cam.send(us, us, img)
-            time.sleep(1 / 30)
-
-    f.wait_log(lambda r: r.get("text", "").startswith("taking off"), 40, "takeoff")
-    while not any(r.get("text", "").startswith("in control") for r in f.log()):
-        stream(0.2)
-    stream(2.0)
+    # the vehicle's own frames (its clock: a frame is judged late against its telemetry), stalled
+    # for 1 s on their way to the runner
+    faults = CameraFaults()
+    f = flight(tmp_path, models / "dqn.ts", "--arm", "--takeoff", "--duration", "6", camera_faults=faults)
+    f.wait_in_control()
+    time.sleep(1.5)
+    faults.mode = "stall"
     time.sleep(1.0)  # no frames: hover
-    stream(2.0)
-    cam.close()
+    faults.mode = None
     rc, err = f.wait_runner(30)
     assert rc == 0, err
     verdicts = [r for r in f.log() if r["type"] == "safety"]

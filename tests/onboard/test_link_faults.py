@@ -109,5 +109,4 @@ def test_a_3_s_blackout_holds_the_aircraft_then_the_flight_recovers_or_ends_clea
         guided = [s for s in vst if s["mode"] == "GUIDED" and s["setpoint"] and s["setpoint"].get("velocity")]
         assert guided and guided[-1]["setpoint"]["velocity"][0] == pytest.approx(1.0)  # the policy's 1 m/s
         assert "commanded hold (LOITER): accepted" in err
-    acts = [r["action"] for r in log if r["type"] == "safety"]
-    print("%s: verdicts %s" % (autopilot, acts))
+    print("\n%s: verdicts %s" % (autopilot, [(r["t_s"], r["action"], r["reason"]) for r in log if r["type"] == "safety"]))

@@ -108,3 +108,48 @@ def test_vehicle_beyond_its_speed_or_yaw_rate_limit_for_half_a_second_is_handed_
     v = m.check(1.7)
     assert "beyond its limits" in v.reason and not m.pilot_took_over
     assert m.check(5.0) == v  # final
+
+
+def test_any_message_from_the_autopilot_keeps_the_link_alive():
+    m = monitor()
+    for t in np.arange(0.1, 5.0, 0.1):  # telemetry, no heartbeat: a lossy radio that carries most of it
+        m.heard(t)
+        m.frame(t)
+        assert m.check(t, 0, 0).action == FLY
+    m.frame(8.2)
+    v = m.check(8.2, 0, 0)
+    assert v.action == PAUSE and "nothing from the autopilot" in v.reason and "link lost" in v.reason
+
+
+def test_a_frozen_image_while_moving_hovers_until_an_image_differs():
+    m = monitor()
+    t = 0.0
+    for i in range(20):  # real frames, moving
+        t = 0.1 + i / 30
+        m.heard(t), m.motion(t, 1.0, 0.0), m.frame(t, t, same_image=False)
+    assert m.check(t, 0, 0).action == FLY
+    verdicts = []
+    for i in range(30):  # one picture under new capture times, for 1 s
+        t += 1 / 30
+        m.heard(t), m.motion(t, 1.0, 0.0), m.frame(t, t, same_image=True)
+        verdicts.append(m.check(t, 0, 0))
+    first = next(i for i, v in enumerate(verdicts) if v.action == HOVER)
+    assert 14 <= first <= 16 and "camera frozen" in verdicts[first].reason  # 0.5 s of capture time
+    for i in range(10):  # hovering: stopped, and still the same picture: still frozen
+        t += 1 / 30
+        m.heard(t), m.motion(t, 0.0, 0.0), m.frame(t, t, same_image=True)
+        assert m.check(t, 0, 0).action == HOVER
+    m.frame(t, t + 1 / 30, same_image=False)
+    assert m.check(t, 0, 0).action == FLY
+
+
+def test_a_still_picture_of_a_still_vehicle_is_not_a_frozen_camera():
+    m = monitor()
+    for i in range(60):
+        t = 0.1 + i / 30
+        m.heard(t), m.motion(t, 0.1, 0.02), m.frame(t, t, same_image=True)  # hovering
+        assert m.check(t, 0, 0).action == FLY
+    for i in range(60):  # fast, but the telemetry saying so is old: no evidence it moves
+        t = 2.1 + i / 30
+        m.heard(t), m.motion(t, 1.0, 0.0, fresh=False), m.frame(t, t, same_image=True)
+        assert m.check(t, 0, 0).action == FLY

@@ -30,6 +30,7 @@ from deepflight.autopilot_bridge.topics import Setpoint
 IGN_PX, IGN_PY, IGN_PZ, IGN_VX, IGN_VY, IGN_VZ = 1, 2, 4, 8, 16, 32
 IGN_ACC, IGN_YAW, IGN_YAW_RATE = 64 | 128 | 256, 1024, 2048
 STALE_WINDOW_MS = 1000  # a datagram held back longer than this on the link has missed COM_OF_LOSS_T anyway
+NEW_CLOCK_RUN = 10  # stale setpoints in a row that mean the sender's clock changed
 BODY_FRAMES = (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED, M.MAV_FRAME_BODY_FRD)
 WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED)
 
@@ -43,6 +44,7 @@ class Setpoints:
         # (sitl.Sitl) reads the stamp to know which camera frame the setpoint answers
         self.on_taken = None
         self._newest_ms = {}  # (system, component) -> the newest stamp taken from that sender
+        self._stale_run = {}  # (system, component) -> stale setpoints dropped in a row
 
     def handlers(self) -> dict:
         return {"SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target}
@@ -94,7 +96,9 @@ class Setpoints:
         stamp = msg.time_boot_ms
         if newest is not None:
             behind = (newest - stamp) % (1 << 32)
-            if 0 < behind <= STALE_WINDOW_MS:
+            run = self._stale_run.get(sender, 0)
+            if 0 < behind <= STALE_WINDOW_MS and run + 1 < NEW_CLOCK_RUN:
+                self._stale_run[sender] = run + 1
                 self.proto.counters.stale_setpoints += 1
                 self.proto.on_event("stale_setpoint", stamp_ms=stamp, newest_ms=newest)
                 return
@@ -102,6 +106,7 @@ class Setpoints:
                       alt, yaw, rate)
         if self.ap.on_setpoint(sp):
             self._newest_ms[sender] = stamp
+            self._stale_run[sender] = 0
             self.dirty = True
             if self.on_taken is not None:
                 self.on_taken(msg.time_boot_ms)
