@@ -254,9 +254,9 @@ def test_a_setpoint_stamped_earlier_than_one_taken_is_dropped_and_counted():
         assert send(0xFFFFFFFF - 100, 0.4) == pytest.approx(0.4)  # far behind modulo 2**32: new clock
         assert send(50, 0.6) == pytest.approx(0.6)  # the stamp wrapped: newer, taken
         assert send(0xFFFFFFFF - 50, 0.1) == pytest.approx(0.6) and sitl.protocol.counters.stale_setpoints == 2
-        for i in range(8):  # a runner whose clock moved back by less than the window: 9 dropped, the 10th taken
-            assert send(0x100 - 50, 0.2) == pytest.approx(0.6)
-        assert send(0x100 - 50, 0.2) == pytest.approx(0.2) and sitl.protocol.counters.stale_setpoints == 11
+        for i in range(8):  # a sender whose clock moved back by less than the window: the 10th stale in a row is taken
+            assert send(0xFFFFFFFF - 300, 0.2) == pytest.approx(0.6)
+        assert send(0xFFFFFFFF - 300, 0.2) == pytest.approx(0.2) and sitl.protocol.counters.stale_setpoints == 10
     finally:
         out.close()
         sitl.close()
