@@ -65,6 +65,63 @@ class ModelFileError(ValueError):
     """A model or checkpoint file that is missing, truncated, or of the wrong kind or shape."""
 
 
+# -- integrity: export.json lists every exported file with its sha256 ----------------------------
+MANIFEST_FILE = "export.json"  # written by `deepflight export` beside the files it lists
+MAX_MANIFEST_BYTES = 4 << 20  # a manifest is a few kB: a larger one is not read at all
+
+
+def sha256_file(path):
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def stamp_manifest(folder, names, report=None):
+    """Write ``folder``'s export.json: ``report`` (export's figures, or an existing manifest)
+    with each of ``names``' sha256 and size added to its entry. Returns the manifest."""
+    report = dict(report or {})
+    for name in names:
+        path = os.path.join(folder, name)
+        entry = dict(report.get(name) or {})
+        entry.update(sha256=sha256_file(path), bytes=os.path.getsize(path))
+        report[name] = entry
+    with open(os.path.join(folder, MANIFEST_FILE), "w") as f:
+        json.dump(report, f, indent=1)
+    return report
+
+
+def verify_export(path):
+    """Raise ModelFileError unless the file at ``path`` is listed in the export.json beside it
+    with the sha256 it has now: a file damaged or changed after its export (a flipped bit on
+    the way to the aircraft loads and flies otherwise) is refused before anything arms."""
+    folder, name = os.path.split(os.path.abspath(path))
+    manifest = os.path.join(folder, MANIFEST_FILE)
+    if not os.path.isfile(manifest):
+        raise ModelFileError("%s: no %s beside it to check the file against (`deepflight export` writes one; "
+                             "copy it with the model)" % (path, MANIFEST_FILE))
+    if os.path.getsize(manifest) > MAX_MANIFEST_BYTES:
+        raise ModelFileError("%s: %s is %d bytes, not an export's manifest" % (path, manifest,
+                                                                             os.path.getsize(manifest)))
+    try:
+        with open(manifest) as f:
+            entry = json.load(f).get(name)
+    except (OSError, ValueError, AttributeError) as e:
+        raise ModelFileError("%s: %s is not readable (%s)" % (path, manifest, first_line(e)))
+    want = entry.get("sha256") if isinstance(entry, dict) else None
+    if not isinstance(want, str):
+        raise ModelFileError("%s: not listed with a sha256 in %s: export it again (`deepflight export`)"
+                             % (path, manifest))
+    got = sha256_file(path)
+    if got != want:
+        raise ModelFileError("%s: sha256 %s… differs from %s's %s…: the file changed after its export "
+                             "(damaged in the copy?); copy it again, or export it again" % (path, got[:12],
+                                                                                            MANIFEST_FILE, want[:12]))
+
+
 def file_format(path):
     """One of FORMATS: a training checkpoint, float32 or int8 TorchScript, or ONNX."""
     if not os.path.isfile(path):

@@ -209,6 +209,9 @@ class Policy(object):
         self.sample_shape = (1,) + observation_shape(sensor)
         self.path, self.format = resolve(path, backend)
         try:
+            # first the file is the one exported (export.json's sha256; a TensorRT engine is built
+            # here from the ONNX file, which is checked when it is built and read for its record)
+            modelfile.verify_export(self.path if self.format != TRT else sibling(self.path, ONNX))
             self.record = record_of(self.path, self.format)
             try:
                 self._run = (_load_trt(self.path, self.sample_shape) if self.format == TRT

@@ -48,7 +48,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import json
 import os
 import re
 import shutil
@@ -61,8 +60,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from deepflight.common.looks import LOOKS, TRAINING_LOOKS
-from deepflight.common.modelfile import (CHECKPOINT, EXPORTED, FILE_NAMES, check_record, model_record, read_record,
-                                         record_sensor, save_torchscript, set_onnx_record)
+from deepflight.common.modelfile import (CHECKPOINT, EXPORTED, FILE_NAMES, MANIFEST_FILE, check_record, model_record,
+                                         read_record, record_sensor, save_torchscript, set_onnx_record,
+                                         stamp_manifest)
 from deepflight.common.sensors import DEFAULT_SENSOR, observation_shape
 from deepflight.common.seeds import CALIBRATION_SEED_BASE, HELDOUT_SEED_BASE
 from deepflight.policy.checkpoint import ModelFileError, load_qnetwork
@@ -77,7 +77,7 @@ TS_MAX_ABS_DIFF = 1e-5  # scripted copy against the eager network: the same arit
 ONNX_BATCHES = (1, 8)
 
 TS_FILE, INT8_FILE, ONNX_FILE = (FILE_NAMES[f] for f in EXPORTED)
-REPORT_FILE = "export.json"
+REPORT_FILE = MANIFEST_FILE
 FILES = (TS_FILE, INT8_FILE, ONNX_FILE, REPORT_FILE)
 BY = "this deepflight"  # who flies, in the record check's messages
 
@@ -448,8 +448,9 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
                               int8_float_hidden or int8_float_conv3, int8_float_conv3,
                               adaround_iterations, log, sensor)
         report["checkpoint"] = os.path.abspath(checkpoint)
-        with open(os.path.join(tmp, REPORT_FILE), "w") as f:
-            json.dump(report, f, indent=1)
+        # each file's sha256: the runner and onboard-check refuse a file that no longer has it
+        report = stamp_manifest(tmp, [n for n in (TS_FILE, INT8_FILE, ONNX_FILE) if os.path.exists(os.path.join(tmp, n))],
+                                report)
         for name in FILES:
             if name == INT8_FILE and not os.path.exists(os.path.join(tmp, name)):  # laser: int8 missed its gate
                 stale = os.path.join(out_dir, name)  # an earlier export's int8 would fly with the new float files

@@ -31,7 +31,7 @@ COPY deepflight/onboard /opt/deepflight/src/deepflight/onboard/
 COPY deepflight/cli/__init__.py deepflight/cli/__main__.py /opt/deepflight/src/deepflight/cli/
 COPY deepflight/cli/onboard /opt/deepflight/src/deepflight/cli/onboard/
 COPY deployment/jetson/setup.py /opt/deepflight/src/
-COPY models/dqn.ts models/dqn_int8.ts models/dqn.onnx /opt/deepflight/models/
+COPY models/dqn.ts models/dqn_int8.ts models/dqn.onnx models/export.json /opt/deepflight/models/
 COPY deployment/jetson/build_trt_engine.sh deployment/jetson/onnx_float_input.py /opt/deepflight/bin/
 COPY deployment/jetson/onboard.conf /etc/deepflight/onboard.conf
 

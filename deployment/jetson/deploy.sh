@@ -199,6 +199,23 @@ check_sources() {
     if [[ ${#missing[@]} -gt 0 ]]; then
         die "missing ${missing[*]} (models: deepflight export, or --models DIR)"
     fi
+    verify_models
+}
+
+# Every model file against the sha256 export.json lists for it (issue 30: a flipped bit loads
+# and flies otherwise); the runner checks again on the aircraft before it arms.
+verify_models() {
+    local f want got
+    [[ -f $MODELS/export.json ]] || die "$MODELS/export.json is missing: it lists each model's sha256 (deepflight export writes it)"
+    for f in "${MODEL_FILES[@]}"; do
+        want=$(python3 -c 'import json, sys
+e = json.load(open(sys.argv[1])).get(sys.argv[2])
+print(e.get("sha256", "") if isinstance(e, dict) else "")' "$MODELS/export.json" "$f") \
+            || die "$MODELS/export.json is not readable"
+        [[ -n $want ]] || die "$MODELS/$f is not listed with a sha256 in $MODELS/export.json: export it again"
+        got=$(sha256sum "$MODELS/$f" | cut -d' ' -f1)
+        [[ $got == "$want" ]] || die "$MODELS/$f: sha256 ${got:0:12}... differs from export.json's ${want:0:12}...: copy or export it again"
+    done
 }
 
 # -- install into $DEST (/ or --root DIR) -------------------------------------------------
@@ -229,9 +246,7 @@ install_tree() {
     for f in "${MODEL_FILES[@]}"; do
         step install -m 0644 "$MODELS/$f" "$DEST$PREFIX/models/$f"
     done
-    if [[ -f $MODELS/export.json ]]; then
-        step install -m 0644 "$MODELS/export.json" "$DEST$PREFIX/models/export.json"
-    fi
+    step install -m 0644 "$MODELS/export.json" "$DEST$PREFIX/models/export.json"  # the runner checks against it
     for f in "${TOOLS[@]}"; do
         step install -m 0755 "$HERE/$f" "$DEST$PREFIX/bin/$f"
     done
@@ -301,7 +316,7 @@ deploy_remote() {
     for f in "${SOURCES[@]}"; do
         step install -D -m 0644 "$REPO/$f" "$stage/$f"
     done
-    for f in "${MODEL_FILES[@]}"; do
+    for f in "${MODEL_FILES[@]}" export.json; do
         step install -D -m 0644 "$MODELS/$f" "$stage/models/$f"
     done
     for f in deploy.sh onboard.conf "$UNIT" setup.py README.md "${TOOLS[@]}"; do

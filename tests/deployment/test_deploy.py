@@ -95,6 +95,19 @@ def test_dry_run_prints_every_step_and_does_none(models, tmp_path):
             "--start --models /tmp/deepflight-deploy/models") in out
 
 
+def test_refuses_a_model_whose_sha256_differs_from_export_json(tmp_path, models):
+    copy = tmp_path / "models"
+    copy.mkdir()
+    for name in ("dqn.ts", "dqn_int8.ts", "dqn.onnx", "export.json"):
+        (copy / name).write_bytes((models / name).read_bytes())
+    data = bytearray((copy / "dqn.onnx").read_bytes())
+    data[len(data) // 2] ^= 1
+    (copy / "dqn.onnx").write_bytes(bytes(data))
+    res = deploy("--root", tmp_path / "r", "--models", copy, check=False)
+    assert res.returncode == 1 and "dqn.onnx: sha256" in res.stderr and "differs from export.json" in res.stderr
+    assert not (tmp_path / "r").exists()  # nothing installed
+
+
 def test_refuses_without_models_or_mode(tmp_path):
     res = deploy("--root", tmp_path / "r", "--models", tmp_path / "none", check=False)
     assert res.returncode == 1 and "missing %s/dqn.ts" % (tmp_path / "none") in res.stderr
@@ -274,7 +287,8 @@ def test_dockerfile_runs_the_same_runner_with_the_same_config():
     assert "**/__pycache__" in (ROOT / ".dockerignore").read_text()
     for s in copied:
         assert s.startswith("models/") or (ROOT / s).exists(), s  # models/ comes from deepflight export
-    assert {s for s in copied if s.startswith("models/")} == {"models/dqn.ts", "models/dqn_int8.ts", "models/dqn.onnx"}
+    assert {s for s in copied if s.startswith("models/")} == {"models/dqn.ts", "models/dqn_int8.ts", "models/dqn.onnx",
+                                                               "models/export.json"}  # the runner checks the hashes
     assert copied["deployment/jetson/onboard.conf"] == "/etc/deepflight/onboard.conf"
     # The unit's command line.
     entry = [ln for ln in lines if ln.startswith("ENTRYPOINT")][0][len("ENTRYPOINT"):]

@@ -8,7 +8,9 @@ lengths, random bytes behind each format's magic, and models of the wrong shape 
 table: the :class:`Policy` refuses each with :class:`ModelRefused` naming the file. And through
 ``deepflight fly``: exit 2 with "refusing to start", before anything is sent to the link.
 """
+import json
 import math
+import os
 import socket
 import subprocess
 import sys
@@ -17,6 +19,7 @@ import time
 import numpy as np
 import pytest
 
+from deepflight.common.modelfile import MANIFEST_FILE, stamp_manifest
 from deepflight.onboard.config import ALTITUDE_RANGE_M, LIMIT_KEYS, MAX_DURATION_S, ConfigError, OnboardConfig, load
 from deepflight.onboard.inference import ModelRefused, Policy
 from runner_helpers import ROOT, free_udp_port
@@ -190,6 +193,12 @@ def test_random_mutations_load_in_range_or_are_refused(folder):
 
 # -- model files -----------------------------------------------------------------------------
 def _refused(path, backend="auto"):
+    """Refused with one line naming the file. A crafted file is listed in an export.json first,
+    as an exported one is, so what is fuzzed is the loading behind the sha256 check."""
+    folder, manifest = os.path.dirname(str(path)), os.path.join(os.path.dirname(str(path)), MANIFEST_FILE)
+    if os.path.isfile(str(path)):
+        report = json.load(open(manifest)) if os.path.exists(manifest) else {}
+        stamp_manifest(folder, [os.path.basename(str(path))], report)
     with pytest.raises(ModelRefused) as e:
         Policy(str(path), backend, warmup=1)
     assert str(path) in str(e.value) and "\n" not in str(e.value).strip(), str(e.value)
@@ -361,6 +370,8 @@ def test_fly_refuses_before_anything_is_sent(models, tmp_path, case):
 
         bad = _script(tmp_path, "five.ts", Five())
         conf_text = conf_text.replace("path = %s" % model, "path = %s" % bad)
+    if case in ("truncated_model", "wrong_shape_model", "other_action_table_model"):
+        stamp_manifest(str(bad.parent), [bad.name])  # listed as exported: the loading behind the sha256 is what fails
     conf = tmp_path / "onboard.conf"
     conf.write_bytes(conf_text if isinstance(conf_text, bytes) else conf_text.encode())
     args = ["--config", str(conf), "--camera", "udp:127.0.0.1:%d" % free_udp_port()]

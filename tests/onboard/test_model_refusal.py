@@ -21,6 +21,18 @@ def _ts(path, net, record):
         torch.jit.script(net.eval()).save(str(path))
     else:
         modelfile.save_torchscript(torch.jit.script(net.eval()), str(path), record)
+    return _listed(path)
+
+
+def _listed(path):
+    """The file in the export.json beside it, as `deepflight export` leaves a file: the record
+    check behind the sha256 check is what these tests reach."""
+    import json
+    import os
+
+    manifest = os.path.join(os.path.dirname(str(path)), modelfile.MANIFEST_FILE)
+    report = json.load(open(manifest)) if os.path.exists(manifest) else {}
+    modelfile.stamp_manifest(os.path.dirname(str(path)), [os.path.basename(str(path))], report)
     return path
 
 
@@ -35,7 +47,7 @@ def _onnx(path, net, record):
         model = onnx.load(str(path))
         modelfile.set_onnx_record(model, record)
         onnx.save(model, str(path))
-    return path
+    return _listed(path)
 
 
 def _refused(path, backend="auto"):
