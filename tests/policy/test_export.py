@@ -152,14 +152,14 @@ def test_int8_agreement_is_required_in_every_look(tmp_path, monkeypatch):
     groups = {}
     real_heldout = ex.heldout_frames
 
-    def heldout(net, count):
-        groups.update(real_heldout(net, count))
+    def heldout(net, count, sensor="rgb"):
+        groups.update(real_heldout(net, count, sensor))
         return groups
 
     real = mp.load_model
 
-    def load_model(path, engine=None):
-        run = real(path, engine)
+    def load_model(path, engine=None, sensor=None):
+        run = real(path, engine, sensor)
         if engine != "qnnpack":
             return run
 
@@ -192,8 +192,8 @@ def test_fbgemm_agreement_is_reported_and_only_qnnpack_gates(tmp_path, monkeypat
         pytest.skip("this torch has no fbgemm engine")
     real = mp.load_model
 
-    def load_model(path, engine=None):
-        run = real(path, engine)
+    def load_model(path, engine=None, sensor=None):
+        run = real(path, engine, sensor)
         if engine != "fbgemm":
             return run
         return lambda frames: np.roll(run(frames), 1, axis=1)  # every argmax moves by one action
