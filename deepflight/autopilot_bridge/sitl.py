@@ -343,6 +343,7 @@ class Sitl:
         self._publish(*self._last_frame)
         if self.cfg.lockstep and self._gated():
             self._held_ms, self._answered = int(round(us / 1000)), False
+            self.protocol.setpoints.awaited_ms = self._held_ms
 
     def _publish(self, us: int, image, fmt) -> None:
         self.camera.send(us, us, image, fmt)
@@ -395,7 +396,7 @@ class Sitl:
         if self._answered and self._first_control:
             self._first_control = False
             self._log_state(self.state)  # t = 0 in the runner's hands: where the env's episode starts
-        self._held_ms = None
+        self._held_ms = self.protocol.setpoints.awaited_ms = None
 
     def _log_signing_drops(self) -> None:
         """A ``signing_drops`` record when more messages were dropped for their signature, at

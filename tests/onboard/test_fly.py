@@ -85,8 +85,11 @@ def test_wrong_output_shape_is_refused(flight, tmp_path):
         def forward(self, x):
             return x.float().mean(dim=(2, 3))[:, :1].repeat(1, 5)
 
+    from deepflight.common.modelfile import stamp_manifest
+
     path = tmp_path / "five.ts"
     torch.jit.script(Five()).save(str(path))
+    stamp_manifest(str(tmp_path), [path.name])  # listed as exported: the I/O check behind the sha256 is the test
     f = flight(tmp_path, path, "--arm", gcs=True, run_runner=False)
     import subprocess
 

@@ -15,7 +15,9 @@ with the same stamp is the stream's repeat of the same command and is taken. A s
 behind than the window is a new clock (a restarted sender, or the runner's own clock giving way
 to the camera's when the first frame arrives) and starts the count afresh; stamps compare
 modulo 2**32 ms, as the field wraps. MAVSDK and most senders stamp with their own boot clock,
-which only moves forward, so they are never dropped.
+which only moves forward, so they are never dropped. A setpoint stamped with the capture time
+of the frame a lockstep vehicle holds time at (``awaited_ms``) is the answer it waits for,
+never stale: a runner's first answer after holds stamped with its own clock is one.
 """
 from __future__ import annotations
 
@@ -45,6 +47,7 @@ class Setpoints:
         self.on_taken = None
         self._newest_ms = {}  # (system, component) -> the newest stamp taken from that sender
         self._stale_run = {}  # (system, component) -> stale setpoints dropped in a row
+        self.awaited_ms = None  # lockstep: the capture time (ms) of the frame time is held at
 
     def handlers(self) -> dict:
         return {"SET_POSITION_TARGET_LOCAL_NED": self._on_set_position_target}
@@ -94,7 +97,8 @@ class Setpoints:
         sender = (msg.get_srcSystem(), msg.get_srcComponent())
         newest = self._newest_ms.get(sender)
         stamp = msg.time_boot_ms
-        if newest is not None:
+        awaited = self.awaited_ms is not None and abs(((stamp - self.awaited_ms + (1 << 31)) % (1 << 32)) - (1 << 31)) <= 1
+        if newest is not None and not awaited:
             behind = (newest - stamp) % (1 << 32)
             run = self._stale_run.get(sender, 0)
             if 0 < behind <= STALE_WINDOW_MS and run + 1 < NEW_CLOCK_RUN:
