@@ -16,19 +16,24 @@ import math
 import os
 import sys
 
-from deepflight.cli.options import add_forest_option, add_looks_option
+from deepflight.cli.options import add_forest_option, add_looks_option, add_sensor_option
 from deepflight.common.goal import DEFAULT_WEIGHT
-from deepflight.common.modelfile import EXPORTED
+from deepflight.common.modelfile import EXPORTED, FILE_NAMES, TS
 from deepflight.common.seeds import EVAL_SEED_BASE
 from deepflight.onboard.config import DEFAULT_MODEL
 from deepflight.onboard.inference import AUTO
 
+# The shipped model of each sensor (docs/sensors.md); no depth model is shipped yet.
+SENSOR_MODELS = {"rgb": DEFAULT_MODEL, "laser": "models/laser/" + FILE_NAMES[TS]}
 MISSION_LEG_M = 20.0  # each of the demo mission's three legs
 MISSION_TURNS_RAD = (0.0, 0.5, -1.0)  # each leg's turn from the one before (the first: the start heading)
 
 
 def configure(parser):
-    parser.add_argument("--model", default=DEFAULT_MODEL, help="exported model (default: the shipped %s)" % DEFAULT_MODEL)
+    parser.add_argument("--model", default=None,
+                        help="exported model (default: the shipped model of --sensor: %s for rgb, %s for laser)"
+                        % (DEFAULT_MODEL, SENSOR_MODELS["laser"]))
+    add_sensor_option(parser)
     parser.add_argument("--backend", choices=(AUTO,) + EXPORTED, default=AUTO)
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
                         help="forest seed, as `deepflight eval` (default %d)" % EVAL_SEED_BASE)
@@ -59,8 +64,23 @@ def main(args):
 
     from deepflight.onboard.inference import ModelRefused, Policy
 
+    from deepflight.common import modelfile
+
+    sensor = args.sensor
+    if args.model is None:
+        args.model = SENSOR_MODELS.get(sensor or "rgb")
+        if args.model is None:
+            print("deepflight demo: error: --sensor %s: no %s model is shipped yet (docs/sensors.md); train and "
+                  "export one and pass --model DIR/dqn.ts" % (sensor, sensor), file=sys.stderr)
+            return 2
+    elif sensor is None and os.path.isfile(args.model):
+        try:  # the model's own sensor: the vehicle streams what it reads
+            sensor = modelfile.record_sensor(modelfile.read_record(args.model))
+        except ValueError:
+            pass  # the runner's check below says what is wrong with the file
+    sensor = sensor or "rgb"
     try:
-        policy = Policy(args.model, args.backend, warmup=1)
+        policy = Policy(args.model, args.backend, warmup=1, sensor=sensor)
     except ModelRefused as e:
         print("deepflight demo: error: %s" % e, file=sys.stderr)
         if not os.path.exists(args.model):
@@ -89,7 +109,8 @@ def main(args):
     from deepflight.sim.config import EnvConfig, forest_config
     from deepflight.sim.env import ForestEnv
 
-    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain")  # both checked when parsed
+    config = EnvConfig(forest=forest_config(args.forest), looks=args.looks or "plain",  # both checked when parsed
+                       sensor=sensor)
     env = ForestEnv(config)
     forest, start = scene_for_seed(env, args.seed)
     env.close()
@@ -108,7 +129,7 @@ def main(args):
                       backend=args.backend, autopilot=args.autopilot,
                       lockstep=(args.seed, config.forest.name) if args.lockstep else None,
                       record_frames=os.path.join(workdir, "frames"), looks=(config.looks, args.seed),
-                      mission=mission, mission_weight=args.goal_weight if mission else None)
+                      mission=mission, mission_weight=args.goal_weight if mission else None, sensor=sensor)
     try:
         r = episode_result(args.seed, run, forest, config, max_s=duration,
                            goal=mission.waypoints[-1] if mission else None,

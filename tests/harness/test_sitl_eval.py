@@ -138,3 +138,14 @@ def test_two_proportion_test_of_avoidance_rates():
     assert abs(z) < 1.96 and same
     with pytest.raises(ValueError):
         two_proportion_test(0, 0, 1, 10)
+
+
+def test_demo_picks_the_shipped_model_of_its_sensor_and_says_when_there_is_none(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "demo", "--sensor", "depth"], capture_output=True,
+                         text=True, timeout=120, cwd=str(ROOT))
+    assert res.returncode == 2 and "no depth model is shipped yet" in res.stderr, res.stderr
+    # the laser's model is the shipped one; a camera model fed the scan is refused by name
+    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "demo", "--sensor", "laser", "--model",
+                          "models/dqn.ts", "--plot", str(tmp_path / "d.png")], capture_output=True, text=True,
+                         timeout=120, cwd=str(ROOT))
+    assert res.returncode == 2 and "reads the rgb sensor" in res.stderr, res.stderr
