@@ -154,3 +154,51 @@ def assert_px4_param_listing(every):
     assert floats["MIS_TAKEOFF_ALT"] == pytest.approx(3.5)
     assert floats["COM_OF_LOSS_T"] == pytest.approx(1.0)
     assert not set(ints) & set(floats)
+
+
+@contextlib.contextmanager
+def native_mavsdk(empty_scene, wrap, speed):
+    """A vehicle in ``empty_scene`` at ``speed`` and the native MAVSDK (4.x) connected to it as a
+    ground station, healthy position and home; yields ``wrap(system)``. The vehicle's story is
+    printed if the block fails, and a traceback on its stderr fails the test."""
+    from pathlib import Path
+
+    from mavsdk import ComponentType, Configuration, Mavsdk
+
+    log = Path(empty_scene).with_name("vehicle.jsonl")
+    failed = False
+    vehicle = Vehicle("--obstacles", empty_scene, speed=speed, log=log)
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
+        system = sdk.first_autopilot(20.0)
+        assert system is not None, "MAVSDK found no autopilot"
+        d = wrap(system)
+        wait_for(lambda: d.tel.health().is_global_position_ok and d.tel.health().is_home_position_ok, 20,
+                 "healthy global position and home")
+        yield d
+    except BaseException:
+        failed = True
+        raise
+    finally:
+        sdk.destroy()
+        out, err = vehicle.stop()
+        if failed:
+            print_vehicle_story(log, err)
+        assert "Traceback" not in err, err
+
+
+async def first_of(stream, pred=lambda _: True, timeout=10.0, what="a telemetry value"):
+    """The first item of a MAVSDK (gRPC) stream that satisfies ``pred``; the stream is closed after."""
+    import asyncio
+
+    async def scan():
+        async with contextlib.aclosing(stream) as items:
+            async for item in items:
+                if pred(item):
+                    return item
+        raise AssertionError(f"the stream ended before {what}")
+    try:
+        return await asyncio.wait_for(scan(), timeout)
+    except asyncio.TimeoutError:
+        raise AssertionError(f"timed out waiting for {what}") from None

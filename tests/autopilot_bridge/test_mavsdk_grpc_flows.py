@@ -25,7 +25,7 @@ from mavsdk_grpc.offboard import OffboardError, PositionNedYaw, VelocityBodyYaws
 from mavsdk_grpc.telemetry import FixType, FlightMode, LandedState
 
 from deepflight.harness.sitl_eval import free_tcp_port
-from sitl_helpers import Vehicle, angle_off_deg, assert_px4_param_listing, print_vehicle_story
+from sitl_helpers import Vehicle, angle_off_deg, assert_px4_param_listing, first_of, print_vehicle_story
 
 pytestmark = [pytest.mark.slow,
               # mavsdk_grpc finds its mavsdk_server with importlib.resources.path
@@ -35,18 +35,7 @@ SPEED = 4.0  # simulated seconds per wall second; MAVSDK streams offboard setpoi
 EARTH_RADIUS_M = 6378137.0
 
 
-async def _first(stream, pred=lambda _: True, timeout=10.0, what="a telemetry value"):
-    """The first item of a telemetry stream that satisfies ``pred``; the stream is closed after."""
-    async def scan():
-        async with contextlib.aclosing(stream) as items:
-            async for item in items:
-                if pred(item):
-                    return item
-        raise AssertionError(f"the stream ended before {what}")
-    try:
-        return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
-        raise AssertionError(f"timed out waiting for {what}") from None
+_first = first_of
 
 
 async def _mode(drone, mode, timeout=10.0):

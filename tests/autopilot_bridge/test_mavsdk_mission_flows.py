@@ -36,7 +36,6 @@ import time
 from pathlib import Path
 
 import pytest
-from mavsdk import ComponentType, Configuration, Mavsdk  # test dependencies: never skipped
 from mavsdk.plugins import geofence as native_geofence
 from mavsdk.plugins import mission as native_mission
 from mavsdk.plugins import mission_raw as native_raw
@@ -50,7 +49,7 @@ from mavsdk_grpc.telemetry import FlightMode as GrpcFlightMode
 from mavsdk_grpc.telemetry import LandedState as GrpcLandedState
 
 from deepflight.harness.sitl_eval import free_tcp_port
-from sitl_helpers import Vehicle, print_vehicle_story, wait_for
+from sitl_helpers import Vehicle, first_of, native_mavsdk, print_vehicle_story, wait_for
 
 pytestmark = [pytest.mark.slow,
               # mavsdk_grpc finds its mavsdk_server with importlib.resources.path
@@ -152,29 +151,8 @@ class _Native:
         wait_for(lambda: not self.tel.armed(), 20, "auto-disarm after landing")
 
 
-@contextlib.contextmanager
 def _native(empty_scene):
-    log = Path(empty_scene).with_name("vehicle.jsonl")
-    failed = False
-    vehicle = Vehicle("--obstacles", empty_scene, speed=SPEED, log=log)
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
-        system = sdk.first_autopilot(20.0)
-        assert system is not None, "MAVSDK found no autopilot"
-        d = _Native(system)
-        wait_for(lambda: d.tel.health().is_global_position_ok and d.tel.health().is_home_position_ok, 20,
-                 "healthy global position and home")
-        yield d
-    except BaseException:
-        failed = True
-        raise
-    finally:
-        sdk.destroy()
-        out, err = vehicle.stop()
-        if failed:
-            print_vehicle_story(log, err)
-        assert "Traceback" not in err, err
+    return native_mavsdk(empty_scene, _Native, SPEED)
 
 
 def test_native_mission_py(empty_scene):
@@ -259,18 +237,7 @@ def test_native_geofence_py(empty_scene):
 
 # -- the gRPC client ------------------------------------------------------------------------
 
-async def _first(stream, pred=lambda _: True, timeout=10.0, what="a telemetry value"):
-    """The first item of a stream that satisfies ``pred``; the stream is closed after."""
-    async def scan():
-        async with contextlib.aclosing(stream) as items:
-            async for item in items:
-                if pred(item):
-                    return item
-        raise AssertionError(f"the stream ended before {what}")
-    try:
-        return await asyncio.wait_for(scan(), timeout)
-    except asyncio.TimeoutError:
-        raise AssertionError(f"timed out waiting for {what}") from None
+_first = first_of
 
 
 async def _collect(stream, into):

@@ -7,21 +7,18 @@ test_mavsdk_grpc_flows.py.
 Each test gets a fresh vehicle in an empty scene, faster than real time. The tests assert modes,
 flags and directions of motion with generous timeouts, never exact paths or timings.
 """
-import contextlib
 import json
 import math
 import time
-from pathlib import Path
 
 import pytest
-from mavsdk import ComponentType, Configuration, Mavsdk  # a test dependency: never skipped
 from mavsdk.plugins.action import Action, ActionError
 from mavsdk.plugins.info import Info
 from mavsdk.plugins.offboard import Offboard, OffboardError, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.param import Param, ParamError
 from mavsdk.plugins.telemetry import FixType, FlightMode, LandedState, Telemetry
 
-from sitl_helpers import Vehicle, angle_off_deg, assert_px4_param_listing, print_vehicle_story, wait_for
+from sitl_helpers import angle_off_deg, assert_px4_param_listing, native_mavsdk, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -70,29 +67,8 @@ def _settled(d):
     return (n1, e1) if still else None
 
 
-@contextlib.contextmanager
 def _flight(empty_scene):
-    log = Path(empty_scene).with_name("vehicle.jsonl")
-    failed = False
-    vehicle = Vehicle("--obstacles", empty_scene, speed=SPEED, log=log)
-    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    try:
-        sdk.add_any_connection(f"udpin://127.0.0.1:{vehicle.client_ports[0]}")
-        system = sdk.first_autopilot(20.0)
-        assert system is not None, "MAVSDK found no autopilot"
-        drone = _Drone(system)
-        wait_for(lambda: drone.tel.health().is_global_position_ok and drone.tel.health().is_home_position_ok, 20,
-              "healthy global position and home")
-        yield drone
-    except BaseException:
-        failed = True
-        raise
-    finally:
-        sdk.destroy()
-        out, err = vehicle.stop()
-        if failed:
-            print_vehicle_story(log, err)
-        assert "Traceback" not in err, err
+    return native_mavsdk(empty_scene, _Drone, SPEED)
 
 
 def test_native_offboard_velocity_ned(empty_scene):
