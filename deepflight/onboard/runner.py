@@ -137,7 +137,7 @@ class Runner(object):
         self._next_drops_log_s = -math.inf
         self._signing_logged = None  # the link's signing drop counters as last written to the log
         self._next_signing_log_s = -math.inf
-        self._last_raw = None  # the newest camera image taken (a frozen camera repeats it)
+        self._last_image = None  # the newest policy frame taken (a frozen camera repeats it)
         self._frame_drops = {"not_newer": 0, "late": 0}  # frames read but not flown (module docstring)
         self.mission = None  # a mission.MissionProgress while flying a mission
         self._mission_end = None  # how the mission ended ("LAND handed to AUTO.MISSION", ...)
@@ -399,12 +399,8 @@ class Runner(object):
             self._frame_drops["late"] += 1
             return None  # older than one decision period (module docstring)
         image = self._policy_frame(frame.image)
-        # A frozen camera repeats its picture bit for bit; a picture with nothing that motion
-        # moves (every row one value: open ground under an empty sky) cannot tell, so it never
-        # counts as the same picture (onboard/safety.py, "a frozen camera").
-        same = self._last_raw is not None and np.array_equal(frame.image, self._last_raw) and \
-            bool(np.any(np.ptp(image.reshape(image.shape[0], -1) if image.ndim > 1 else image[None], axis=1) > 2))
-        self._last_raw = frame.image
+        same = self._last_image is not None and np.array_equal(image, self._last_image)
+        self._last_image = image
         self.stacker.push(frame.t_s, image)
         self.safety.frame(frame.recv_s, frame.t_s, same)
         self.frames += 1

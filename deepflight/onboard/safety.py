@@ -21,11 +21,9 @@ already held the aircraft by then.
 
 A camera can freeze and still stream: the same picture under new capture times (a driver
 repeating its last buffer). :meth:`SafetyMonitor.frame` is told whether each fresh frame's
-image is identical to the one before, bit for bit (and has something in it that motion would
-move: the runner's test). Identical images over ``FROZEN_IMAGE_S`` of capture time, while the
-vehicle turned by ``FROZEN_TURN_RAD`` (a quarter of a degree of turn shifts the whole picture by
-a pixel; this is four) or flew ``FROZEN_TRAVEL_M`` (far trees move by less than a pixel over a
-metre or so, and a noise-free simulated camera then repeats its picture honestly), mean a
+policy image is identical to the one before; identical images that span ``FROZEN_IMAGE_S`` of
+capture time while the vehicle moves (faster than ``MOVING_M_S`` or turning faster than
+``MOVING_RAD_S``: a moving camera never sees exactly the same 84 x 84 picture that long) mean a
 frozen camera: hover, until an image differs. Python 3.6 compatible.
 """
 import math
@@ -39,8 +37,8 @@ MOTION_HOLD_S = 0.5
 # A frozen camera: identical policy images over this much capture time (s) while the vehicle
 # moves (five decisions at 10 Hz: 0.5 m flown blind at 1 m/s before the hover)...
 FROZEN_IMAGE_S = 0.5
-# ...while the vehicle turned this much (rad) or flew this far (m), as its telemetry says.
-FROZEN_TURN_RAD, FROZEN_TRAVEL_M = 0.05, 2.0
+# ...faster than this (m/s) or turning faster than this (rad/s), as the telemetry says.
+MOVING_M_S, MOVING_RAD_S = 0.3, 0.1
 
 
 class Limits(NamedTuple):
@@ -69,9 +67,8 @@ class SafetyMonitor(object):
         self._home = None
         self._final = None
         self._over_since = None
-        self._speed, self._turn_rate = 0.0, 0.0  # the newest fresh telemetry's (0: none, or stale)
-        self._same_image_s = 0.0  # capture time over which the images have been identical...
-        self._same_turn_rad, self._same_travel_m = 0.0, 0.0  # ...and how far the vehicle turned and flew meanwhile
+        self._moving = False
+        self._same_image_s = 0.0  # capture time over which the images have been identical, moving
         self._last_capture_t = None
         self.frozen = False  # the camera repeats one image (FROZEN_IMAGE_S)
         self.pilot_took_over = False
@@ -85,14 +82,10 @@ class SafetyMonitor(object):
             return
         last, self._last_capture_t = self._last_capture_t, capture_t_s
         if not same_image:
-            self._same_image_s, self._same_turn_rad, self._same_travel_m, self.frozen = 0.0, 0.0, 0.0, False
-        elif last is not None:
-            dt = max(0.0, capture_t_s - last)
-            self._same_image_s += dt
-            self._same_turn_rad += abs(self._turn_rate) * dt
-            self._same_travel_m += self._speed * dt
-            moved = self._same_turn_rad >= FROZEN_TURN_RAD or self._same_travel_m >= FROZEN_TRAVEL_M
-            self.frozen = self.frozen or (self._same_image_s >= FROZEN_IMAGE_S - 1e-6 and moved)
+            self._same_image_s, self.frozen = 0.0, False
+        elif self._moving and last is not None:
+            self._same_image_s += max(0.0, capture_t_s - last)
+            self.frozen = self.frozen or self._same_image_s >= FROZEN_IMAGE_S - 1e-6
 
     def heard(self, t_s):
         """The newest message of any kind from the autopilot arrived at ``t_s``: the link lives."""
@@ -114,7 +107,7 @@ class SafetyMonitor(object):
         """The vehicle's measured horizontal speed and yaw rate (any sign) at ``t_s``; ``fresh``:
         measured just now (a silent link's last word is no evidence that the vehicle moves)."""
         lim = self.limits
-        self._speed, self._turn_rate = (speed_m_s, yaw_rate_rad_s) if fresh else (0.0, 0.0)
+        self._moving = fresh and (speed_m_s > MOVING_M_S or abs(yaw_rate_rad_s) > MOVING_RAD_S)
         over = speed_m_s > lim.max_forward_m_s * MOTION_MARGIN or \
             abs(yaw_rate_rad_s) > lim.max_yaw_rate_rad_s * MOTION_MARGIN
         if not over or self._start_t is None:
@@ -144,7 +137,7 @@ class SafetyMonitor(object):
         if self._frame_t is None or now_s - self._frame_t > lim.stale_frame_s:
             return Verdict(HOVER, "no camera frame newer than %.2f s: hovering" % lim.stale_frame_s)
         if self.frozen:
-            return Verdict(HOVER, "camera frozen (one image while the vehicle moved): hovering")
+            return Verdict(HOVER, "camera frozen (one image %.1f s, moving): hovering" % FROZEN_IMAGE_S)
         return Verdict(FLY, "")
 
     def clamp(self, forward_m_s, yaw_rate_rad_s):

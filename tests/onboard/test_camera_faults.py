@@ -46,7 +46,7 @@ def test_camera_faults_hover_until_real_frames_return_and_thin_streams_fly_on(fl
     verdicts = [(r["t_s"], r["action"], r["reason"], fault_at(r["t_s"])[0]) for r in log if r["type"] == "safety"]
     print("\n" + "\n".join("%7.2f %-5s %-14s %s" % (t, a, m, why) for t, a, why, m in verdicts))
     hovers = [(m, why) for _, a, why, m in verdicts if a == "hover"]
-    assert ("freeze_image", "camera frozen (one image while the vehicle moved): hovering") in hovers, verdicts
+    assert ("freeze_image", "camera frozen (one image 0.5 s, moving): hovering") in hovers, verdicts
     assert any(m == "freeze_time" and "no camera frame" in why for m, why in hovers), verdicts
     assert any(m == "late" and "no camera frame" in why for m, why in hovers), verdicts
     # thin streams fly on: no hover while at half rate or out of order (a recovery's verdict aside)

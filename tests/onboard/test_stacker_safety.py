@@ -126,35 +126,21 @@ def test_a_frozen_image_while_moving_hovers_until_an_image_differs():
     t = 0.0
     for i in range(20):  # real frames, moving
         t = 0.1 + i / 30
-        m.heard(t), m.motion(t, 1.0, 0.2), m.frame(t, t, same_image=False)
+        m.heard(t), m.motion(t, 1.0, 0.0), m.frame(t, t, same_image=False)
     assert m.check(t, 0, 0).action == FLY
     verdicts = []
-    for i in range(30):  # one picture under new capture times, for 1 s, turning at 0.2 rad/s
+    for i in range(30):  # one picture under new capture times, for 1 s
         t += 1 / 30
-        m.heard(t), m.motion(t, 1.0, 0.2), m.frame(t, t, same_image=True)
+        m.heard(t), m.motion(t, 1.0, 0.0), m.frame(t, t, same_image=True)
         verdicts.append(m.check(t, 0, 0))
     first = next(i for i, v in enumerate(verdicts) if v.action == HOVER)
-    assert 13 <= first <= 15 and "camera frozen" in verdicts[first].reason  # 0.5 s of capture time
+    assert 14 <= first <= 16 and "camera frozen" in verdicts[first].reason  # 0.5 s of capture time
     for i in range(10):  # hovering: stopped, and still the same picture: still frozen
         t += 1 / 30
         m.heard(t), m.motion(t, 0.0, 0.0), m.frame(t, t, same_image=True)
         assert m.check(t, 0, 0).action == HOVER
     m.frame(t, t + 1 / 30, same_image=False)
     assert m.check(t, 0, 0).action == FLY
-
-
-def test_one_picture_while_flying_straight_is_frozen_only_after_two_metres():
-    """Far trees move by less than a pixel over a metre of straight flight: a noise-free camera
-    repeats its picture honestly for a while (safety.py FROZEN_TRAVEL_M)."""
-    m = monitor()
-    t, verdicts = 0.1, []
-    m.heard(t), m.motion(t, 1.0, 0.0), m.frame(t, t, same_image=False)
-    for i in range(90):  # 3 s at 1 m/s, straight, one picture
-        t += 1 / 30
-        m.heard(t), m.motion(t, 1.0, 0.0), m.frame(t, t, same_image=True)
-        verdicts.append(m.check(t, 0, 0).action)
-    first = verdicts.index(HOVER)
-    assert 58 <= first <= 61  # 2 m flown
 
 
 def test_a_still_picture_of_a_still_vehicle_is_not_a_frozen_camera():
