@@ -399,7 +399,11 @@ class Runner(object):
             self._frame_drops["late"] += 1
             return None  # older than one decision period (module docstring)
         image = self._policy_frame(frame.image)
-        same = self._last_image is not None and np.array_equal(image, self._last_image)
+        # A picture with nothing in it that motion moves (every row one value: open ground under
+        # an empty sky) repeats honestly while the vehicle flies: it never counts as the same
+        # picture (onboard/safety.py, "a camera can freeze").
+        same = self._last_image is not None and np.array_equal(image, self._last_image) and \
+            bool(np.any(np.ptp(image.reshape(image.shape[0], -1) if image.ndim > 1 else image[None], axis=1) > 2))
         self._last_image = image
         self.stacker.push(frame.t_s, image)
         self.safety.frame(frame.recv_s, frame.t_s, same)
