@@ -132,15 +132,29 @@ class ShippedFile:
     A cluster's workers do not see the driver's disk, so a model file travels with the task
     (the object store holds one copy) and :meth:`path` writes it under the node's temp folder,
     in a folder named by the content's hash, with its own file name (formats are told by
-    content and by name). Writes are atomic, so tasks on one node can race for it.
+    content and by name). Writes are atomic, so tasks on one node can race for it. The file's
+    entry of the export.json beside it (its sha256, which the runner checks) travels with it and
+    is written beside it, so the copy passes the runner's check exactly when the original does.
     """
 
     def __init__(self, path: str):
+        import json
+
+        from deepflight.common.modelfile import MANIFEST_FILE
+
         self.name = os.path.basename(path)
         with open(path, "rb") as f:
             self.data = f.read()
         self.digest = hashlib.sha256(self.data).hexdigest()[:16]
         self.source = os.path.abspath(path)
+        self.manifest = None  # this file's export.json entry, when there is one
+        manifest = os.path.join(os.path.dirname(self.source), MANIFEST_FILE)
+        try:
+            with open(manifest) as f:
+                entry = json.load(f).get(self.name)
+            self.manifest = entry if isinstance(entry, dict) else None
+        except (OSError, ValueError, AttributeError):
+            pass
 
     def path(self) -> str:
         folder = os.path.join(tempfile.gettempdir(), "deepflight-ray", self.digest)
@@ -151,4 +165,14 @@ class ShippedFile:
             with open(tmp, "wb") as f:
                 f.write(self.data)
             os.replace(tmp, target)
+        if self.manifest is not None:
+            import json
+
+            from deepflight.common.modelfile import MANIFEST_FILE
+
+            manifest = os.path.join(folder, MANIFEST_FILE)
+            tmp = f"{manifest}.tmp{os.getpid()}"
+            with open(tmp, "w") as f:
+                json.dump({self.name: self.manifest}, f)
+            os.replace(tmp, manifest)
         return target
