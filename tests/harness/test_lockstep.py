@@ -281,7 +281,10 @@ def test_duplication_and_reordering_on_the_link_change_nothing_in_lockstep(shipp
     assert stale  # overtaken setpoints reached the vehicle, and it dropped them
     keep = ("scene", "state", "collision", "command")
     assert [r for r in relayed if r["type"] in keep] == [r for r in clean if r["type"] in keep]
-    assert _decisions(runs[0].runner_log) == _decisions(runs[1].runner_log)
+    # the runner's decisions on the episode's frames; the frame at max_s ends it, and whether the
+    # runner answers it before it is stopped is the wall clock's business, not the episode's
+    steps = [[d for d in _decisions(r.runner_log) if d[0] < max_s - 1e-6] for r in runs]
+    assert steps[0] == steps[1] and len(steps[0]) == int(round(max_s * 10))
 
 
 def test_with_nobody_in_control_a_lockstep_vehicle_runs_in_real_time():
