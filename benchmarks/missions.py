@@ -30,7 +30,7 @@ from deepflight.common.goal import DEFAULT_WEIGHT
 from deepflight.common.seeds import EVAL_SEED_BASE
 from deepflight.policy import evaluate as ev
 from deepflight.policy.baselines import is_model_path, make_policy, policy_label
-from deepflight.policy.model_policy import path_sensor
+from deepflight.common.modelfile import file_sensor
 from deepflight.sim.config import EnvConfig, GoalConfig, forest_config
 
 MODEL = os.path.join(os.path.dirname(__file__), "..", "models", "dqn.ts")
@@ -62,7 +62,7 @@ def main() -> int:
         if "model" in args.policies and not is_model_path(args.model):
             raise ValueError(f"--model {args.model}: not a model file")
         # the env feeds the sensor the model reads (its record's); the baselines fly the same missions
-        sensor = path_sensor(args.model) if "model" in args.policies else "rgb"
+        sensor = file_sensor(args.model) if "model" in args.policies else "rgb"
         configs = [replace(EnvConfig(forest=forest_config(f), sensor=sensor), goal=goal) for f in args.forest]
         runs = []  # (policy name, goal weight)
         for p in args.policies:

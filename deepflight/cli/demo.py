@@ -75,7 +75,7 @@ def main(args):
             return 2
     elif sensor is None and os.path.isfile(args.model):
         try:  # the model's own sensor: the vehicle streams what it reads
-            sensor = modelfile.record_sensor(modelfile.read_record(args.model))
+            sensor = modelfile.file_sensor(args.model)
         except ValueError:
             pass  # the runner's check below says what is wrong with the file
     sensor = sensor or "rgb"

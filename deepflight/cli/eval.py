@@ -60,9 +60,9 @@ def configure(p: argparse.ArgumentParser) -> None:
 def _models_sensor(paths) -> str:
     """The sensor the evaluated models read (their records'; rgb without a model): one
     evaluation feeds one sensor, so models of two sensors are evaluated apart."""
-    from deepflight.policy.model_policy import path_sensor
+    from deepflight.common.modelfile import file_sensor
 
-    sensors = {p: path_sensor(p) for p in paths}
+    sensors = {p: file_sensor(p) for p in paths}
     if len(set(sensors.values())) > 1:
         raise ValueError("the models read different sensors (%s): evaluate each sensor's models in a run of its own"
                          % ", ".join(f"{p}: {s}" for p, s in sensors.items()))

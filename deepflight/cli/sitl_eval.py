@@ -191,7 +191,7 @@ def _model_sensor(path):
     from deepflight.common import modelfile
 
     try:
-        return modelfile.record_sensor(modelfile.read_record(path))
+        return modelfile.file_sensor(path)
     except (OSError, ValueError):
         return "rgb"  # an unreadable file: the runner's own check says why
 

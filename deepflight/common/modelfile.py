@@ -266,6 +266,11 @@ def record_sensor(record):
     return record.get("sensor", DEFAULT_SENSOR)
 
 
+def file_sensor(path):
+    """The sensor the model file in ``path`` reads, from its record (ModelFileError if unreadable)."""
+    return record_sensor(read_record(path))
+
+
 def record_json(record):
     return json.dumps(record, sort_keys=True)
 

@@ -33,11 +33,6 @@ def model_sensor(record) -> str:
     return record_sensor(record) if isinstance(record, dict) else DEFAULT_SENSOR
 
 
-def path_sensor(path: str) -> str:
-    """The sensor of the model in ``path`` (a checkpoint, TorchScript or ONNX file)."""
-    return model_sensor(modelfile.read_record(path, detect_format(path)))
-
-
 def load_model(path: str, engine: str | None = None, sensor: str | None = None):
     """A function ``uint8 (N, 4, 84, 84) -> float32 (N, 9)`` (numpy; a laser's ``(N, 4, 1081)``)
     for the model in ``path``.
