@@ -329,15 +329,20 @@ class Commander:
     def reset_home(self, s: VehicleState) -> None:
         self.home = (s.x, s.y, s.z, s.yaw)
 
-    def spawn_in_flight(self, s: VehicleState) -> None:
+    def spawn_in_flight(self, s: VehicleState, in_command_mode: bool = False) -> None:
         """Begin already airborne at ``s`` (``sitl --in-flight``): armed, in the air, in the
-        personality's flying mode (PX4 Hold, ArduCopter GUIDED), home below the vehicle."""
+        personality's flying mode (PX4 Hold, ArduCopter GUIDED), home below the vehicle;
+        ``in_command_mode``: in OFFBOARD / GUIDED, as just after a companion switched to it
+        (the next lockstep episode of a runner that flew the one before)."""
         self.home = (s.x, s.y, self.ap.rest_z_m, s.yaw)
         self.armed, self.landed = True, Landed.IN_AIR
         self.failsafe.armed_at(s.t_s)
         self.failsafe.took_off = True
         self.mode = self.ap.personality.FLYING_MODE
         self.nav.hold = (s.x, s.y, s.z, s.yaw)
+        if in_command_mode and self.mode is not Mode.OFFBOARD:
+            self.mode = Mode.OFFBOARD  # what set_mode(OFFBOARD) does, without the stream it asks for first
+            self.nav.offboard.activate(s)
 
 
 class Failsafe:

@@ -49,6 +49,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import os
 import select
 import sys
 import time
@@ -129,6 +130,55 @@ class SitlConfig:
                 raise ValueError(f"lockstep_timeout_s={self.lockstep_timeout_s!r} must be in [0.1, 3600] s")
 
 
+class LineReader:
+    """Lines from a pipe (``sitl --episodes-from-stdin``'s requests), read without blocking. A
+    line longer than ``MAX_LINE`` bytes is kept cut there (its reader refuses it): a pipe that
+    never sends a newline cannot make the buffer grow."""
+
+    MAX_LINE = 256
+
+    def __init__(self, fd: int):
+        self.fd = fd
+        self._buf = b""
+        self._overlong = False  # the line being read passed MAX_LINE: the rest of it is dropped
+        self._lines: collections.deque = collections.deque()
+        self._eof = False
+
+    @property
+    def ended(self) -> bool:
+        """The pipe closed (EOF) and every line was taken."""
+        return self._eof and not self._lines
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def read(self) -> None:
+        """Take what the pipe holds now (call it when select says it is readable)."""
+        data = os.read(self.fd, 4096)
+        if not data:
+            self._eof = True
+            if self._buf:
+                self._lines.append(self._buf)
+            self._buf = b""
+            return
+        parts = data.split(b"\n")
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if not self._overlong:
+                self._buf += part
+                if len(self._buf) > self.MAX_LINE:
+                    self._buf, self._overlong = self._buf[:self.MAX_LINE], True
+            if not last:  # a newline ended this line
+                self._lines.append(self._buf)
+                self._buf, self._overlong = b"", False
+
+    def line(self) -> str | None:
+        """The next whole line, stripped (undecodable bytes replaced), or None."""
+        if not self._lines:
+            return None
+        return self._lines.popleft().decode("utf-8", "replace").strip()
+
+
 class RunLog:
     """JSON lines: one object per line, each with ``type`` and simulated ``t_s``."""
 
@@ -198,6 +248,32 @@ class Sitl:
         env = cfg.env
         self.wall = wall_clock or MonotonicClock()
         self.world = ForestWorld(env.vehicle, env.camera, env.laser)
+        self.clock = self.world.clock
+        self.peers: dict = {}
+        self._pending: collections.deque = collections.deque()  # (data, addr) read, not yet handled
+        self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)
+        self.signing = LinkSigning(cfg.signing_key, unix_clock, cfg.signing_link_id) if cfg.signing_key else None
+        self._sectors = sector_of_beams(beam_angles(env.laser))
+        targets = cfg.scan_targets if env.sensor == "laser" else cfg.camera_targets
+        self.camera = CameraStreamWriter(targets) if cfg.camera_rate_hz > 0 else None
+        self._dt = self.world.dt_s
+        # lockstep: the env's rule at the env's rate (each step's end), the state log on the same ticks
+        check_hz = env.policy_hz if cfg.lockstep else cfg.collision_check_hz
+        self._check_every = max(1, int(round(env.vehicle.physics_hz / check_hz)))
+        self._ticks_per_frame = max(1, int(round(env.vehicle.physics_hz / env.policy_hz)))
+        self._ticks_per_log = max(1, int(round(env.vehicle.physics_hz / cfg.log_rate_hz)))
+        self._running = False
+        self.stop_requested = False  # stop() was called (SIGTERM, Ctrl-C): the run did not end by itself
+        self._begin(cfg)
+
+    def _begin(self, cfg: SitlConfig, keep_control: bool = False, announce: bool = False) -> None:
+        """Everything of one run (one episode): the seed's forest, look and sensor errors, the
+        world reset into it, a fresh autopilot and protocol on the same link, the run log.
+        ``keep_control``: the vehicle comes up in the command mode (OFFBOARD / GUIDED);
+        ``announce``: every telemetry stream goes out once before the first frame (a runner that
+        flew the run before learns the new boot time before it sees the new stream)."""
+        self.cfg = cfg
+        env = cfg.env
         start = cfg.start if cfg.start is not None else (0.0, 0.0, math.pi / 2)
         if cfg.obstacles is not None:
             forest = scripted_forest(cfg.obstacles, env.forest.cylinder_height_m)
@@ -216,7 +292,6 @@ class Sitl:
         else:
             self.world.reset(forest, x, y, self.rest_z_m, yaw, 0.0, look=self.look)
             self.world.quad.armed = False
-        self.clock = self.world.clock
         self.log = RunLog(cfg.log_path)
         # which world this run flew: a named forest of SPEC §1 and its seed, or a scripted scene
         # with its cylinders (x, y, radius), so the log alone redraws the flight (deepflight replay)
@@ -230,12 +305,9 @@ class Sitl:
         self.autopilot = Autopilot(personality_for(cfg.autopilot), rest_z_m=self.rest_z_m,
                                    brake_m_s2=env.vehicle.max_accel_m_s2,
                                    notify=self._notify, clock=self.clock)
-        self.peers: dict = {}
-        self._pending: collections.deque = collections.deque()  # (data, addr) read, not yet handled
-        self.link = UdpLink(cfg.listen_host, cfg.listen_port, cfg.targets, peers=self.peers)
-        self.signing = LinkSigning(cfg.signing_key, unix_clock, cfg.signing_link_id) if cfg.signing_key else None
+        self._pending.clear()
         self.log.write({"type": "signing", "enabled": self.signing is not None, "link_id": cfg.signing_link_id})
-        self._drops_logged = 0
+        self._drops_logged = self.signing.total_drops() if self.signing is not None else 0
         self._next_drops_log_wall = -math.inf
         self.protocol = VehicleProtocol(self.autopilot, self.clock, self.link.send, self.link.broadcast,
                                         sysid=cfg.sysid, origin=cfg.origin, on_event=self._event,
@@ -243,33 +315,21 @@ class Sitl:
         self.protocol.peers = self.peers
         self.autopilot.plan.listeners.append(MissionLog(self.autopilot.plan, self.log, self.clock,
                                                         self.autopilot.personality.MISSION_FIRST_ITEM))
-        # the sensor's stream (camera frames, depth images or scans) and, for depth and laser,
-        # the env's error model of this seed and its noise stream
+        # for depth and laser, the env's error model of this seed and its noise stream
         self._sensor_model = self._sensor_rng = None
         if env.sensor != "rgb":
             self._sensor_model = sensors.model_for(env.sensor, env.looks, cfg.seed)
             self._sensor_rng = sensors.noise_rng(cfg.seed)
-        self._sectors = sector_of_beams(beam_angles(env.laser))
-        targets = cfg.scan_targets if env.sensor == "laser" else cfg.camera_targets
-        self.camera = CameraStreamWriter(targets) if cfg.camera_rate_hz > 0 else None
-        self._dt = self.world.dt_s
-        # lockstep: the env's rule at the env's rate (each step's end), the state log on the same ticks
-        check_hz = env.policy_hz if cfg.lockstep else cfg.collision_check_hz
-        self._check_every = max(1, int(round(env.vehicle.physics_hz / check_hz)))
-        self._ticks_per_frame = max(1, int(round(env.vehicle.physics_hz / env.policy_hz)))
-        self._ticks_per_log = max(1, int(round(env.vehicle.physics_hz / cfg.log_rate_hz)))
         self._next_cam = 0.0
         self._next_log = 0.0
         self._in_contact = False
         self.collisions = 0
         self.lag_events = 0
         self.d_obs_m = env.laser.range_m
-        self._running = False
-        self.stop_requested = False  # stop() was called (SIGTERM, Ctrl-C): the run did not end by itself
         self.state = self.world.state()
         self.autopilot.reset_home(self.state)
         if cfg.in_flight:
-            self.autopilot.spawn_in_flight(self.state)
+            self.autopilot.spawn_in_flight(self.state, keep_control)
         self.held_speeds: list = []
         # lockstep: the frame held (capture time in ms) until a setpoint stamped with it is taken
         self._held_ms: int | None = None
@@ -279,10 +339,30 @@ class Sitl:
         self.lockstep_timeouts = 0
         self.protocol.setpoints.on_taken = self._on_setpoint_taken
         self.protocol.tick(self.state)
+        if announce:
+            self.protocol.streams.send_all()
         if cfg.lockstep:  # tick 0 is the env's reset: its frame, its log line (in flight: once the runner has it)
             if not self._first_control:
                 self._log_state(self.state)
             self._send_frame(self.state)
+
+    def next_episode(self, seed: int, log_path: str | None) -> None:
+        """Start the forest of ``seed`` (``ForestEnv.reset(seed)``'s, in flight at its start) after
+        a run that ended, on the same link, as ``deepflight sitl --episodes-from-stdin`` does:
+        simulated time starts again at 0 (the env's episode tick for tick, its boot time that of
+        a vehicle that rebooted), the camera begins a new stream, and a vehicle the runner had in
+        its command mode comes up in it, armed, so the runner's flight goes on in the new forest."""
+        if not (self.cfg.lockstep and self.cfg.in_flight) or self.cfg.obstacles is not None:
+            raise ValueError("episodes one after another need a seeded forest, lockstep and in_flight")
+        if not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed {seed!r}: must be an integer >= 0")
+        from dataclasses import replace
+
+        keep = self.autopilot.mode is Mode.OFFBOARD
+        self.log.close()
+        if self.camera is not None:
+            self.camera.restart()
+        self._begin(replace(self.cfg, seed=seed, log_path=log_path, start=None), keep_control=keep, announce=True)
 
     # -- wiring -------------------------------------------------------------------------
     def _notify(self, severity: int, text: str) -> None:
@@ -530,14 +610,19 @@ class Sitl:
                 "counters": vars(self.protocol.counters),
                 "signing_drops": dict(self.signing.drops) if self.signing is not None else None}
 
-    def linger(self, seconds: float, why: str) -> None:
+    def linger(self, seconds: float, why: str, requests=None, announce: bool = True) -> str | None:
         """After a run that ended by itself (``why``: "collision", "30.0 s flown"): the run log ends
         here; then, for up to ``seconds`` of wall time or until ``stop()``, the link is answered
         with simulated time stopped (no tick, no frame, no log record: the flight is over), so a
         companion's last commands, a hold on its way out, get their ACKs at once. Heartbeats go
-        on every 0.25 s, and a STATUSTEXT says the run ended and why."""
+        on every 0.25 s, and a STATUSTEXT says the run ended and why.
+
+        ``requests``: a :class:`LineReader` (``sitl --episodes-from-stdin``): the linger also ends
+        at its next line, which it returns (None: it ended, or the time ran out). ``announce``
+        False: no STATUSTEXT (a linger that goes on after a refused request)."""
         self.log.close()
-        self.protocol.statustext(MAV_SEVERITY_INFO, f"run ended: {why}")
+        if announce:
+            self.protocol.statustext(MAV_SEVERITY_INFO, f"run ended: {why}")
         deadline = self.wall.now_s() + seconds
         next_keepalive = self.wall.now_s()
         while not self.stop_requested:
@@ -547,7 +632,19 @@ class Sitl:
             if now >= next_keepalive:
                 self.protocol.broadcast(self.protocol.heartbeat())
                 next_keepalive = now + _KEEPALIVE_S
-            self.poll(min(deadline, next_keepalive) - now)
+            wait = min(deadline, next_keepalive) - now
+            if requests is not None:
+                if requests.ended:
+                    return None
+                line = requests.line()
+                if line is not None:
+                    return line
+                ready, _, _ = select.select([self.link.sock, requests.fileno()], [], [], max(0.0, wait))
+                if requests.fileno() in ready:
+                    requests.read()
+                wait = 0.0
+            self.poll(wait)
+        return None
 
     def close(self) -> None:
         self.log.close()

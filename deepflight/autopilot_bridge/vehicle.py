@@ -126,10 +126,10 @@ class Autopilot:
         self.state = s
         self.commander.reset_home(s)
 
-    def spawn_in_flight(self, s: VehicleState) -> None:
+    def spawn_in_flight(self, s: VehicleState, in_command_mode: bool = False) -> None:
         """Begin already airborne at ``s`` (``sitl --in-flight``); see :meth:`Commander.spawn_in_flight`."""
         self.state = s
-        self.commander.spawn_in_flight(s)
+        self.commander.spawn_in_flight(s, in_command_mode)
 
     # -- commands: the commander's --------------------------------------------------------
     def refuse(self, text: str) -> Result:

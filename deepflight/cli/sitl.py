@@ -77,6 +77,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="after a run that ends by itself (--duration, --exit-on-collision): keep answering "
                              "the link for up to SECONDS of wall time with simulated time stopped and the log "
                              "closed, so a companion's last commands get their ACKs (SIGTERM ends it; default 0)")
+    parser.add_argument("--episodes-from-stdin", action="store_true",
+                        help="with --lockstep --in-flight: after each run that ends by itself, wait (answering "
+                             "the link, time stopped) for a line `next SEED` on stdin and fly the forest of SEED "
+                             "next, on the same link, as ForestEnv.reset(SEED) starts it; EOF ends. Events go "
+                             "to stdout as JSON lines; --log FILE names each episode's log with {seed} in FILE")
     parser.add_argument("--signing-key", metavar="FILE",
                         help="MAVLink 2 signing (SPEC §5): FILE holds the 32-byte secret as 64 hex characters, "
                              "mode 0600; sign everything sent, drop what is unsigned, wrongly signed or replayed")
@@ -100,6 +105,35 @@ def _check_args(args) -> None:
         raise ValueError(f"--linger {args.linger:g}: must be 0 to 60 wall seconds")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration:g}: must be a positive number of simulated seconds")
+    if args.episodes_from_stdin:
+        if not (args.lockstep and args.in_flight) or args.obstacles or args.start:
+            raise ValueError("--episodes-from-stdin flies seeded forests one after another: it needs --lockstep "
+                             "and --in-flight, and neither --obstacles nor --start")
+        if args.log is not None and SEED_FIELD not in args.log:
+            raise ValueError(f"--log {args.log}: with --episodes-from-stdin it names each episode's log: put "
+                             f"{SEED_FIELD} in it (e.g. vehicle-{SEED_FIELD}.jsonl)")
+
+
+SEED_FIELD = "{seed}"
+MAX_SEED = 2 ** 63 - 1
+
+
+def episode_log(template, seed):
+    return None if template is None else template.replace(SEED_FIELD, str(seed))
+
+
+def parse_request(line: str) -> int:
+    """The seed of a request line ``next SEED``; ValueError saying what is wrong."""
+    words = line.split()
+    if len(words) != 2 or words[0] != "next" or not words[1].isdigit() or int(words[1]) > MAX_SEED:
+        raise ValueError(f"expected `next SEED` (SEED an integer 0..{MAX_SEED}), got {line[:80]!r}")
+    return int(words[1])
+
+
+def _event(**fields) -> None:
+    import json
+
+    print(json.dumps(fields), flush=True)
 
 
 def main(args) -> int:
@@ -136,7 +170,7 @@ def main(args) -> int:
                          camera_rate_hz=(args.camera_rate if args.camera_rate is not None else
                                          env.policy_hz if args.lockstep else 30.0),
                          speed=args.speed if args.speed is not None else 1.0, seed=args.seed, obstacles=obstacles,
-                         log_path=args.log, env=env, signing_key=signing_key, lockstep=args.lockstep,
+                         log_path=episode_log(args.log, args.seed), env=env, signing_key=signing_key, lockstep=args.lockstep,
                          lockstep_timeout_s=args.lockstep_timeout, in_flight=args.in_flight,
                          exit_on_collision=args.exit_on_collision,
                          **({"start": start} if start is not None else {}))
@@ -160,10 +194,7 @@ def main(args) -> int:
           f"{'lockstep' if cfg.lockstep else f'speed {cfg.speed:g}x'}{', in flight' if cfg.in_flight else ''}"
           f"{', MAVLink 2 signing on' if cfg.signing_key else ''}", flush=True)
     try:
-        summary = sitl.run(args.duration)
-        if args.linger > 0 and not sitl.stop_requested and not summary["lockstep_timeouts"]:
-            sitl.linger(args.linger, "collision" if cfg.exit_on_collision and summary["collisions"] else
-                        f"{summary['sim_s']:.1f} s flown")
+        summary = _fly(sitl, args, cfg)
     except KeyboardInterrupt:
         sitl.stop()
         summary = None
@@ -182,3 +213,43 @@ def main(args) -> int:
             print("deepflight sitl: signing drops: " + ", ".join(f"{k} {v}" for k, v in summary["signing_drops"].items()),
                   file=sys.stderr)
     return 0
+
+
+def _fly(sitl, args, cfg) -> dict:
+    """The run, and with --episodes-from-stdin the runs that follow it on request; the last one's summary."""
+    from deepflight.autopilot_bridge.sitl import LineReader
+
+    requests = LineReader(sys.stdin.fileno()) if args.episodes_from_stdin else None
+    seed, episodes = args.seed, 1
+    while True:
+        summary = sitl.run(args.duration)
+        by_itself = not sitl.stop_requested and not summary["lockstep_timeouts"]
+        why = ("collision" if cfg.exit_on_collision and summary["collisions"] else f"{summary['sim_s']:.1f} s flown")
+        if requests is not None:
+            _event(event="ended", seed=seed, episode=episodes, why=why if by_itself else
+                   "lockstep timeout" if summary["lockstep_timeouts"] else "stopped",
+                   log=episode_log(args.log, seed), sim_s=summary["sim_s"], wall_s=summary["wall_s"])
+        if not by_itself:
+            return summary
+        if requests is None:
+            if args.linger > 0:
+                sitl.linger(args.linger, why)
+            return summary
+        announce = True
+        while True:
+            line = sitl.linger(math.inf, why, requests, announce)
+            if line is None:  # EOF on stdin, or SIGTERM
+                return summary
+            try:
+                seed = parse_request(line)
+                break
+            except ValueError as e:
+                _event(event="refused", error=str(e))
+                announce = False
+        try:
+            sitl.next_episode(seed, episode_log(args.log, seed))
+        except OSError as e:  # an unwritable log: the run cannot be kept
+            _event(event="refused", error=f"--log {episode_log(args.log, seed)}: {e}")
+            return summary
+        episodes += 1
+        _event(event="started", seed=seed, episode=episodes, log=episode_log(args.log, seed))

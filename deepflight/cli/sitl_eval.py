@@ -5,11 +5,15 @@ Writes the same table and JSON as ``deepflight eval`` (episode i: the forest of 
 its goal uploaded to the vehicle as a mission by a ground station's client, flown by the
 runner (``fly --mission``), scored in the mission table; in lockstep compared with the env's
 episode of the same seed, episode by episode.
+
+In lockstep (without --mission or --ray) ``--workers`` pairs of processes (default 2) fly the
+episodes back to back, each pair one vehicle and one runner for all its episodes
+(:func:`~deepflight.harness.sitl_eval.fly_back_to_back`); otherwise each episode starts its own pair.
 """
-import argparse
 import contextlib
 import os
 import sys
+import time
 
 from deepflight.cli.options import add_forest_option, add_looks_option, add_ray_option
 
@@ -31,6 +35,10 @@ def configure(parser):
                         help="fly each episode in lockstep (`sitl --lockstep --in-flight`): from the env's start "
                              "pose, as fast as the CPU allows, deterministic; with --compare, count the episodes "
                              "identical to `deepflight eval`'s")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="with --lockstep: N vehicle-and-runner pairs at once, each flying its episodes back "
+                             "to back (one vehicle and one runner kept across them: `sitl --episodes-from-stdin`); "
+                             "default 2. Missions and --ray start a pair per episode")
     parser.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     add_forest_option(parser)
     add_looks_option(parser)
@@ -74,6 +82,10 @@ def main(args):
     if args.episodes < 1 or args.seed < 0 or not 0.1 <= speed <= 20:
         print("deepflight sitl-eval: error: need --episodes >= 1, --seed >= 0, --speed in [0.1, 20]", file=sys.stderr)
         return 2
+    if args.workers is not None and (not args.lockstep or args.workers < 1 or args.ray is not None):
+        print("deepflight sitl-eval: error: --workers %s: needs --lockstep, no --ray, and N >= 1 (real-time "
+              "episodes fly one at a time; on Ray, --parallel)" % args.workers, file=sys.stderr)
+        return 2
     if args.parallel is not None and (args.ray is None or args.parallel < 1):
         print("deepflight sitl-eval: error: --parallel %s: needs --ray and N >= 1" % args.parallel, file=sys.stderr)
         return 2
@@ -97,8 +109,19 @@ def main(args):
                   lockstep=args.lockstep)
     if weight is not None:
         flight["mission_weight"] = weight
+    back_to_back = args.lockstep and args.ray is None and weight is None
+    workers = (args.workers or 2) if back_to_back else 1
+    t_start = time.monotonic()
     with contextlib.ExitStack() as ray_up:
-        if args.ray is None:
+        if back_to_back:
+            from deepflight.harness.sitl_eval import fly_back_to_back
+
+            workdir = _workdir(args)
+            outcomes = ray_up.enter_context(contextlib.closing(fly_back_to_back(
+                [(i, args.seed + i) for i in range(args.episodes)], args.model, config, workdir, workers=workers,
+                backend=args.backend, autopilot=args.autopilot,
+                say=lambda text: print("deepflight sitl-eval: %s" % text, file=sys.stderr))))
+        elif args.ray is None:
             workdir = _workdir(args)
             outcomes = (fly_seed(i, args.seed + i, workdir=os.path.join(workdir, "ep%04d" % i), **flight)
                         for i in range(args.episodes))
@@ -141,7 +164,8 @@ def main(args):
     summary["model_path"] = os.path.abspath(args.model)
     summary["full_stack"] = {"speed": None if args.lockstep else speed, "lockstep": args.lockstep,
                              "autopilot": args.autopilot, "backend": args.backend, "workdir": workdir,
-                             "wall_s": sum(walls)}
+                             "wall_s": sum(walls), "elapsed_s": time.monotonic() - t_start,
+                             "back_to_back": back_to_back, "workers": workers if back_to_back else None}
     if args.ray is not None:
         summary["full_stack"].update({"ray": args.ray, "parallel": args.parallel or 1})
     if latencies:

@@ -23,6 +23,7 @@ import json
 import math
 import os
 import random
+import select
 import signal
 import socket
 import subprocess
@@ -329,6 +330,190 @@ def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline, land
         if lockstep is None and t_control is not None and now_v is not None and now_v - t_control >= max_s + 0.5:
             return "time limit", t_control
     return "timeout", t_control
+
+
+class LockstepPair(object):
+    """One vehicle and one runner flying lockstep episodes back to back (issue 31): the vehicle
+    (``sitl --lockstep --in-flight --episodes-from-stdin``) starts the forest of each seed on
+    request, on the same link, and restarts its camera stream; the runner (``fly``, as for one
+    episode) stacks frames afresh on the new stream and flies on. Each episode is the env's
+    episode of its seed tick for tick, as :func:`fly_episode`'s are, without two process
+    start-ups and a takeover per episode. ``fly(seed)`` flies one and returns its
+    :class:`EpisodeRun`; the vehicle's log of each is ``workdir/vehicle-SEED.jsonl``, the
+    runner's one log ``workdir/runner.jsonl``."""
+
+    def __init__(self, model, env_config, workdir, backend="auto", autopilot="px4", max_s=100.0,
+                 boot_timeout_s=60.0, say=None):
+        self.model, self.config, self.workdir = model, env_config, workdir
+        self.backend, self.autopilot, self.max_s = backend, autopilot, float(max_s)
+        self.boot_timeout_s, self.say = boot_timeout_s, say
+        self.vehicle = self.runner = None
+        self._events = b""
+        os.makedirs(workdir, exist_ok=True)
+        self.runner_log = os.path.join(workdir, "runner.jsonl")
+
+    def _vehicle_log(self, seed):
+        return os.path.join(self.workdir, "vehicle-%d.jsonl" % seed)
+
+    def _start(self, seed):
+        """Both processes, the vehicle flying ``seed`` first; retried on fresh ports when one of
+        them finds its port taken (see :func:`fly_episode`)."""
+        py = [sys.executable, "-m", "deepflight.cli"]
+        cfg = self.config
+        for attempt in range(PORT_ATTEMPTS):
+            listen, runner_port, cam_port = free_udp_ports(3)
+            self.vehicle = subprocess.Popen(
+                py + ["sitl", "--seed", str(seed), "--forest", cfg.forest.name, "--looks", cfg.looks,
+                      "--sensor", cfg.sensor, "--lockstep", "--in-flight", "--exit-on-collision",
+                      "--duration", repr(self.max_s), "--episodes-from-stdin", "--autopilot", self.autopilot,
+                      "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
+                      "--camera-target", "127.0.0.1:%d" % cam_port, "--scan-target", "127.0.0.1:%d" % cam_port,
+                      "--log", os.path.join(self.workdir, "vehicle-{seed}.jsonl")],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                stderr=open(os.path.join(self.workdir, "vehicle.err"), "w"), preexec_fn=_CHILD_SETUP)
+            self.runner = subprocess.Popen(
+                py + ["fly", "--model", str(self.model), "--backend", self.backend, "--sensor", cfg.sensor,
+                      "--mavlink", "udpin:127.0.0.1:%d" % runner_port, "--camera", "udp:127.0.0.1:%d" % cam_port,
+                      "--log", self.runner_log, "--max-flight-time", "1000000", "--geofence", "100000"],
+                stdout=subprocess.DEVNULL, stderr=open(os.path.join(self.workdir, "runner.err"), "w"),
+                preexec_fn=_CHILD_SETUP)
+            event = self._next_event(time.monotonic() + self.boot_timeout_s + self.max_s + 30.0)
+            if event.get("event") == "ended" or attempt + 1 == PORT_ATTEMPTS or not _port_was_taken(self.workdir):
+                return event
+            self.close()
+            if self.say:
+                self.say("a port was taken before the vehicle or runner bound it; starting again on other ports")
+        return event
+
+    def _next_event(self, deadline):
+        """The vehicle's next JSON event on its stdout, or ``{"event": why}`` when it cannot come
+        (a process exited, or the wall-clock ``deadline`` passed)."""
+        fd = self.vehicle.stdout.fileno()
+        while True:
+            line, sep, rest = self._events.partition(b"\n")
+            if sep:
+                self._events = rest
+                if line.startswith(b"{"):
+                    try:
+                        return json.loads(line.decode())
+                    except ValueError:
+                        pass
+                continue
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return {"event": "timeout"}
+            if self.runner.poll() is not None:
+                return {"event": "runner exited (%s)" % self.runner.returncode}
+            ready, _, _ = select.select([fd], [], [], min(left, 0.5))
+            if ready:
+                data = os.read(fd, 65536)
+                if not data:
+                    self.vehicle.wait()
+                    return {"event": "vehicle exited (%s)" % self.vehicle.returncode}
+                self._events += data
+
+    def fly(self, seed):
+        """Fly the forest of ``seed``; its :class:`EpisodeRun` (``ended``: "collision", "time
+        limit", or why the episode could not end)."""
+        t0 = time.monotonic()
+        deadline = t0 + self.boot_timeout_s + self.max_s + 30.0
+        if self.vehicle is None:
+            event = self._start(seed)
+        else:
+            try:
+                self.vehicle.stdin.write(b"next %d\n" % seed)
+                self.vehicle.stdin.flush()
+            except OSError:  # the vehicle is gone: its exit is the answer
+                pass
+            event = self._next_event(deadline)
+            while event.get("event") == "started":
+                event = self._next_event(deadline)
+        kind = event.get("event")
+        if kind == "ended" and event.get("seed") == seed:
+            why = event.get("why", "")
+            ended = "collision" if why == "collision" else "time limit" if why.endswith("flown") else why
+        else:
+            ended = kind if kind != "ended" else "ended another episode (%s)" % event.get("seed")
+        return EpisodeRun(self._vehicle_log(seed), self.runner_log, ended, time.monotonic() - t0)
+
+    def close(self):
+        if self.vehicle is not None:
+            try:
+                self.vehicle.stdin.close()  # EOF: no more episodes
+            except OSError:
+                pass
+        if self.runner is not None:
+            _stop(self.runner)
+        if self.vehicle is not None:
+            _stop(self.vehicle)
+            self.vehicle.stdout.close()
+        self.vehicle = self.runner = None
+        self._events = b""
+
+
+def seed_forest(env_config, seed):
+    """The forest of ``ForestEnv.reset(seed=seed)`` without building the env (what a lockstep
+    vehicle draws from its seed: sim/forest.py ``start_yaw_and_forest``)."""
+    from deepflight.sim.forest import start_yaw_and_forest
+
+    return start_yaw_and_forest(env_config.forest, np.random.default_rng(seed), (0.0, 0.0))[1]
+
+
+def fly_back_to_back(episodes, model, env_config, workdir, workers=2, backend="auto", autopilot="px4", max_s=100.0,
+                     say=None):
+    """Lockstep episodes ``episodes`` ((index, seed), ...) on ``workers`` :class:`LockstepPair`
+    s, each taking the next episode when it is done with one; yields each
+    :class:`EpisodeOutcome` as it lands (in no fixed order: sort by ``index``). Closing the
+    generator stops the pairs."""
+    import queue
+    import threading
+
+    if workers < 1:
+        raise ValueError("workers=%r must be >= 1" % (workers,))
+    todo, done = queue.Queue(), queue.Queue()
+    for item in episodes:
+        todo.put(item)
+    stop = threading.Event()
+
+    def work(k):
+        pair = LockstepPair(model, env_config, os.path.join(workdir, "worker%d" % k), backend, autopilot, max_s,
+                            say=say)
+        try:
+            while not stop.is_set():
+                try:
+                    index, seed = todo.get_nowait()
+                except queue.Empty:
+                    break
+                run = pair.fly(seed)
+                try:
+                    result, error = episode_result(seed, run, seed_forest(env_config, seed), env_config,
+                                                   max_s=max_s), None
+                except (RuntimeError, OSError, ValueError) as e:
+                    result, error = None, "%s (%s)" % (e, run.ended)
+                done.put(EpisodeOutcome(index, seed, result, run.ended, run.wall_s, None, error, pair.workdir,
+                                        socket.gethostname()))
+                if error is not None:
+                    break
+        finally:
+            pair.close()
+            done.put(None)
+
+    threads = [threading.Thread(target=work, args=(k,), name="lockstep-pair-%d" % k, daemon=True)
+               for k in range(min(workers, todo.qsize()))]
+    for t in threads:
+        t.start()
+    try:
+        left = len(threads)
+        while left:
+            o = done.get()
+            if o is None:
+                left -= 1
+                continue
+            yield o
+    finally:
+        stop.set()
+        for t in threads:
+            t.join()
 
 
 class EpisodeOutcome(object):

@@ -15,7 +15,8 @@ offset   type    field
 8        u16     height (px)
 10       u16     chunk index (0-based)
 12       u16     chunk count
-14       u16     reserved, 0
+14       u16     stream: drawn by the writer when it starts (1-65535), new at each
+                 restart (0: a writer that does not say)
 16       u32     frame sequence number (0, 1, 2, ... wrapping at 2**32)
 20       u64     capture time, simulated time (µs)
 28       u64     capture time, vehicle boot time (µs): the clock of MAVLink's
@@ -32,11 +33,15 @@ own (default 5602, :data:`deepflight.common.ports.SCAN_PORT`), one datagram a sc
 bytes, so every datagram fits a 64 KiB UDP payload; an 84x84 RGB frame is one datagram.
 A reader keeps the newest frame being assembled and drops an incomplete one as soon as a
 newer sequence number arrives (UDP may lose or reorder chunks; a late frame is worthless).
+A camera that restarts begins a new stream (a new ``stream`` number, its sequence numbers
+from 0, its capture times on a clock that may have restarted too): the reader takes the new
+stream from its first datagram on and tells its frames apart (:attr:`Frame.stream`).
 It expects one frame size, fixed when it is made, and drops (and counts) every datagram
 that does not fit it: see :class:`CameraStreamReader`.
 
 Python 3.6 compatible: the onboard runner reads the stream with :class:`CameraStreamReader`.
 """
+import random
 import select
 import socket
 import struct
@@ -95,15 +100,17 @@ class Frame(NamedTuple):
     sim_time_us: int
     boot_time_us: int
     image: np.ndarray  # uint8 (H, W, 3) RGB or (H, W) gray; uint16 (H, W) mm for DEPTH16 and SCAN16
+    stream: int = 0  # the writer's stream (the header's): a new one after each restart of the camera
 
     @property
     def t_s(self) -> float:
         return self.boot_time_us * 1e-6
 
 
-def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarray, fmt=None):
+def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarray, fmt=None, stream: int = 0):
     """The datagrams carrying ``image``: uint8 RGB (H, W, 3) or gray (H, W), or uint16 (H, W)
-    mm as ``fmt`` DEPTH16 (the default for uint16) or SCAN16 (height 1)."""
+    mm as ``fmt`` DEPTH16 (the default for uint16) or SCAN16 (height 1); ``stream``: the
+    writer's stream number (0-65535)."""
     image = np.asarray(image)
     if image.dtype == np.uint16:
         fmt = DEPTH16 if fmt is None else fmt
@@ -124,13 +131,21 @@ def encode_frame(seq: int, sim_time_us: int, boot_time_us: int, image: np.ndarra
     out = []
     for i in range(count):
         off = i * CHUNK_BYTES
-        out.append(HEADER.pack(MAGIC, VERSION, fmt, w, h, i, count, 0, seq & 0xFFFFFFFF,
+        out.append(HEADER.pack(MAGIC, VERSION, fmt, w, h, i, count, stream & 0xFFFF, seq & 0xFFFFFFFF,
                                sim_time_us, boot_time_us, off) + data[off:off + CHUNK_BYTES])
     return out
 
 
+def _new_stream(old=None):
+    """A stream number for a writer that starts: 1-65535, not ``old``."""
+    while True:
+        stream = random.SystemRandom().randint(1, 0xFFFF)
+        if stream != old:
+            return stream
+
+
 class CameraStreamWriter(object):
-    """Sends frames to one or more UDP addresses."""
+    """Sends frames to one or more UDP addresses, as one stream until :meth:`restart`."""
 
     def __init__(self, targets=(("127.0.0.1", DEFAULT_PORT),)):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -138,12 +153,18 @@ class CameraStreamWriter(object):
         self.sock.setblocking(False)
         self.targets = list(targets)
         self.seq = 0
+        self.stream = _new_stream()
         self.dropped = 0
+
+    def restart(self) -> None:
+        """Begin a new stream, as a camera that restarts does: a new stream number, frames from 0."""
+        self.stream = _new_stream(self.stream)
+        self.seq = 0
 
     def send(self, sim_time_us: int, boot_time_us: int, image: np.ndarray, fmt=None) -> int:
         """Publish one frame (``fmt``: see :func:`encode_frame`); returns its sequence number."""
         seq = self.seq
-        for dgram in encode_frame(seq, sim_time_us, boot_time_us, image, fmt):
+        for dgram in encode_frame(seq, sim_time_us, boot_time_us, image, fmt, self.stream):
             for addr in self.targets:
                 try:
                     self.sock.sendto(dgram, addr)
@@ -182,6 +203,11 @@ class CameraStreamReader(object):
       newest delivered one, or behind the one being assembled (late, reordered or
       repeated), or a chunk already received.
 
+    A datagram of another stream begins a new stream (the camera restarted): the frame being
+    assembled is given up (``incomplete``), sequence numbers count afresh, and ``restarts``
+    counts it. No stream is barred for having ended: a forged stream number costs the reader
+    one frame, never the camera's own stream.
+
     ``incomplete`` counts frames given up because a newer one began before they completed.
     Every datagram received is counted in ``received``; each is either dropped (counted once,
     in one of the counters above) or taken into a frame (``chunks``), so
@@ -214,6 +240,8 @@ class CameraStreamReader(object):
         self._meta = None  # its (fmt, count, sim time, boot time)
         self._got = set()  # chunk indices received for it
         self._delivered = None  # sequence number of the newest frame returned
+        self._stream = None  # the current stream's number (None: nothing taken yet)
+        self.restarts = 0  # new streams begun after the first
 
     @property
     def port(self) -> int:
@@ -247,7 +275,7 @@ class CameraStreamReader(object):
         self.received += 1
         if len(dgram) < HEADER.size:
             return self._drop("malformed")
-        magic, ver, fmt, w, h, idx, count, _, seq, t_sim, t_boot, off = HEADER.unpack_from(dgram)
+        magic, ver, fmt, w, h, idx, count, stream, seq, t_sim, t_boot, off = HEADER.unpack_from(dgram)
         if magic != MAGIC or ver != VERSION or fmt not in self.formats:
             return self._drop("malformed")
         n = len(dgram) - HEADER.size
@@ -259,6 +287,8 @@ class CameraStreamReader(object):
         expect_count = -(-size // CHUNK_BYTES)
         if count != expect_count or idx >= count or off != idx * CHUNK_BYTES or n != min(CHUNK_BYTES, size - off):
             return self._drop("wrong_offset")
+        if stream != self._stream:
+            self._begin_stream(stream)
         if self._stale(seq):
             return self._drop("stale")
         if seq != self._seq:
@@ -282,7 +312,14 @@ class CameraStreamReader(object):
             image = np.frombuffer(self._buf, dtype=np.uint8, count=size).reshape(shape).copy()
         self._seq, self._meta, self._got = None, None, set()
         self._delivered = seq
-        return Frame(seq, t_sim, t_boot, image)
+        return Frame(seq, t_sim, t_boot, image, stream)
+
+    def _begin_stream(self, stream):
+        if self._stream is not None:
+            self.restarts += 1
+        if self._seq is not None:
+            self.incomplete += 1
+        self._stream, self._seq, self._meta, self._got, self._delivered = stream, None, None, set(), None
 
     def read(self, timeout_s=1.0, max_datagrams=None):
         """The next complete :class:`Frame`, or None after ``timeout_s`` (wall clock; None:

@@ -29,7 +29,9 @@ turns what it delivers into the policy's frame with the env's own function:
 
 Every source has ``fileno()`` (or None) for select, and ``read_latest()``: the newest
 complete frame waiting, older ones dropped (a late frame is worthless to a reactive
-policy), or None. Python 3.6 compatible.
+policy), or None. A frame's ``stream`` changes when the source restarts (the sim stream's
+stream number: a camera driver or simulator that started again), and the runner then stacks
+afresh. Python 3.6 compatible.
 """
 import threading
 from typing import NamedTuple
@@ -62,6 +64,7 @@ class CameraFrame(NamedTuple):
     recv_s: float  # the runner's clock when the loop took the frame: what staleness is judged by
     seq: int
     image: object  # uint8 (H, W, 3) RGB or (H, W) gray; uint16 (H, W) mm for depth, (1, 1081) mm for a scan
+    stream: int = 0  # the source's stream: another one after the camera restarted (its frames do not stack with the old)
 
 
 class SimStreamCamera(object):
@@ -89,7 +92,7 @@ class SimStreamCamera(object):
         newest = self.reader.read_latest()
         if newest is None:
             return None
-        return CameraFrame(newest.t_s, self.clock.now_s(), newest.seq, newest.image)
+        return CameraFrame(newest.t_s, self.clock.now_s(), newest.seq, newest.image, newest.stream)
 
     def close(self):
         self.reader.close()

@@ -38,6 +38,11 @@ With a :class:`~deepflight.onboard.frame_record.FrameRecorder` (``fly --record-f
 each decision's newest policy frame is kept for ``deepflight replay``, written after the
 setpoint has gone out.
 
+A camera that restarts (a frame of a new stream: :mod:`~deepflight.onboard.camera`) starts the
+frame stack afresh, as at the first frame; the flight goes on. ``deepflight sitl-eval
+--lockstep`` flies its episodes back to back that way: the vehicle starts the next forest and
+restarts its camera, and this is all the runner sees of it.
+
 Camera frames that carry nothing new are not flown: one whose capture time is not newer than
 the newest taken (repeated or out of order), and one on the vehicle's clock (the simulator's
 stream) older than the vehicle's newest telemetry by more than one decision period (0.1 s):
@@ -69,6 +74,10 @@ from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, Safe
 from deepflight.onboard.stacker import FrameStacker
 
 EXIT_OK, EXIT_REFUSED, EXIT_LINK_LOST, EXIT_LINK_ERROR = 0, 2, 3, 4
+# A loop turn woken by MAVLink alone parses it; the safety checks, logs and verdict run at most this
+# often on such turns (and on every turn with a frame or a setpoint due). A lockstep vehicle running
+# many times real time sends thousands of messages a wall second; at 1x this changes nothing.
+CHECK_S = 0.005
 
 
 class RunnerConfig(NamedTuple):
@@ -138,6 +147,8 @@ class Runner(object):
         self._signing_logged = None  # the link's signing drop counters as last written to the log
         self._next_signing_log_s = -math.inf
         self._last_image = None  # the newest policy frame taken (a frozen camera repeats it)
+        self._stream = None  # the camera stream the stack holds frames of
+        self.streams = 0  # new streams since the first (camera restarts)
         self._frame_drops = {"not_newer": 0, "late": 0}  # frames read but not flown (module docstring)
         self.mission = None  # a mission.MissionProgress while flying a mission
         self._mission_end = None  # how the mission ended ("LAND handed to AUTO.MISSION", ...)
@@ -323,12 +334,20 @@ class Runner(object):
         t_end = self.control_t_s + cfg.duration_s
         fds = [fd for fd in (self.camera.fileno(), link.connection.fileno()) if fd is not None]
         last_hb = link.connection.heartbeat_t_s
+        camera_fd = self.camera.fileno()
+        only_link, next_check = False, -math.inf
         while True:
             if self._stop_reason is not None:
                 self._hold()
                 return EXIT_OK, self._stop_reason
             link.connection.poll()
             now = clock.now_s()
+            if only_link and now < next_check and now < self._next_setpoint:
+                # Woken by MAVLink alone (no frame waiting), the last checks less than CHECK_S
+                # ago: the messages are parsed, the checks wait for the next turn that needs them.
+                only_link = camera_fd not in self._wait(fds, min(period, next_check - now))
+                continue
+            next_check = now + CHECK_S
             if link.connection.heartbeat_t_s is not None:
                 self.safety.heard(link.connection.heard_t_s)
                 if link.connection.heartbeat_t_s != last_hb:  # a fresh heartbeat: its mode is the vehicle's now
@@ -372,22 +391,35 @@ class Runner(object):
             if clock.now_s() >= t_end:
                 self._hold()
                 return EXIT_OK, "flight duration %.0f s done" % cfg.duration_s
-            wait = max(0.0, min(self._next_setpoint - clock.now_s(), period))
-            due = getattr(self.camera, "next_due_s", lambda: None)()
-            if due is not None:
-                wait = min(wait, max(0.0, due - clock.now_s()))
-            if fds:
-                try:
-                    select.select(fds, [], [], wait)
-                except InterruptedError:
-                    pass
-            elif wait > 0:
-                time.sleep(wait)
+            ready = self._wait(fds, period)
+            only_link = camera_fd is not None and camera_fd not in ready
+
+    def _wait(self, fds, longest_s):
+        """Until a source is readable, the next setpoint is due, the camera's next frame is due, or
+        ``longest_s``; the fds found readable."""
+        now = self.clock.now_s()
+        wait = max(0.0, min(self._next_setpoint - now, longest_s))
+        due = getattr(self.camera, "next_due_s", lambda: None)()
+        if due is not None:
+            wait = min(wait, max(0.0, due - now))
+        if fds:
+            try:
+                return select.select(fds, [], [], wait)[0]
+            except InterruptedError:
+                return ()
+        if wait > 0:
+            time.sleep(wait)
+        return ()
 
     def _take_frame(self):
         frame = self.camera.read_latest()
         if frame is None:
             return None
+        stream = getattr(frame, "stream", 0)
+        if stream != self._stream:
+            if self._stream is not None:
+                self._new_stream(frame)
+            self._stream = stream
         newest = self.stacker.newest_time_s
         if newest is not None and frame.t_s <= newest:
             self._frame_drops["not_newer"] += 1
@@ -409,6 +441,18 @@ class Runner(object):
         self.safety.frame(frame.recv_s, frame.t_s, same)
         self.frames += 1
         return frame
+
+    def _new_stream(self, frame):
+        """The camera restarted (a new stream): its frames do not stack with the old stream's, whose
+        capture times may be on a clock that restarted with it, so the stack starts afresh at this
+        frame, as at the first one (the oldest frame fills the missing slots)."""
+        self.stacker.clear()
+        self._next_decision_t = None
+        self._last_image = None
+        self.safety.camera_restarted()
+        self.streams += 1
+        self.say("camera: a new stream (the camera restarted), frame stack started afresh", stream=frame.stream,
+                 frame_t_s=frame.t_s)
 
     def _camera_drops(self):
         drops = getattr(self.camera, "drops", None)
@@ -529,6 +573,7 @@ class Runner(object):
                 "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None,
                 # datagrams the frame port dropped, by reason (None: a camera without counters)
                 "camera_drops": self._camera_drops(),
+                "camera_restarts": self.streams,
                 # messages the link dropped for their signature, by reason (None: not signing)
                 "signing_drops": self.link.connection.signing_drops(),
                 "mission": self._mission_summary()}

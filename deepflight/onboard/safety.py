@@ -87,6 +87,10 @@ class SafetyMonitor(object):
             self._same_image_s += max(0.0, capture_t_s - last)
             self.frozen = self.frozen or self._same_image_s >= FROZEN_IMAGE_S - 1e-6
 
+    def camera_restarted(self):
+        """A new camera stream: its images are not compared with the old stream's (frozen counts afresh)."""
+        self._same_image_s, self.frozen, self._last_capture_t = 0.0, False, None
+
     def heard(self, t_s):
         """The newest message of any kind from the autopilot arrived at ``t_s``: the link lives."""
         self._heartbeat_t = t_s

@@ -71,3 +71,35 @@ def test_live_stream_rate_and_monotonic_timestamps():
         c.close()
         v.stop()
         reader.close()
+
+
+def test_a_restarted_camera_is_a_new_stream_whose_first_frames_are_taken():
+    # Without the stream number, frame 0 of the restart would sit a few numbers behind the
+    # old stream's newest and be dropped as late.
+    reader = CameraStreamReader(port=0, host="127.0.0.1")
+    writer = CameraStreamWriter([("127.0.0.1", reader.port)])
+    try:
+        rng = np.random.default_rng(2)
+        img = [rng.integers(0, 256, (84, 84, 3), dtype=np.uint8) for _ in range(3)]
+        for k in range(5):
+            writer.send(100_000 * k, 100_000 * k, img[0])
+        old = [reader.read(2.0) for _ in range(5)][-1]
+        first_stream = writer.stream
+        writer.restart()
+        assert writer.stream != first_stream and writer.seq == 0
+        writer.send(0, 0, img[1])
+        new = reader.read(2.0)
+        assert (old.seq, old.stream) == (4, first_stream)
+        assert (new.seq, new.stream, new.boot_time_us) == (0, writer.stream, 0)
+        assert np.array_equal(new.image, img[1]) and reader.restarts == 1 and reader.bad == 0
+        # one forged datagram of another stream costs a frame, never the camera's own stream
+        for d in encode_frame(77, 5, 5, img[2], stream=writer.stream ^ 0x5A5A):
+            writer.sock.sendto(d, ("127.0.0.1", reader.port))
+        forged = reader.read(2.0)
+        writer.send(100_000, 100_000, img[0])
+        after = reader.read(2.0)
+        assert forged.stream != writer.stream
+        assert (after.seq, after.stream) == (1, writer.stream) and reader.restarts == 3
+    finally:
+        reader.close()
+        writer.close()
