@@ -349,11 +349,12 @@ class Sitl:
     def next_episode(self, seed: int, log_path: str | None) -> None:
         """Start the forest of ``seed`` (``ForestEnv.reset(seed)``'s, in flight at its start) after
         a run that ended, on the same link, as ``deepflight sitl --episodes-from-stdin`` does:
-        simulated time starts again at 0 (the env's episode tick for tick, its boot time that of
-        a vehicle that rebooted), the camera begins a new stream, and a vehicle the runner had in
-        its command mode comes up in it, armed, so the runner's flight goes on in the new forest."""
-        if not (self.cfg.lockstep and self.cfg.in_flight) or self.cfg.obstacles is not None:
-            raise ValueError("episodes one after another need a seeded forest, lockstep and in_flight")
+        simulated time starts again at 0 (in lockstep the env's episode tick for tick; its boot
+        time that of a vehicle that rebooted), the camera begins a new stream, and a vehicle the
+        runner had in its command mode comes up in it, armed, so the runner's flight goes on in
+        the new forest."""
+        if not self.cfg.in_flight or self.cfg.obstacles is not None:
+            raise ValueError("episodes one after another need a seeded forest and in_flight")
         if not isinstance(seed, int) or seed < 0:
             raise ValueError(f"seed {seed!r}: must be an integer >= 0")
         from dataclasses import replace

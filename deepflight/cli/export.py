@@ -35,12 +35,14 @@ def main(args) -> int:
     try:
         if not 0.0 <= agreement <= 1.0:
             raise ExportError(f"--int8-min-agreement {agreement}: must be in [0, 1]")
-        export(args.checkpoint, args.out, calibration_frames=args.calibration_frames,
+        report = export(args.checkpoint, args.out, calibration_frames=args.calibration_frames,
                heldout_frames=args.heldout_frames, min_int8_agreement=agreement,
                int8_float_hidden=args.int8_float_hidden, adaround_iterations=adaround,
                int8_float_conv3=args.int8_float_conv3)
     except (ModelFileError, ExportError) as e:
         print(f"deepflight export: error: {e}", file=sys.stderr)
         return 2
-    print(f"wrote {args.out}/dqn.ts, dqn_int8.ts, dqn.onnx and export.json")
+    int8 = report.get("dqn_int8.ts", {}).get("written", True)
+    print(f"wrote {args.out}/dqn.ts, {'dqn_int8.ts, ' if int8 else ''}dqn.onnx and export.json"
+          + ("" if int8 else " (no dqn_int8.ts: it missed its argmax gate, see export.json)"))
     return 0

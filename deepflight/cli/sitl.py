@@ -78,7 +78,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "the link for up to SECONDS of wall time with simulated time stopped and the log "
                              "closed, so a companion's last commands get their ACKs (SIGTERM ends it; default 0)")
     parser.add_argument("--episodes-from-stdin", action="store_true",
-                        help="with --lockstep --in-flight: after each run that ends by itself, wait (answering "
+                        help="with --in-flight: after each run that ends by itself, wait (answering "
                              "the link, time stopped) for a line `next SEED` on stdin and fly the forest of SEED "
                              "next, on the same link, as ForestEnv.reset(SEED) starts it; EOF ends. Events go "
                              "to stdout as JSON lines; --log FILE names each episode's log with {seed} in FILE")
@@ -106,9 +106,9 @@ def _check_args(args) -> None:
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration {args.duration:g}: must be a positive number of simulated seconds")
     if args.episodes_from_stdin:
-        if not (args.lockstep and args.in_flight) or args.obstacles or args.start:
-            raise ValueError("--episodes-from-stdin flies seeded forests one after another: it needs --lockstep "
-                             "and --in-flight, and neither --obstacles nor --start")
+        if not args.in_flight or args.obstacles or args.start:
+            raise ValueError("--episodes-from-stdin flies seeded forests one after another from their starts: it "
+                             "needs --in-flight, and neither --obstacles nor --start")
         if args.log is not None and SEED_FIELD not in args.log:
             raise ValueError(f"--log {args.log}: with --episodes-from-stdin it names each episode's log: put "
                              f"{SEED_FIELD} in it (e.g. vehicle-{SEED_FIELD}.jsonl)")
@@ -226,6 +226,7 @@ def _fly(sitl, args, cfg) -> dict:
         by_itself = not sitl.stop_requested and not summary["lockstep_timeouts"]
         why = ("collision" if cfg.exit_on_collision and summary["collisions"] else f"{summary['sim_s']:.1f} s flown")
         if requests is not None:
+            sitl.log.close()  # whole on disk before the harness, told it ended, reads it
             _event(event="ended", seed=seed, episode=episodes, why=why if by_itself else
                    "lockstep timeout" if summary["lockstep_timeouts"] else "stopped",
                    log=episode_log(args.log, seed), sim_s=summary["sim_s"], wall_s=summary["wall_s"])

@@ -332,9 +332,10 @@ def _watch_episode(vehicle, runner, watch, vlog, lockstep, max_s, deadline, land
     return "timeout", t_control
 
 
-class LockstepPair(object):
-    """One vehicle and one runner flying lockstep episodes back to back (issue 31): the vehicle
-    (``sitl --lockstep --in-flight --episodes-from-stdin``) starts the forest of each seed on
+class EpisodePair(object):
+    """One vehicle and one runner flying episodes back to back (issue 31): the vehicle
+    (``sitl --in-flight --episodes-from-stdin``, in lockstep, or in real time at ``speed``:
+    the soak benchmark's) starts the forest of each seed on
     request, on the same link, and restarts its camera stream; the runner (``fly``, as for one
     episode) stacks frames afresh on the new stream and flies on. Each episode is the env's
     episode of its seed tick for tick, as :func:`fly_episode`'s are, without two process
@@ -343,8 +344,9 @@ class LockstepPair(object):
     runner's one log ``workdir/runner.jsonl``."""
 
     def __init__(self, model, env_config, workdir, backend="auto", autopilot="px4", max_s=100.0,
-                 boot_timeout_s=60.0, say=None):
+                 boot_timeout_s=60.0, say=None, speed=None):
         self.model, self.config, self.workdir = model, env_config, workdir
+        self.speed = speed  # None: lockstep
         self.backend, self.autopilot, self.max_s = backend, autopilot, float(max_s)
         self.boot_timeout_s, self.say = boot_timeout_s, say
         self.vehicle = self.runner = None
@@ -364,7 +366,8 @@ class LockstepPair(object):
             listen, runner_port, cam_port = free_udp_ports(3)
             self.vehicle = subprocess.Popen(
                 py + ["sitl", "--seed", str(seed), "--forest", cfg.forest.name, "--looks", cfg.looks,
-                      "--sensor", cfg.sensor, "--lockstep", "--in-flight", "--exit-on-collision",
+                      "--sensor", cfg.sensor, "--in-flight", "--exit-on-collision"]
+                + (["--lockstep"] if self.speed is None else ["--speed", repr(float(self.speed))]) + [
                       "--duration", repr(self.max_s), "--episodes-from-stdin", "--autopilot", self.autopilot,
                       "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
                       "--camera-target", "127.0.0.1:%d" % cam_port, "--scan-target", "127.0.0.1:%d" % cam_port,
@@ -377,7 +380,7 @@ class LockstepPair(object):
                       "--log", self.runner_log, "--max-flight-time", "1000000", "--geofence", "100000"],
                 stdout=subprocess.DEVNULL, stderr=open(os.path.join(self.workdir, "runner.err"), "w"),
                 preexec_fn=_CHILD_SETUP)
-            event = self._next_event(time.monotonic() + self.boot_timeout_s + self.max_s + 30.0)
+            event = self._next_event(time.monotonic() + self.boot_timeout_s + (self.max_s + 30.0) / (self.speed or 1.0))
             if event.get("event") == "ended" or attempt + 1 == PORT_ATTEMPTS or not _port_was_taken(self.workdir):
                 return event
             self.close()
@@ -416,7 +419,7 @@ class LockstepPair(object):
         """Fly the forest of ``seed``; its :class:`EpisodeRun` (``ended``: "collision", "time
         limit", or why the episode could not end)."""
         t0 = time.monotonic()
-        deadline = t0 + self.boot_timeout_s + self.max_s + 30.0
+        deadline = t0 + self.boot_timeout_s + (self.max_s + 30.0) / (self.speed or 1.0)
         if self.vehicle is None:
             event = self._start(seed)
         else:
@@ -461,7 +464,7 @@ def seed_forest(env_config, seed):
 
 def fly_back_to_back(episodes, model, env_config, workdir, workers=2, backend="auto", autopilot="px4", max_s=100.0,
                      say=None):
-    """Lockstep episodes ``episodes`` ((index, seed), ...) on ``workers`` :class:`LockstepPair`
+    """Lockstep episodes ``episodes`` ((index, seed), ...) on ``workers`` :class:`EpisodePair`
     s, each taking the next episode when it is done with one; yields each
     :class:`EpisodeOutcome` as it lands (in no fixed order: sort by ``index``). Closing the
     generator stops the pairs."""
@@ -476,7 +479,7 @@ def fly_back_to_back(episodes, model, env_config, workdir, workers=2, backend="a
     stop = threading.Event()
 
     def work(k):
-        pair = LockstepPair(model, env_config, os.path.join(workdir, "worker%d" % k), backend, autopilot, max_s,
+        pair = EpisodePair(model, env_config, os.path.join(workdir, "worker%d" % k), backend, autopilot, max_s,
                             say=say)
         try:
             while not stop.is_set():

@@ -74,10 +74,11 @@ from deepflight.onboard.safety import FLY, HAND_BACK, HOVER, PAUSE, Limits, Safe
 from deepflight.onboard.stacker import FrameStacker
 
 EXIT_OK, EXIT_REFUSED, EXIT_LINK_LOST, EXIT_LINK_ERROR = 0, 2, 3, 4
-# A loop turn woken by MAVLink alone parses it; the safety checks, logs and verdict run at most this
-# often on such turns (and on every turn with a frame or a setpoint due). A lockstep vehicle running
-# many times real time sends thousands of messages a wall second; at 1x this changes nothing.
-CHECK_S = 0.005
+# The loop waits for the camera, not for each MAVLink message: the link is read at every turn (a frame,
+# a setpoint due) and at least this often. A vehicle sends a few hundred messages a second of its time
+# (a lockstep one thousands a wall second), and a process woken by each one costs the vehicle's core a
+# context switch per message; 10 ms is far inside every reaction the safety rules ask for.
+LINK_POLL_S = 0.01
 
 
 class RunnerConfig(NamedTuple):
@@ -141,7 +142,9 @@ class Runner(object):
         self.setpoints = 0
         self.control_t_s = None
         self._verdict = None
-        self._first_decision_t = self._last_decision_t = None
+        self._first_decision_t = self._last_decision_t = None  # this camera stream's first and last
+        self._stream_decisions = 0  # decisions on this stream
+        self._past_span = (0.0, 0)  # (camera seconds, decision intervals) of the streams before it
         self._drops_logged = None  # the camera's drop counters as last written to the log
         self._next_drops_log_s = -math.inf
         self._signing_logged = None  # the link's signing drop counters as last written to the log
@@ -332,22 +335,19 @@ class Runner(object):
         link, cfg, clock = self.link, self.cfg, self.clock
         period = 1.0 / cfg.setpoint_hz
         t_end = self.control_t_s + cfg.duration_s
-        fds = [fd for fd in (self.camera.fileno(), link.connection.fileno()) if fd is not None]
-        last_hb = link.connection.heartbeat_t_s
+        # A turn starts when a frame arrives, a setpoint is due, or LINK_POLL_S has passed: the
+        # link's messages wait in its socket until then (see LINK_POLL_S). A camera without a
+        # file descriptor (VideoCapture) leaves the link's to wake the loop.
         camera_fd = self.camera.fileno()
-        only_link, next_check = False, -math.inf
+        fds = [camera_fd] if camera_fd is not None else [fd for fd in (link.connection.fileno(),) if fd is not None]
+        longest = min(period, LINK_POLL_S) if camera_fd is not None else period
+        last_hb = link.connection.heartbeat_t_s
         while True:
             if self._stop_reason is not None:
                 self._hold()
                 return EXIT_OK, self._stop_reason
             link.connection.poll()
             now = clock.now_s()
-            if only_link and now < next_check and now < self._next_setpoint:
-                # Woken by MAVLink alone (no frame waiting), the last checks less than CHECK_S
-                # ago: the messages are parsed, the checks wait for the next turn that needs them.
-                only_link = camera_fd not in self._wait(fds, min(period, next_check - now))
-                continue
-            next_check = now + CHECK_S
             if link.connection.heartbeat_t_s is not None:
                 self.safety.heard(link.connection.heard_t_s)
                 if link.connection.heartbeat_t_s != last_hb:  # a fresh heartbeat: its mode is the vehicle's now
@@ -391,25 +391,17 @@ class Runner(object):
             if clock.now_s() >= t_end:
                 self._hold()
                 return EXIT_OK, "flight duration %.0f s done" % cfg.duration_s
-            ready = self._wait(fds, period)
-            only_link = camera_fd is not None and camera_fd not in ready
-
-    def _wait(self, fds, longest_s):
-        """Until a source is readable, the next setpoint is due, the camera's next frame is due, or
-        ``longest_s``; the fds found readable."""
-        now = self.clock.now_s()
-        wait = max(0.0, min(self._next_setpoint - now, longest_s))
-        due = getattr(self.camera, "next_due_s", lambda: None)()
-        if due is not None:
-            wait = min(wait, max(0.0, due - now))
-        if fds:
-            try:
-                return select.select(fds, [], [], wait)[0]
-            except InterruptedError:
-                return ()
-        if wait > 0:
-            time.sleep(wait)
-        return ()
+            wait = max(0.0, min(self._next_setpoint - clock.now_s(), longest))
+            due = getattr(self.camera, "next_due_s", lambda: None)()
+            if due is not None:
+                wait = min(wait, max(0.0, due - clock.now_s()))
+            if fds:
+                try:
+                    select.select(fds, [], [], wait)
+                except InterruptedError:
+                    pass
+            elif wait > 0:
+                time.sleep(wait)
 
     def _take_frame(self):
         frame = self.camera.read_latest()
@@ -450,6 +442,11 @@ class Runner(object):
         self._next_decision_t = None
         self._last_image = None
         self.safety.camera_restarted()
+        if self._first_decision_t is not None:  # the old stream's camera time (a new clock may start now)
+            self._past_span = (self._past_span[0] + self._last_decision_t - self._first_decision_t,
+                               self._past_span[1] + self._stream_decisions - 1)
+        self._first_decision_t = self._last_decision_t = None
+        self._stream_decisions = 0
         self.streams += 1
         self.say("camera: a new stream (the camera restarted), frame stack started afresh", stream=frame.stream,
                  frame_t_s=frame.t_s)
@@ -529,6 +526,7 @@ class Runner(object):
         newest = obs[-1].reshape(1, -1) if obs.ndim == 2 else obs[-1]  # a scan is kept as a 1-row frame
         kept = self.recorder.write(newest) if self.recorder is not None else None  # after the setpoint
         self.decisions += 1
+        self._stream_decisions += 1
         self.latencies_ms.append(latency_ms)
         if self._first_decision_t is None:
             self._first_decision_t = frame.t_s
@@ -565,9 +563,7 @@ class Runner(object):
                 "setpoint_rate_hz": self.setpoints / flown if flown > 0 else 0.0,
                 "decision_rate_hz": self.decisions / flown if flown > 0 else 0.0,
                 # per second of camera time (simulated time on `deepflight sitl --speed F`): 10 Hz
-                "decision_rate_camera_hz": ((self.decisions - 1) / (self._last_decision_t - self._first_decision_t)
-                                            if self.decisions > 1 and self._last_decision_t > self._first_decision_t
-                                            else 0.0),
+                "decision_rate_camera_hz": self._camera_rate(),
                 "latency_ms_p50": float(np.percentile(lat, 50)) if lat is not None else None,
                 "latency_ms_p99": float(np.percentile(lat, 99)) if lat is not None else None,
                 "infer_ms_p50": float(np.median(self.infer_ms)) if self.infer_ms else None,
@@ -577,6 +573,14 @@ class Runner(object):
                 # messages the link dropped for their signature, by reason (None: not signing)
                 "signing_drops": self.link.connection.signing_drops(),
                 "mission": self._mission_summary()}
+
+    def _camera_rate(self):
+        """Decisions per second of camera time, over every stream the camera sent."""
+        span, intervals = self._past_span
+        if self._first_decision_t is not None:
+            span += self._last_decision_t - self._first_decision_t
+            intervals += self._stream_decisions - 1
+        return intervals / span if intervals > 0 and span > 0 else 0.0
 
     def _mission_summary(self):
         m = self.mission

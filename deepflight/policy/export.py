@@ -452,7 +452,7 @@ def export(checkpoint: str, out_dir: str, *, calibration_frames: int = 300, held
         report = stamp_manifest(tmp, [n for n in (TS_FILE, INT8_FILE, ONNX_FILE) if os.path.exists(os.path.join(tmp, n))],
                                 report)
         for name in FILES:
-            if name == INT8_FILE and not os.path.exists(os.path.join(tmp, name)):  # laser: int8 missed its gate
+            if name == INT8_FILE and not os.path.exists(os.path.join(tmp, name)):  # depth, laser: int8 missed its gate
                 stale = os.path.join(out_dir, name)  # an earlier export's int8 would fly with the new float files
                 if os.path.exists(stale):
                     os.remove(stale)
@@ -540,13 +540,13 @@ def _export_into(net: QNetwork, record: dict, tmp: str, n_calib: int, n_heldout:
         entry["argmax_agreement"] = entry[f"argmax_agreement_{INT8_ENGINE}"]
         report[INT8_FILE] = entry
     except ExportError as e:
-        if sensor != "laser":
+        if sensor == DEFAULT_SENSOR:  # the camera model ships int8 (the Jetson's): its gate stays an error
             raise
-        # the issue allows int8 only where it keeps the argmax: the scan network exports float only then
+        # issue 29 allows a depth or laser model int8 only where it keeps the argmax: float files only then
         if os.path.exists(int8_path):
             os.remove(int8_path)
         report[INT8_FILE] = dict(entry, written=False, reason=str(e))
-        log(f"dqn_int8.ts not written (laser: float files only): {e}")
+        log(f"dqn_int8.ts not written ({sensor}: float files only): {e}")
 
     # ONNX, against the TorchScript file
     onnx_path = os.path.join(tmp, ONNX_FILE)

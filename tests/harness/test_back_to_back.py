@@ -8,7 +8,7 @@ import pytest
 
 from deepflight.autopilot_bridge.sitl import LineReader
 from deepflight.cli.sitl import episode_log, parse_request
-from deepflight.harness.sitl_eval import LockstepPair, episode_result, fly_back_to_back, seed_forest
+from deepflight.harness.sitl_eval import EpisodePair, episode_result, fly_back_to_back, seed_forest
 from deepflight.policy.baselines import make_policy
 from deepflight.policy.evaluate import evaluate
 from deepflight.sim.config import EnvConfig
@@ -51,6 +51,9 @@ def test_two_workers_fly_their_episodes_back_to_back_as_the_env_does(shipped_mod
         assert sum(r.get("text", "").startswith("in control") for r in runner) == 1
         restarts = [r for r in runner if r.get("text", "").startswith("camera: a new stream")]
         assert len(restarts) == len(seeds) - 1
+        end = [r for r in runner if r["type"] == "end"][-1]  # stopped by the harness when its episodes ran out
+        assert end["camera_restarts"] == len(seeds) - 1
+        assert end["decision_rate_camera_hz"] == pytest.approx(10.0, rel=0.01)  # camera time, each stream's own
         for seed in seeds:
             scene = json.loads(open(f"{workdir}/vehicle-{seed}.jsonl").readline())
             assert (scene["type"], scene["seed"]) == ("scene", seed)
@@ -59,7 +62,7 @@ def test_two_workers_fly_their_episodes_back_to_back_as_the_env_does(shipped_mod
 @pytest.mark.slow
 def test_a_bad_request_is_refused_and_the_next_episode_still_flies(shipped_model, tmp_path):
     config, env_results = _in_process(shipped_model, (1000015, 1000031))
-    pair = LockstepPair(str(shipped_model), config, str(tmp_path), max_s=SHORT_S)
+    pair = EpisodePair(str(shipped_model), config, str(tmp_path), max_s=SHORT_S)
     try:
         first = pair.fly(1000015)  # ends in a crash: the vehicle disarmed, the runner flies on
         assert first.ended == "collision"
@@ -105,7 +108,7 @@ def test_request_lines_are_read_whole_and_bounded():
 
 
 @pytest.mark.parametrize("extra, message", [
-    ([], "needs --lockstep and --in-flight"),
+    ([], "needs --in-flight"),
     (["--lockstep", "--in-flight", "--log", "vehicle.jsonl"], "put {seed} in it"),
     (["--lockstep", "--in-flight", "--obstacles", "x.json"], "neither --obstacles nor --start"),
 ])

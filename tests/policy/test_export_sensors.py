@@ -48,12 +48,13 @@ def test_an_exported_sensor_model_is_its_checkpoint_on_that_sensors_observations
         load_model(str(folder / "dqn.ts"), sensor="rgb")
 
 
-def test_a_laser_int8_that_misses_the_gate_is_left_out_and_the_float_files_written(sensor_models, tmp_path,
-                                                                                     monkeypatch):
-    """Issue 29: int8 where it keeps the argmax; the scan network exports float only otherwise."""
+@pytest.mark.parametrize("sensor", ["depth", "laser"])
+def test_a_depth_or_laser_int8_that_misses_the_gate_is_left_out_and_the_float_files_written(sensor, sensor_models,
+                                                                                            tmp_path, monkeypatch):
+    """Issue 29: int8 where it keeps the argmax; a depth or scan network exports float only otherwise."""
     from deepflight.policy import export as ex
 
-    ckpt = sensor_models["laser"][0]
+    ckpt = sensor_models[sensor][0]
     out = tmp_path / "models"
     out.mkdir()
     (out / "dqn_int8.ts").write_bytes(b"an earlier export's")  # must not fly beside the new float files

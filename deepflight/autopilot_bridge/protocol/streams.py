@@ -256,13 +256,15 @@ class StreamSchedule:
 
     def send_due(self, now: float) -> None:
         due = self._next_due
+        snapshot = None  # one per tick, for every stream due in it (the same state for each)
         for mid, t_due in due.items():
             if now + EPS_S >= t_due:
                 iv = self.intervals_s[mid]
                 if math.isinf(iv):
                     due[mid] = math.inf
                     continue
-                self.proto.broadcast(self.message(mid))
+                snapshot = snapshot or Snapshot(self.proto)
+                self.proto.broadcast(STREAMS[mid].encode(snapshot))
                 # Stay on the grid, but never try to catch up a backlog.
                 due[mid] = t_due + iv if t_due + iv > now else now + iv
 
