@@ -29,10 +29,13 @@ from deepflight.common.seeds import EVAL_SEED_BASE
 
 
 def rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except FileNotFoundError:  # it exited: the row says so, the flight thread says why
+        pass
     return float("nan")
 
 

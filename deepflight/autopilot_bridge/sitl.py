@@ -266,12 +266,13 @@ class Sitl:
         self.stop_requested = False  # stop() was called (SIGTERM, Ctrl-C): the run did not end by itself
         self._begin(cfg)
 
-    def _begin(self, cfg: SitlConfig, keep_control: bool = False, announce: bool = False) -> None:
+    def _begin(self, cfg: SitlConfig, keep_control: bool = False, announce: bool = False, stream=None) -> None:
         """Everything of one run (one episode): the seed's forest, look and sensor errors, the
         world reset into it, a fresh autopilot and protocol on the same link, the run log.
         ``keep_control``: the vehicle comes up in the command mode (OFFBOARD / GUIDED);
         ``announce``: every telemetry stream goes out once before the first frame (a runner that
-        flew the run before learns the new boot time before it sees the new stream)."""
+        flew the run before learns the new boot time before it sees the new stream); ``stream``:
+        the run before's last setpoint, its companion's stream going on (``Autopilot.spawn_in_flight``)."""
         self.cfg = cfg
         env = cfg.env
         start = cfg.start if cfg.start is not None else (0.0, 0.0, math.pi / 2)
@@ -329,7 +330,7 @@ class Sitl:
         self.state = self.world.state()
         self.autopilot.reset_home(self.state)
         if cfg.in_flight:
-            self.autopilot.spawn_in_flight(self.state, keep_control)
+            self.autopilot.spawn_in_flight(self.state, keep_control, stream)
         self.held_speeds: list = []
         # lockstep: the frame held (capture time in ms) until a setpoint stamped with it is taken
         self._held_ms: int | None = None
@@ -360,10 +361,12 @@ class Sitl:
         from dataclasses import replace
 
         keep = self.autopilot.mode is Mode.OFFBOARD
+        stream = self.autopilot.setpoint if keep else None
         self.log.close()
         if self.camera is not None:
             self.camera.restart()
-        self._begin(replace(self.cfg, seed=seed, log_path=log_path, start=None), keep_control=keep, announce=True)
+        self._begin(replace(self.cfg, seed=seed, log_path=log_path, start=None), keep_control=keep, announce=True,
+                    stream=stream)
 
     # -- wiring -------------------------------------------------------------------------
     def _notify(self, severity: int, text: str) -> None:

@@ -28,6 +28,7 @@ Every mode change, with its COMMAND_ACK result and STATUSTEXT, is tabled in docs
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from deepflight.autopilot_bridge.commander import Commander
@@ -126,10 +127,15 @@ class Autopilot:
         self.state = s
         self.commander.reset_home(s)
 
-    def spawn_in_flight(self, s: VehicleState, in_command_mode: bool = False) -> None:
-        """Begin already airborne at ``s`` (``sitl --in-flight``); see :meth:`Commander.spawn_in_flight`."""
+    def spawn_in_flight(self, s: VehicleState, in_command_mode: bool = False, stream: Setpoint | None = None) -> None:
+        """Begin already airborne at ``s`` (``sitl --in-flight``); see :meth:`Commander.spawn_in_flight`.
+        ``stream``: in the command mode, the setpoint a companion's live stream last brought (the
+        run before's), taken now: its stream goes on into this run, so the offboard loss
+        failsafe (PX4 COM_OF_LOSS_T) does not see a stream that never started."""
         self.state = s
         self.commander.spawn_in_flight(s, in_command_mode)
+        if in_command_mode and stream is not None:
+            self.navigator.offboard.take(replace(stream, t_s=s.t_s))
 
     # -- commands: the commander's --------------------------------------------------------
     def refuse(self, text: str) -> Result:

@@ -116,3 +116,32 @@ def test_episodes_from_stdin_needs_what_it_flies(extra, message):
     res = subprocess.run([sys.executable, "-m", "deepflight.cli", "sitl", "--episodes-from-stdin"] + extra,
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 2 and message in res.stderr, res.stderr
+
+
+def test_the_next_forest_keeps_the_companions_stream_live_from_its_first_tick():
+    # In real time the next run's first ticks come before the runner's next setpoint: without
+    # the stream carried over, PX4's offboard loss failsafe held the vehicle at once (the soak
+    # benchmark's third episode: "Failsafe: no offboard setpoints, holding").
+    from deepflight.autopilot_bridge.sitl import Sitl, SitlConfig
+    from deepflight.autopilot_bridge.topics import Setpoint
+    from deepflight.harness.sitl_eval import free_udp_port
+    from deepflight.link.modes import Mode
+
+    sitl = Sitl(SitlConfig(in_flight=True, seed=1000001, listen_host="127.0.0.1", listen_port=0,
+                           targets=(("127.0.0.1", free_udp_port()),), camera_targets=(("127.0.0.1", free_udp_port()),)))
+    try:
+        ap = sitl.autopilot
+        ap.commander.mode = Mode.OFFBOARD
+        assert ap.on_setpoint(Setpoint(sitl.clock.now_s(), "heading", velocity=(1.0, 0.0), climb_m_s=0.0,
+                                       yaw_rate_rad_s=0.4))
+        for _ in range(240):  # a second of the run, then the next forest
+            sitl.step()
+        sitl.next_episode(1000002, None)
+        ap = sitl.autopilot
+        assert sitl.clock.now_s() == 0.0 and ap.mode is Mode.OFFBOARD and ap.armed
+        assert ap.setpoint.yaw_rate_rad_s == pytest.approx(0.4) and ap.setpoint.t_s == 0.0
+        for _ in range(24):
+            sitl.step()
+        assert ap.mode is Mode.OFFBOARD and ap.commander.offboard_live()
+    finally:
+        sitl.close()
