@@ -108,16 +108,42 @@ def test_eval_with_a_bad_model_file_is_a_clear_error(tmp_path, capsys):
         assert err.startswith("deepflight eval: error: ") and match in err
 
 
-def test_infer_benchmark_prints_a_row_per_exported_file(exported):
+def _infer_benchmark(*args):
+    """benchmarks/infer.py's output lines and its timed rows (split), after a short run."""
     import pathlib
     import subprocess
     import sys
 
     script = pathlib.Path(__file__).resolve().parents[2] / "benchmarks" / "infer.py"
-    res = subprocess.run([sys.executable, str(script), str(exported[0]), "--iters", "20", "--warmup", "2"],
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run([sys.executable, str(script), *map(str, args), "--iters", "20", "--warmup", "2"],
+                         capture_output=True, text=True, timeout=180)
     assert res.returncode == 0, res.stderr
     rows = [line.split() for line in res.stdout.splitlines()]
-    rows = [r for r in rows if len(r) >= 3 and r[-3].endswith((".ts", ".onnx"))]
+    return res.stdout.splitlines(), [r for r in rows if len(r) >= 3 and r[-3].endswith((".ts", ".onnx"))]
+
+
+def test_infer_benchmark_prints_a_row_per_exported_file(exported):
+    _, rows = _infer_benchmark(exported[0])
     assert [r[-3] for r in rows] == ["dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx"]
+    assert all(r[0] == "rgb" for r in rows)
     assert all(0 < float(r[-2]) <= float(r[-1]) for r in rows)  # p50 <= p99, in ms
+
+
+def test_infer_benchmark_feeds_each_folder_the_sensor_its_files_record(sensor_models, tmp_path):
+    from deepflight.cli.demo import SENSOR_MODELS
+
+    no_int8 = tmp_path / "laser"  # a laser export whose int8 missed its gate: no dqn_int8.ts
+    no_int8.mkdir()
+    for name in ("dqn.ts", "dqn.onnx", "export.json"):
+        shutil.copy(sensor_models["laser"][1] / name, no_int8 / name)
+    lines, rows = _infer_benchmark(sensor_models["depth"][1], no_int8, "--sensors", "laser", "depth")
+    assert [(r[0], r[1], r[-3]) for r in rows] == (
+        [("depth", "given", f) for f in ("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx")]
+        + [("laser", "given", "dqn.ts"), ("laser", "given", "dqn.onnx")]
+        + [("laser", "shipped", f) for f in ("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx")]
+        + [("depth", "shipped" if "depth" in SENSOR_MODELS else "untrained", f)
+           for f in ("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx")])
+    assert sum("dqn_int8.ts" in line and "no such file here" in line for line in lines) == 2
+    assert all(0 < float(r[-2]) <= float(r[-1]) for r in rows)
+    if "depth" not in SENSOR_MODELS:
+        assert any(line.startswith("depth: none shipped; a seeded untrained depth network") for line in lines)
