@@ -1,20 +1,30 @@
-"""The onboard runner's frame-capture-to-setpoint latency on loopback, per backend (issue 5, "Speed").
+"""The onboard runner's frame-capture-to-setpoint latency on loopback, per sensor and backend (issues 5 and 29, "Speed").
 
-For each backend (float32 TorchScript, int8 TorchScript, ONNX Runtime) this starts
-``deepflight fly`` as its own process, one inference thread, against a stand-in autopilot
-and camera in this process, both on loopback UDP:
+For each model folder and each backend (float32 TorchScript, int8 TorchScript, ONNX
+Runtime) this starts ``deepflight fly --sensor S`` as its own process, one inference
+thread, with S the sensor the model's record names (``modelfile.file_sensor``), against a
+stand-in autopilot and sensor stream in this process, both on loopback UDP:
 
-- the camera sends 84x84 RGB frames at 30 Hz in the simulator's stream format, each
-  stamped with its capture time on the OS monotonic clock (shared by every process);
+- the stream sends 30 Hz readings in the simulated vehicle's format (``deepflight sitl
+  --sensor S``, :mod:`deepflight.link.camera_stream`), each stamped with its capture time on
+  the OS monotonic clock (shared by every process): rgb 84x84 RGB8 frames; depth 84x84
+  DEPTH16 images (uint16 mm, 0 = no depth) on the camera port; laser SCAN16 scans (1 x 1081
+  uint16 mm) on the port ``fly --camera`` reads for ``--sensor laser``, each with its
+  OBSTACLE_DISTANCE on MAVLink as the vehicle sends it;
 - the autopilot is a PX4 heartbeat already armed, airborne and in OFFBOARD, so the runner
   takes control at once, and it records every SET_POSITION_TARGET_LOCAL_NED it receives.
 
 Latency is the runner's setpoint write time (its log's decision ``t_s`` mapped onto the
-monotonic clock) minus the capture time of the frame that drove the decision. The
+monotonic clock) minus the capture time of the reading that drove the decision. The
 setpoint rate is what arrived at the autopilot per second (and the longest gap), the CPU
 share the runner process's user+system time over the flight (100 % = one core).
 
-    python benchmarks/runner_latency.py models/ [--seconds 20]
+    python benchmarks/runner_latency.py models/ [models/laser/ ...] [--seconds 20]
+    python benchmarks/runner_latency.py --sensors rgb depth laser [--seconds 20]
+
+``--sensors`` flies each sensor's shipped folder, or, for a sensor with none shipped (depth,
+for now), a seeded untrained network exported into a temporary folder
+(``benchmarks/sensor_models.py``); the lines above the table say which.
 """
 import argparse
 import json
@@ -29,13 +39,34 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from deepflight.link.camera_stream import CameraStreamWriter  # noqa: E402
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from sensor_models import model_dir  # noqa: E402
+
+from deepflight.autopilot_bridge.protocol.obstacles import obstacle_distance, sector_of_beams  # noqa: E402
+from deepflight.common.modelfile import FILE_NAMES, INT8, TS, ModelFileError, file_sensor  # noqa: E402
+from deepflight.common.sensors import LASER_BEAMS, LASER_RANGE_M, MM_PER_M, SENSORS  # noqa: E402
+from deepflight.link.camera_stream import DEPTH16, POLICY_SIZE, SCAN16, CameraStreamWriter  # noqa: E402
 from deepflight.link.modes import px4_custom_mode  # noqa: E402
 from deepflight.harness.sitl_eval import free_udp_port  # noqa: E402
+from deepflight.sim.config import LaserConfig  # noqa: E402
+from deepflight.sim.laser import beam_angles  # noqa: E402
 
 M = mavutil.mavlink
 BACKENDS = [("float32 TorchScript", "ts"), ("int8 TorchScript", "int8"), ("ONNX Runtime", "onnx")]
-CAMERA_HZ = 30.0
+CAMERA_HZ = 30.0  # the vehicle's camera_rate_hz default, every sensor's stream alike
+READINGS = 8  # distinct readings sent in turn: none repeats the one before (a frozen sensor hovers the runner)
+DEPTH_MAX_MM = 12000  # depth readings 0 (no depth) to past the 10 m the depth frame encodes
+
+
+def stand_in_readings(sensor, rng):
+    """READINGS (image, pixel format) of ``sensor`` as the simulated vehicle streams them."""
+    w, h = POLICY_SIZE
+    if sensor == "rgb":
+        return [(rng.integers(0, 256, (h, w, 3), dtype=np.uint8), None) for _ in range(READINGS)]
+    if sensor == "depth":
+        return [(rng.integers(0, DEPTH_MAX_MM + 1, (h, w)).astype(np.uint16), DEPTH16) for _ in range(READINGS)]
+    range_mm = int(LASER_RANGE_M * MM_PER_M)  # a beam without an echo reads the range
+    return [(rng.integers(100, range_mm + 1, (1, LASER_BEAMS)).astype(np.uint16), SCAN16) for _ in range(READINGS)]
 
 
 def cpu_s(pid):
@@ -44,19 +75,22 @@ def cpu_s(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_backend(model, backend, seconds, workdir, extra=(), name=None):
+def run_backend(model, backend, seconds, workdir, extra=(), name=None, sensor=None):
     """One flight of ``seconds``; ``extra``: more ``deepflight fly`` options (``name`` tells the
-    flight's log from the others' in ``workdir``)."""
+    flight's log from the others' in ``workdir``); ``sensor``: what the stand-in streams and
+    ``fly --sensor`` (None: the one ``model``'s record names)."""
+    sensor = sensor or file_sensor(model)
     mav_port, cam_port = free_udp_port(), free_udp_port()
-    log = os.path.join(workdir, "runner-%s.jsonl" % (name or backend))
+    log = os.path.join(workdir, "runner-%s.jsonl" % (name or "%s-%s" % (sensor, backend)))
     runner = subprocess.Popen([sys.executable, "-m", "deepflight.cli", "fly", "--model", model, "--backend", backend,
-                               "--mavlink", "udpin:127.0.0.1:%d" % mav_port, "--camera", "udp:127.0.0.1:%d" % cam_port,
+                               "--sensor", sensor, "--mavlink", "udpin:127.0.0.1:%d" % mav_port,
+                               "--camera", "udp:127.0.0.1:%d" % cam_port,
                                "--log", log, "--duration", str(seconds)] + list(extra),
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     ap = mavutil.mavlink_connection("udpout:127.0.0.1:%d" % mav_port, source_system=1, source_component=1)
     cam = CameraStreamWriter((("127.0.0.1", cam_port),))
-    rng = np.random.default_rng(0)
-    images = [rng.integers(0, 256, (84, 84, 3), dtype=np.uint8) for _ in range(8)]
+    readings = stand_in_readings(sensor, np.random.default_rng(0))
+    sectors = sector_of_beams(beam_angles(LaserConfig())) if sensor == "laser" else None
     capture = {}  # seq -> capture time (monotonic s)
     setpoints = []  # receive times (monotonic s)
     t0 = time.monotonic()
@@ -76,9 +110,12 @@ def run_backend(model, backend, seconds, workdir, extra=(), name=None):
                 ap.mav.global_position_int_send(boot_ms, 473977420, 85455940, 490000, 2000, 0, 0, 0, 0)
             if now >= next_frame:
                 next_frame += 1.0 / CAMERA_HZ
+                image, fmt = readings[len(capture) % len(readings)]
                 t_us = int(time.monotonic() * 1e6)
-                seq = cam.send(t_us, t_us, images[len(capture) % len(images)])
+                seq = cam.send(t_us, t_us, image, fmt)
                 capture[seq] = t_us * 1e-6
+                if fmt == SCAN16:  # the vehicle sends each scan's OBSTACLE_DISTANCE on MAVLink too
+                    ap.mav.send(obstacle_distance(ap.mav, t_us, image[0], sectors, LASER_RANGE_M))
             while True:
                 m = ap.recv_match(type="SET_POSITION_TARGET_LOCAL_NED", blocking=False)
                 if m is None:
@@ -111,24 +148,47 @@ def run_backend(model, backend, seconds, workdir, extra=(), name=None):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("models", help="folder with dqn.ts, dqn_int8.ts and dqn.onnx (deepflight export)")
+    p.add_argument("models", nargs="*", metavar="MODEL_DIR",
+                   help="folders with dqn.ts, dqn_int8.ts and dqn.onnx (deepflight export)")
+    p.add_argument("--sensors", nargs="+", choices=SENSORS, default=[], metavar="SENSOR",
+                   help="also each of these sensors' model folder (%s): shipped, or untrained and exported here"
+                        % ", ".join(SENSORS))
     p.add_argument("--seconds", type=float, default=20.0, help="flight per backend (default 20)")
     p.add_argument("--json", help="write the figures here")
     args = p.parse_args()
-    model = os.path.join(args.models, "dqn.ts")
-    rows = {}
+    if not args.models and not args.sensors:
+        p.error("give a MODEL_DIR or --sensors")
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for label, backend in BACKENDS:
-            rows[backend] = run_backend(model, backend, args.seconds, tmp)
-            rows[backend]["label"] = label
-    print("runner on loopback, camera %.0f Hz, 1 inference thread, %.0f s per backend, %d CPUs"
+        folders = [(d, "given", "%s (given)" % d) for d in args.models] + [model_dir(s, tmp) for s in args.sensors]
+        for folder, source, what in folders:
+            model = os.path.join(folder, FILE_NAMES[TS])
+            try:
+                sensor = file_sensor(model)
+            except ModelFileError as e:
+                print("runner_latency.py: error: %s" % e, file=sys.stderr)
+                return 2
+            for label, backend in BACKENDS:
+                row = {"sensor": sensor, "source": source, "folder": what, "backend": backend, "label": label}
+                if backend == INT8 and not os.path.exists(os.path.join(folder, FILE_NAMES[INT8])):
+                    row["missing"] = FILE_NAMES[INT8]  # a laser export whose int8 missed its gate
+                else:
+                    row.update(run_backend(model, backend, args.seconds, tmp, sensor=sensor,
+                                           name="%d-%s-%s" % (len(rows), sensor, backend)))
+                rows.append(row)
+    print("runner on loopback, sensor stream %.0f Hz, 1 inference thread, %.0f s per backend, %d CPUs"
           % (CAMERA_HZ, args.seconds, os.cpu_count()))
-    print("%-22s%10s%10s%11s%14s%13s%11s" % ("backend", "p50 ms", "p99 ms", "decisions", "setpoints Hz",
-                                             "max gap ms", "CPU share"))
-    for r in rows.values():
-        print("%-22s%10.2f%10.2f%11d%14.1f%13.1f%10.1f%%" % (r["label"], r["latency_ms_p50"], r["latency_ms_p99"],
-                                                              r["decisions"], r["setpoint_hz"], r["max_gap_ms"],
-                                                              100 * r["cpu_share"]))
+    for what in dict.fromkeys(r["folder"] for r in rows):
+        print(what)
+    print("%-8s%-11s%-22s%10s%10s%11s%14s%13s%11s" % ("sensor", "source", "backend", "p50 ms", "p99 ms", "decisions",
+                                                     "setpoints Hz", "max gap ms", "CPU share"))
+    for r in rows:
+        head = "%-8s%-11s%-22s" % (r["sensor"], r["source"], r["label"])
+        if "missing" in r:
+            print(head + "%20s" % ("no %s here" % r["missing"]))
+            continue
+        print(head + "%10.2f%10.2f%11d%14.1f%13.1f%10.1f%%" % (r["latency_ms_p50"], r["latency_ms_p99"], r["decisions"],
+                                                              r["setpoint_hz"], r["max_gap_ms"], 100 * r["cpu_share"]))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
