@@ -23,16 +23,16 @@ from deepflight.common.seeds import EVAL_SEED_BASE
 from deepflight.onboard.config import DEFAULT_MODEL
 from deepflight.onboard.inference import AUTO
 
-# The shipped model of each sensor (docs/sensors.md); no depth model is shipped yet.
-SENSOR_MODELS = {"rgb": DEFAULT_MODEL, "laser": "models/laser/" + FILE_NAMES[TS]}
+# The shipped model of each sensor (docs/sensors.md).
+SENSOR_MODELS = {"rgb": DEFAULT_MODEL, "depth": "models/depth/" + FILE_NAMES[TS], "laser": "models/laser/" + FILE_NAMES[TS]}
 MISSION_LEG_M = 20.0  # each of the demo mission's three legs
 MISSION_TURNS_RAD = (0.0, 0.5, -1.0)  # each leg's turn from the one before (the first: the start heading)
 
 
 def configure(parser):
     parser.add_argument("--model", default=None,
-                        help="exported model (default: the shipped model of --sensor: %s for rgb, %s for laser)"
-                        % (DEFAULT_MODEL, SENSOR_MODELS["laser"]))
+                        help="exported model (default: the shipped model of --sensor: %s for rgb, %s for depth, "
+                             "%s for laser)" % (DEFAULT_MODEL, SENSOR_MODELS["depth"], SENSOR_MODELS["laser"]))
     add_sensor_option(parser)
     parser.add_argument("--backend", choices=(AUTO,) + EXPORTED, default=AUTO)
     parser.add_argument("--seed", type=int, default=EVAL_SEED_BASE,
@@ -68,11 +68,7 @@ def main(args):
 
     sensor = args.sensor
     if args.model is None:
-        args.model = SENSOR_MODELS.get(sensor or "rgb")
-        if args.model is None:
-            print("deepflight demo: error: --sensor %s: no %s model is shipped yet (docs/sensors.md); train and "
-                  "export one and pass --model DIR/dqn.ts" % (sensor, sensor), file=sys.stderr)
-            return 2
+        args.model = SENSOR_MODELS[sensor or "rgb"]
     elif sensor is None and os.path.isfile(args.model):
         try:  # the model's own sensor: the vehicle streams what it reads
             sensor = modelfile.file_sensor(args.model)

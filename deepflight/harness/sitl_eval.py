@@ -97,6 +97,10 @@ def free_udp_ports(n):
 
 PORT_ATTEMPTS = 3  # starts of one episode on fresh ports when a process finds its port taken
 LINGER_S = 10.0  # lockstep: wall seconds the vehicle answers the runner after the episode (stopped sooner)
+# lockstep: wall seconds a held frame waits for the runner's answer. The first one waits while the runner
+# process starts (torch's import alone took 30 s on a 2-core machine running five other jobs: a Ray test
+# failed on sitl's default of 30); the harness's own deadlines catch a runner that is gone.
+LOCKSTEP_TIMEOUT_S = 120.0
 
 
 def _port_was_taken(workdir):
@@ -211,7 +215,8 @@ def fly_episode(model, forest, start, workdir, speed=1.0, max_s=100.0, backend="
     else:
         flown_s = float(max_s) + (0.1 if mission is not None else 0.0)
         world = ["--seed", str(lockstep[0]), "--forest", lockstep[1], "--lockstep", "--in-flight",
-                 "--exit-on-collision", "--duration", repr(flown_s), "--linger", repr(LINGER_S)]
+                 "--exit-on-collision", "--duration", repr(flown_s), "--linger", repr(LINGER_S),
+                 "--lockstep-timeout", repr(LOCKSTEP_TIMEOUT_S)]
         takeoff = []  # already flying: the runner takes over as from a pilot
     world += ["--looks", looks[0], "--sensor", sensor]
     limit_wall = boot_timeout_s + (max_s + 30.0) / (speed if speed > 0 and lockstep is None else 1.0)
@@ -367,7 +372,8 @@ class EpisodePair(object):
             self.vehicle = subprocess.Popen(
                 py + ["sitl", "--seed", str(seed), "--forest", cfg.forest.name, "--looks", cfg.looks,
                       "--sensor", cfg.sensor, "--in-flight", "--exit-on-collision"]
-                + (["--lockstep"] if self.speed is None else ["--speed", repr(float(self.speed))]) + [
+                + (["--lockstep", "--lockstep-timeout", repr(LOCKSTEP_TIMEOUT_S)] if self.speed is None
+                   else ["--speed", repr(float(self.speed))]) + [
                       "--duration", repr(self.max_s), "--episodes-from-stdin", "--autopilot", self.autopilot,
                       "--listen", "127.0.0.1:%d" % listen, "--target", "127.0.0.1:%d" % runner_port,
                       "--camera-target", "127.0.0.1:%d" % cam_port, "--scan-target", "127.0.0.1:%d" % cam_port,
@@ -440,14 +446,17 @@ class EpisodePair(object):
         return EpisodeRun(self._vehicle_log(seed), self.runner_log, ended, time.monotonic() - t0)
 
     def close(self):
+        if self.runner is not None:
+            _stop(self.runner)  # first: its hold on the way out is answered by the waiting vehicle
         if self.vehicle is not None:
             try:
                 self.vehicle.stdin.close()  # EOF: no more episodes
             except OSError:
                 pass
-        if self.runner is not None:
-            _stop(self.runner)
-        if self.vehicle is not None:
+            try:
+                self.vehicle.wait(5.0)
+            except subprocess.TimeoutExpired:
+                pass
             _stop(self.vehicle)
             self.vehicle.stdout.close()
         self.vehicle = self.runner = None

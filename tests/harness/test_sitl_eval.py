@@ -140,10 +140,14 @@ def test_two_proportion_test_of_avoidance_rates():
         two_proportion_test(0, 0, 1, 10)
 
 
-def test_demo_picks_the_shipped_model_of_its_sensor_and_says_when_there_is_none(tmp_path):
-    res = subprocess.run([sys.executable, "-m", "deepflight.cli", "demo", "--sensor", "depth"], capture_output=True,
-                         text=True, timeout=120, cwd=str(ROOT))
-    assert res.returncode == 2 and "no depth model is shipped yet" in res.stderr, res.stderr
+def test_demo_picks_the_shipped_model_of_its_sensor_and_refuses_another_sensors(tmp_path):
+    from deepflight.cli.demo import SENSOR_MODELS
+    from deepflight.common.modelfile import file_sensor
+    from deepflight.common.sensors import SENSORS
+
+    assert sorted(SENSOR_MODELS) == sorted(SENSORS)  # a shipped model for every sensor, reading that sensor
+    for sensor, path in SENSOR_MODELS.items():
+        assert file_sensor(str(ROOT / path)) == sensor
     # the laser's model is the shipped one; a camera model fed the scan is refused by name
     res = subprocess.run([sys.executable, "-m", "deepflight.cli", "demo", "--sensor", "laser", "--model",
                           "models/dqn.ts", "--plot", str(tmp_path / "d.png")], capture_output=True, text=True,
