@@ -85,6 +85,8 @@ def main() -> None:
         seed = args.seed
         while not stop.is_set():
             run = pair.fly(seed)
+            if stop.is_set():  # the soak's end stopped this episode's processes
+                return
             if run.ended not in ("collision", "time limit"):
                 flown["ended"].append(f"seed {seed}: {run.ended}")
                 stop.set()
