@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from deepflight.sim.camera import look_at
-from deepflight.cli import add_forest_option
+from deepflight.cli.options import add_forest_option
 from deepflight.common.looks import LOOKS
 from deepflight.sim.config import forest_config
 from deepflight.sim.env import ForestEnv

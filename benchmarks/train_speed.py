@@ -15,7 +15,7 @@ import time
 
 import torch
 
-from deepflight.cli import add_forest_option
+from deepflight.cli.options import add_forest_option
 from deepflight.policy.train import Trainer, preset
 
 
