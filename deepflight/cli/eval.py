@@ -34,6 +34,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None,
                    help="processes running episodes in parallel (default: 1); with --ray, episodes in flight at "
                         "once (default: the cluster's CPUs)")
+    p.add_argument("--envs-per-worker", type=int, default=1, metavar="K",
+                   help="a model flies K forests side by side in each process, one batched forward pass per step: "
+                        "the same results, faster (benchmarks/eval_speed.py; default: 1)")
     add_ray_option(p, "every episode as a Ray task (the same episodes, whatever the workers)")
     p.add_argument("--curves", metavar="RUN_DIR", nargs="+",
                    help="draw train/test return, episode length and avoidance against steps from a training run "
@@ -91,6 +94,10 @@ def main(args) -> int:
             raise ValueError(f"--seed {args.seed}: must be >= 0")
         if args.workers is not None and not 1 <= args.workers <= (4096 if args.ray else 64):
             raise ValueError(f"--workers {args.workers}: must be in 1..{4096 if args.ray else 64}")
+        if not 1 <= args.envs_per_worker <= 64:
+            raise ValueError(f"--envs-per-worker {args.envs_per_worker}: must be in 1..64")
+        if args.ray is not None and args.envs_per_worker != 1:
+            raise ValueError("--envs-per-worker applies to local workers, not to --ray (one episode per task)")
         if args.trajectory_count < 1:
             raise ValueError(f"--trajectory-count {args.trajectory_count}: must be >= 1")
         if args.goal is None:
@@ -139,6 +146,7 @@ def main(args) -> int:
     summaries, first_results = [], None
     with contextlib.ExitStack() as ray_up:
         run, factory, workers = ev.evaluate, (lambda name, w: functools.partial(make_policy, name, w)), args.workers or 1
+        batch = {"envs_per_worker": args.envs_per_worker}
         if args.ray is not None:
             from deepflight.scale.cluster import RayError, ray_session
 
@@ -149,11 +157,11 @@ def main(args) -> int:
                 return 2
             from deepflight.scale.eval import ShippedPolicy, evaluate as run
 
-            factory, workers = ShippedPolicy, args.workers
+            factory, workers, batch = ShippedPolicy, args.workers, {}
         for i, (name, weight, label) in enumerate(runs):
             keep = args.trajectory_count if (args.trajectories and i == 0) else 0
             results = run(factory(name, weight), args.episodes, args.seed, config, workers=workers,
-                          progress=not args.no_progress, keep_paths=keep, label=label)
+                          progress=not args.no_progress, keep_paths=keep, label=label, **batch)
             summary = ev.summarize(label, results, args.seed, config)
             if is_model_path(name):
                 summary["model_path"] = os.path.abspath(name)

@@ -77,9 +77,14 @@ def toward_goal(bearing_rad):
     return (removed > 1e-9) | (np.arange(N_ACTIONS) == int(np.argmax(removed)))
 
 
-def goal_action(q_values, bearing_rad, weight):
-    """The action of the rule above: ``argmax_a q_values[a] + weight · |β| · toward(a)``."""
+def goal_scores(q_values, bearing_rad, weight):
+    """The rule's score of each action: ``q_values[a] + weight · |β| · toward(a)`` (float64)."""
     q = np.asarray(q_values, dtype=float)
     if q.shape != YAW_RATES_RAD_S.shape:
         raise ValueError("q_values must hold {} values, got shape {}".format(N_ACTIONS, q.shape))
-    return int(np.argmax(q + check_weight(weight) * abs(bearing_rad) * toward_goal(bearing_rad)))
+    return q + check_weight(weight) * abs(bearing_rad) * toward_goal(bearing_rad)
+
+
+def goal_action(q_values, bearing_rad, weight):
+    """The action of the rule above: the argmax of :func:`goal_scores`."""
+    return int(np.argmax(goal_scores(q_values, bearing_rad, weight)))

@@ -59,6 +59,78 @@ def run_episode(env, policy, seed: int, keep_path: bool = False) -> EpisodeResul
         steps += 1
         if terminated or truncated:
             break
+    return _result(env, seed, keep_path, info, truncated, total, steps)
+
+
+@dataclass
+class _Flight:
+    """One episode in the air in :func:`run_episodes`."""
+    env: object
+    index: int  # in the jobs
+    seed: int
+    keep_path: bool
+    obs: np.ndarray
+    info: dict
+    total: float = 0.0
+    steps: int = 0
+
+
+def batches(policy) -> bool:
+    """Whether ``policy`` decides for several episodes at once (``act_batch``; stateless)."""
+    return hasattr(policy, "act_batch")
+
+
+def run_episodes(envs: list, policy, jobs: list, on_result=None) -> list:
+    """Fly ``jobs`` (``(seed, keep_path)`` each) over ``envs`` side by side; the EpisodeResults in
+    the order of ``jobs``, each :func:`run_episode`'s for its seed.
+
+    Every step, one ``policy.act_batch`` call decides for every episode in the air (one forward
+    pass of a network: :class:`deepflight.policy.model_policy.QPolicy`); an env whose episode
+    ends starts the next job. An episode depends on nothing but its seed and its actions, and
+    ``act_batch`` returns ``act``'s, so flying side by side changes no result. A policy that
+    does not batch flies the jobs one after another in ``envs[0]``. ``on_result(result)`` is
+    called as each episode ends.
+    """
+    if len(envs) == 1 or not batches(policy):
+        results = []
+        for job in jobs:
+            results.append(run_episode(envs[0], policy, *job))
+            if on_result is not None:
+                on_result(results[-1])
+        return results
+    results = [None] * len(jobs)
+    queue = iter(enumerate(jobs))
+
+    def take_off(env):
+        nxt = next(queue, None)
+        if nxt is None:
+            return None
+        i, (seed, keep_path) = nxt
+        obs, info = env.reset(seed=seed)
+        policy.reset(seed)
+        return _Flight(env, i, seed, keep_path, obs, info)
+
+    flights = [f for f in map(take_off, envs) if f is not None]
+    while flights:
+        actions = policy.act_batch([f.obs for f in flights], [f.info for f in flights])
+        airborne = []
+        for f, a in zip(flights, actions):
+            f.obs, r, terminated, truncated, f.info = f.env.step(a)
+            f.total += r
+            f.steps += 1
+            if terminated or truncated:
+                results[f.index] = _result(f.env, f.seed, f.keep_path, f.info, truncated, f.total, f.steps)
+                if on_result is not None:
+                    on_result(results[f.index])
+                f = take_off(f.env)
+            if f is not None:
+                airborne.append(f)
+        flights = airborne
+    return results
+
+
+def _result(env, seed: int, keep_path: bool, info: dict, truncated: bool, total: float, steps: int) -> EpisodeResult:
+    """The EpisodeResult of the episode ``env`` has just ended."""
     mission = _mission(env.unwrapped, info, truncated) if "goal_distance_m" in info else None
     path, cylinders = [], []
     if keep_path:
@@ -155,54 +227,79 @@ def _paper_row(policy_name: str):
 
 
 # -- running many episodes, optionally in several processes ---------------------------------
-_worker_env = None
+_worker_envs = None
 _worker_policy = None
 
 
-def _worker_init(policy_factory, config):
-    global _worker_env, _worker_policy
+def _envs_for(policy, config: EnvConfig, envs_per_worker: int) -> list:
+    """The envs one process flies ``policy`` in: one unless it batches."""
     from deepflight.sim.env import ForestEnv
 
-    _worker_env = ForestEnv(config)
+    return [ForestEnv(config) for _ in range(envs_per_worker if batches(policy) else 1)]
+
+
+def _worker_init(policy_factory, config, envs_per_worker=1):
+    global _worker_envs, _worker_policy
     _worker_policy = policy_factory()
+    _worker_envs = _envs_for(_worker_policy, config, envs_per_worker)
 
 
 def _worker_run(seed_and_path):
     seed, keep_path = seed_and_path
-    return run_episode(_worker_env, _worker_policy, seed, keep_path)
+    return run_episode(_worker_envs[0], _worker_policy, seed, keep_path)
+
+
+def _worker_run_chunk(jobs):
+    return run_episodes(_worker_envs, _worker_policy, jobs)
 
 
 def evaluate(policy_factory, episodes: int, seed: int, config: EnvConfig | None = None,
-             workers: int = 1, progress: bool = True, keep_paths: int = 0, label: str = "") -> list:
+             workers: int = 1, progress: bool = True, keep_paths: int = 0, label: str = "",
+             envs_per_worker: int = 1) -> list:
     """Run ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``); returns EpisodeResults.
 
     ``policy_factory`` builds a fresh policy (called once per process); ``keep_paths`` keeps
-    the paths of the first that many episodes, for trajectory plots.
+    the paths of the first that many episodes, for trajectory plots. ``envs_per_worker`` > 1
+    flies that many episodes side by side in each process with one batched forward pass per
+    step (:func:`run_episodes`; a policy that does not batch flies one): the same results.
     """
     if episodes < 1:
         raise ValueError(f"episodes={episodes} must be >= 1")
     if workers < 1:
         raise ValueError(f"workers={workers} must be >= 1")
+    if envs_per_worker < 1:
+        raise ValueError(f"envs_per_worker={envs_per_worker} must be >= 1")
     config = config or EnvConfig()
     jobs = [(seed + i, i < keep_paths) for i in range(episodes)]
     bar = progress_bar(episodes, label, progress)
-    results = []
+    results, done = [], []
+
+    def ended(result):
+        done.append(result)
+        advance_progress(bar, done)
+
     try:
         if workers == 1:
-            from deepflight.sim.env import ForestEnv
-
-            env, policy = ForestEnv(config), policy_factory()
+            policy = policy_factory()
+            envs = _envs_for(policy, config, envs_per_worker)
             try:
-                for job in jobs:
-                    results.append(run_episode(env, policy, *job))
-                    advance_progress(bar, results)
+                results = run_episodes(envs, policy, jobs, ended)
             finally:
-                env.close()
+                for env in envs:
+                    env.close()
         else:
-            with ProcessPoolExecutor(workers, initializer=_worker_init, initargs=(policy_factory, config)) as pool:
-                for res in pool.map(_worker_run, jobs, chunksize=2):
-                    results.append(res)
-                    advance_progress(bar, results)
+            with ProcessPoolExecutor(workers, initializer=_worker_init,
+                                     initargs=(policy_factory, config, envs_per_worker)) as pool:
+                if envs_per_worker == 1:
+                    for res in pool.map(_worker_run, jobs, chunksize=2):
+                        results.append(res)
+                        ended(res)
+                else:  # chunks of a few episodes per env: the workers share the tail of the list
+                    size = 2 * envs_per_worker
+                    for chunk in pool.map(_worker_run_chunk, [jobs[i:i + size] for i in range(0, len(jobs), size)]):
+                        for res in chunk:
+                            results.append(res)
+                            ended(res)
     finally:
         if bar is not None:
             bar.close()

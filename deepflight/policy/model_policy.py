@@ -6,6 +6,13 @@ the onboard runner shares). Every model is checked once on load as the runner ch
 table and observation, and dummy ``uint8 (1, 4, 84, 84)`` forward passes must give finite
 ``float32 (1, 9)``; any failure is a ``ModelFileError`` naming the file. Inference runs on
 one CPU thread, as onboard.
+
+Batches. ``act_batch`` decides for several episodes flown side by side with one forward pass
+(:func:`deepflight.policy.evaluate.run_episodes`) and returns exactly the actions ``act`` would,
+one observation at a time. A batched pass does not give batch-1's Q-values to the bit
+(oneDNN blocks the third convolution and the hidden layer by batch size), so an action is
+taken from the batch only when its best score leads the next by more than
+:data:`BATCH_MARGIN`; otherwise that observation is decided again alone, as ``act`` does.
 """
 from __future__ import annotations
 
@@ -14,12 +21,18 @@ import os
 import numpy as np
 
 from deepflight.common import modelfile
-from deepflight.common.goal import check_weight, goal_action
+from deepflight.common.goal import check_weight, goal_action, goal_scores
 from deepflight.common.modelfile import INT8, ONNX, TORCHSCRIPT, TS, ModelFileError, record_sensor
 from deepflight.common.sensors import DEFAULT_SENSOR, observation_shape
 from deepflight.policy.baselines import goal_bearing
 
 BY = "this evaluator"  # who flies, in the record check's messages
+# How far a batched pass may move a Q-value, relative to the largest: models/dqn.ts's batched
+# Q-values (batches of 2 to 16, 1600 observations of its own flights, torch 2.13 on x86) differ
+# from batch-1's by at most 3.8e-5 at Q values of 51 to 97 (4e-7 of the largest: about 5
+# float32 steps); dqn_int8.ts by 2.3e-5; ONNX Runtime's not at all. A lead under this many
+# times the largest |score| is decided again at batch 1 (none of those 1600 had one).
+BATCH_MARGIN = 2e-5
 
 
 def detect_format(path: str) -> str:
@@ -82,11 +95,30 @@ class QPolicy:
 
     def q_values(self, obs: np.ndarray) -> np.ndarray:
         """The network's nine Q-values for one observation."""
+        return self._run(self._checked(obs)[None])[0]
+
+    def act_batch(self, observations: list, infos: list) -> list:
+        """``act`` of each observation (infos: their env's, unused here), one forward pass for all."""
+        return self._decide(self._batch_q(observations), lambda i: self.act(observations[i]))
+
+    def _checked(self, obs) -> np.ndarray:
         obs = np.asarray(obs)
         shape = observation_shape(self.sensor)
         if obs.shape != shape or obs.dtype != np.uint8:
             raise ValueError(f"observation must be uint8 {shape} ({self.sensor}), got {obs.dtype} {obs.shape}")
-        return self._run(obs[None])[0]
+        return obs
+
+    def _batch_q(self, observations: list) -> np.ndarray:
+        return self._run(np.stack([self._checked(o) for o in observations]))
+
+    @staticmethod
+    def _decide(scores: np.ndarray, alone) -> list:
+        """The argmax of each row of ``scores``, or ``alone(i)`` where row i's lead is within BATCH_MARGIN."""
+        if len(scores) == 1:
+            return [alone(0)]  # a batch of one is batch 1: no margin needed
+        top2 = np.sort(scores, axis=1)[:, -2:]
+        sure = top2[:, 1] - top2[:, 0] > BATCH_MARGIN * np.abs(top2).max(axis=1)
+        return [int(a) if ok else alone(i) for i, (a, ok) in enumerate(zip(scores.argmax(axis=1), sure))]
 
 
 class GoalQPolicy(QPolicy):
@@ -102,3 +134,8 @@ class GoalQPolicy(QPolicy):
 
     def act(self, obs: np.ndarray, info: dict) -> int:
         return goal_action(self.q_values(obs), goal_bearing(info, self.name), self.weight)
+
+    def act_batch(self, observations: list, infos: list) -> list:
+        scores = np.stack([goal_scores(q, goal_bearing(info, self.name), self.weight)
+                           for q, info in zip(self._batch_q(observations), infos)])
+        return self._decide(scores, lambda i: self.act(observations[i], infos[i]))

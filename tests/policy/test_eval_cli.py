@@ -42,6 +42,7 @@ def test_same_seed_same_evaluation(tmp_path):
     (["--policy", "dqn-from-nowhere"], "unknown policy"),
     (["--episodes", "0"], "--episodes"),
     (["--workers", "0"], "--workers"),
+    (["--envs-per-worker", "0"], "--envs-per-worker"),
     (["--forest", "dense", "--density", "-1"], "density_per_m2"),
     (["--density", "0.05"], "--forest dense"),
     (["--forest", "jungle"], "choose one of paper, dense"),
@@ -59,6 +60,14 @@ def test_parallel_workers_give_the_same_result_as_one(tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     assert main(["eval", "--episodes", "4", "--seed", "5", "--json", str(a), "--no-progress"]) == 0
     assert main(["eval", "--episodes", "4", "--seed", "5", "--workers", "2", "--json", str(b), "--no-progress"]) == 0
+    assert json.loads(a.read_text())["episodes_detail"] == json.loads(b.read_text())["episodes_detail"]
+
+
+def test_envs_per_worker_gives_the_same_result_as_one(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    model = ["--policy", "models/dqn.ts", "--goal", "12", "--episodes", "3", "--seed", "5", "--no-progress"]
+    assert main(["eval", *model, "--json", str(a)]) == 0
+    assert main(["eval", *model, "--envs-per-worker", "2", "--json", str(b)]) == 0
     assert json.loads(a.read_text())["episodes_detail"] == json.loads(b.read_text())["episodes_detail"]
 
 
