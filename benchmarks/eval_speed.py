@@ -12,10 +12,13 @@ Prints, in one run:
   episodes (seeds 1 000 000 on, as ``deepflight eval``), episodes/s and env steps/s, and
   whether every EpisodeResult (path included for the first three) is identical to the first
   row's. K > 1 flies K forests side by side in each worker with one batched forward pass per
-  step (``deepflight eval --envs-per-worker K``).
+  step (``deepflight eval --envs-per-worker K``). The forests are flown in ``--rounds``
+  slices, every K flying each slice in turn, so that other jobs on the machine weigh on
+  every K alike (a slice's last episodes fly in smaller batches: a K > 1 row is, if
+  anything, slower than one run of all the forests).
 
     python benchmarks/eval_speed.py [--model models/dqn.ts] [--episodes 200] [--workers 1 2]
-                                    [--envs-per-worker 1 8] [--breakdown-episodes 4]
+                                    [--envs-per-worker 1 8] [--rounds 4] [--breakdown-episodes 16]
 
 Pin it for a one-worker figure (``taskset -c 0``); two workers need both cores.
 """
@@ -85,6 +88,7 @@ def breakdown(model: str, config: EnvConfig, episodes: int, k: int) -> None:
         t0 = time.perf_counter()
         results = ev.run_episodes(envs, policy, [(EVAL_SEED_BASE + i, False) for i in range(episodes)])
         wall = time.perf_counter() - t0
+        rss_mb = _rss_mb()
     finally:
         env_module.to_policy_frame = to_gray
         for env in envs:
@@ -93,7 +97,7 @@ def breakdown(model: str, config: EnvConfig, episodes: int, k: int) -> None:
     resets = len(results)
     print(f"-- one evaluation step, {k} env(s) in one process: {episodes} episodes, {steps} steps "
           f"({steps / wall:.0f} env steps/s, network calls of {timers.calls['network'] and steps / timers.calls['network']:.1f} "
-          "observations on average)")
+          f"observations on average; this process's memory {rss_mb:.0f} MB)")
     print(f"{'part':<34}{'ms/step':>9}{'share':>8}")
     accounted = 0.0
     for part in PARTS:
@@ -106,11 +110,26 @@ def breakdown(model: str, config: EnvConfig, episodes: int, k: int) -> None:
     print(f"{'step (resets included: ' + str(resets) + ')':<34}{1e3 * wall / steps:>9.3f}{1:>8.1%}")
 
 
-def throughput(model: str, config: EnvConfig, episodes: int, workers: int, k: int) -> tuple:
-    t0 = time.perf_counter()
-    results = ev.evaluate(functools.partial(make_policy, model), episodes, EVAL_SEED_BASE, config, workers=workers,
-                          progress=False, keep_paths=3, envs_per_worker=k)
-    return time.perf_counter() - t0, results
+def _rss_mb() -> float:
+    """This process's resident memory now (Linux)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+
+def throughput(model: str, config: EnvConfig, episodes: int, workers: int, ks: list, rounds: int) -> dict:
+    """{K: (wall s, EpisodeResults)} of ``episodes`` forests on ``workers``, the forests in
+    ``rounds`` slices and every K flying each slice in turn: a change in the machine's load
+    lands on every K alike."""
+    out = {k: (0.0, []) for k in ks}
+    bounds = np.linspace(0, episodes, rounds + 1).round().astype(int)
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        for k in ks:
+            t0 = time.perf_counter()
+            res = ev.evaluate(functools.partial(make_policy, model), int(hi - lo), EVAL_SEED_BASE + int(lo), config,
+                              workers=workers, progress=False, keep_paths=3 if lo == 0 else 0, envs_per_worker=k)
+            wall, results = out[k]
+            out[k] = (wall + time.perf_counter() - t0, results + res)
+    return out
 
 
 def main() -> None:
@@ -119,7 +138,9 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=200, help="evaluation forests per row (default: 200)")
     ap.add_argument("--workers", type=int, nargs="*", default=[1, 2], help="worker processes per row (none: the breakdown alone)")
     ap.add_argument("--envs-per-worker", type=int, nargs="+", default=[1, 8], metavar="K")
-    ap.add_argument("--breakdown-episodes", type=int, default=4, help="forests of the breakdown (0: none)")
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="slices of the forests, each flown by every K in turn (default: 4)")
+    ap.add_argument("--breakdown-episodes", type=int, default=16, help="forests of the breakdown (0: none)")
     add_forest_option(ap)
     args = ap.parse_args()
     import torch
@@ -134,8 +155,8 @@ def main() -> None:
     print(f"{'workers':>7}{'envs/worker':>12}{'wall s':>9}{'episodes/s':>12}{'env steps/s':>13}  results")
     first = None
     for workers in args.workers:
-        for k in args.envs_per_worker:
-            wall, results = throughput(args.model, config, args.episodes, workers, k)
+        rows = throughput(args.model, config, args.episodes, workers, args.envs_per_worker, args.rounds)
+        for k, (wall, results) in rows.items():
             steps = sum(r.steps for r in results)
             detail = [asdict(r) for r in results]
             same = "the first row's" if first is None else ("identical" if detail == first else "DIFFERENT")

@@ -271,6 +271,7 @@ def evaluate(policy_factory, episodes: int, seed: int, config: EnvConfig | None 
         raise ValueError(f"envs_per_worker={envs_per_worker} must be >= 1")
     config = config or EnvConfig()
     jobs = [(seed + i, i < keep_paths) for i in range(episodes)]
+    envs_per_worker = min(envs_per_worker, -(-episodes // workers))  # no env without a forest to fly
     bar = progress_bar(episodes, label, progress)
     results, done = [], []
 
