@@ -10,6 +10,7 @@ gradient step every ``train_freq`` env steps), plus the bare batch-32 gradient s
 process steps its environments on one thread of its own.
 
     python benchmarks/train_speed.py [--steps 2000] [--env-workers 0 1 2] [--threads 1] [--preset fast]
+                                     [--sensor rgb] [--set KEY=VALUE ...]
 """
 from __future__ import annotations
 
@@ -21,7 +22,9 @@ import time
 import torch
 
 from deepflight.cli.options import add_forest_option
-from deepflight.policy.train import Trainer, preset
+from deepflight.policy.train import Trainer, parse_overrides, preset
+
+START = 50  # env steps flown before the warm-up's clock starts
 
 
 def bare_gradient_ms(device: str, n: int = 20) -> float:
@@ -59,24 +62,30 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--preset", default="fast", help="fast (default) or finetune (with demonstrations)")
     ap.add_argument("--device", nargs="+", default=None, help="default: cpu, and cuda when present")
+    ap.add_argument("--sensor", default="rgb", help="rgb (default), depth or laser: the lanes' sensor and its network")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a TrainConfig field, as deepflight train --set (repeatable)")
     add_forest_option(ap, several=True)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     devices = args.device or (["cpu"] + (["cuda"] if torch.cuda.is_available() else []))
     gpu = f", {torch.cuda.get_device_name()}" if "cuda" in devices else ""
     print(f"torch {torch.__version__}, {args.threads} intra-op thread(s), preset {args.preset}, "
-          f"forest {','.join(args.forest or ['paper'])}, {os.cpu_count()} CPUs{gpu}")
+          f"forest {','.join(args.forest or ['paper'])}, sensor {args.sensor}{''.join(' ' + o for o in args.set)}, "
+          f"{os.cpu_count()} CPUs{gpu}")
     print(f"{'device':<7}{'env workers':>12}{'warm-up env steps/s':>21}{'env steps/s':>13}{'gradient steps/s':>18}")
     warm = args.warm_up
     for dev in devices:
         for workers in args.env_workers:
-            cfg = preset(args.preset, total_steps=warm + args.steps, learning_starts=warm, buffer_size=20_000,
-                         eval_episodes=0, checkpoint_every=10 ** 9, log_every=10 ** 9, device=dev,
+            timed = dict(total_steps=warm + args.steps, learning_starts=warm, buffer_size=20_000, eval_episodes=0,
+                         checkpoint_every=10 ** 9, log_every=10 ** 9, device=dev, sensor=args.sensor,
                          forests=",".join(args.forest) if args.forest else None)
+            cfg = preset(args.preset, **{**parse_overrides(args.set), **timed})
             with tempfile.TemporaryDirectory() as d:
                 t = Trainer(cfg, d, progress=False, env_workers=workers)
                 t.save = lambda path=None: None  # each train() call ends by writing its replay: not what is timed
                 try:
+                    t.train(until=START)  # not timed: the worker processes start up behind the first resets
                     t0 = time.perf_counter()
                     t.train(until=warm)
                     t1 = time.perf_counter()
@@ -86,7 +95,7 @@ def main() -> None:
                 finally:
                     t.close()
             learn = t2 - t1
-            print(f"{dev:<7}{workers:>12}{warm / (t1 - t0):>21.0f}{args.steps / learn:>13.1f}"
+            print(f"{dev:<7}{workers:>12}{(warm - START) / (t1 - t0):>21.0f}{args.steps / learn:>13.1f}"
                   f"{(t.updates - u0) / learn:>18.1f}", flush=True)
         print(f"[{dev}] learning: train_freq {cfg.train_freq}, batch {cfg.batch_size}, {cfg.envs} envs; "
               f"bare batch-32 gradient step {bare_gradient_ms(dev):.1f} ms")
