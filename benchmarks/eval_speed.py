@@ -15,7 +15,9 @@ Prints, in one run:
   step (``deepflight eval --envs-per-worker K``). The forests are flown in ``--rounds``
   slices, every K flying each slice in turn, so that other jobs on the machine weigh on
   every K alike (a slice's last episodes fly in smaller batches: a K > 1 row is, if
-  anything, slower than one run of all the forests).
+  anything, slower than one run of all the forests). Beside the wall time, the CPU seconds
+  the evaluation's processes used and env steps per CPU second: less moved by other jobs
+  than the wall time is.
 
     python benchmarks/eval_speed.py [--model models/dqn.ts] [--episodes 200] [--workers 1 2]
                                     [--envs-per-worker 1 8] [--rounds 4] [--breakdown-episodes 16]
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import functools
 import os
+import resource
 import time
 from collections import defaultdict
 from dataclasses import asdict
@@ -120,16 +123,22 @@ def throughput(model: str, config: EnvConfig, episodes: int, workers: int, ks: l
     """{K: (wall s, EpisodeResults)} of ``episodes`` forests on ``workers``, the forests in
     ``rounds`` slices and every K flying each slice in turn: a change in the machine's load
     lands on every K alike."""
-    out = {k: (0.0, []) for k in ks}
+    out = {k: (0.0, 0.0, []) for k in ks}
     bounds = np.linspace(0, episodes, rounds + 1).round().astype(int)
     for lo, hi in zip(bounds[:-1], bounds[1:]):
         for k in ks:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _cpu_s()
             res = ev.evaluate(functools.partial(make_policy, model), int(hi - lo), EVAL_SEED_BASE + int(lo), config,
                               workers=workers, progress=False, keep_paths=3 if lo == 0 else 0, envs_per_worker=k)
-            wall, results = out[k]
-            out[k] = (wall + time.perf_counter() - t0, results + res)
+            wall, cpu, results = out[k]
+            out[k] = (wall + time.perf_counter() - t0, cpu + _cpu_s() - c0, results + res)
     return out
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its ended children (the workers, once their pool has closed)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def main() -> None:
@@ -152,17 +161,18 @@ def main() -> None:
         for k in args.envs_per_worker:
             breakdown(args.model, config, args.breakdown_episodes, k)
     print(f"-- {args.episodes} episodes from seed {EVAL_SEED_BASE}")
-    print(f"{'workers':>7}{'envs/worker':>12}{'wall s':>9}{'episodes/s':>12}{'env steps/s':>13}  results")
+    print(f"{'workers':>7}{'envs/worker':>12}{'wall s':>9}{'episodes/s':>12}{'env steps/s':>13}{'CPU s':>8}"
+          f"{'steps/CPU s':>13}  results")
     first = None
     for workers in args.workers:
         rows = throughput(args.model, config, args.episodes, workers, args.envs_per_worker, args.rounds)
-        for k, (wall, results) in rows.items():
+        for k, (wall, cpu, results) in rows.items():
             steps = sum(r.steps for r in results)
             detail = [asdict(r) for r in results]
             same = "the first row's" if first is None else ("identical" if detail == first else "DIFFERENT")
             first = detail if first is None else first
-            print(f"{workers:>7}{k:>12}{wall:>9.1f}{args.episodes / wall:>12.3f}{steps / wall:>13.0f}  {same}",
-                  flush=True)
+            print(f"{workers:>7}{k:>12}{wall:>9.1f}{args.episodes / wall:>12.3f}{steps / wall:>13.0f}{cpu:>8.1f}"
+                  f"{steps / cpu:>13.0f}  {same}", flush=True)
     if first is None:
         return
     crashes = sum(r["crashed"] for r in first)
