@@ -25,7 +25,7 @@ when ``drone_options["use_camera"]`` or a render mode is set and sets ``camera_f
 (``quadx_hover_env.py`` lines 80-81) passes no drone options, so the camera's resolution is
 ``QuadX``'s default 128x128 (``PyFlyt/core/drones/quadx.py`` lines 32-38: no gimbal, 20°
 up-tilt, 90° field of view) unless ``begin_reset`` is given ``camera_resolution``, which
-the subclass below does; ``quadx.py`` lines 213-218 capture every ``physics_hz / camera_fps``
+the subclass below does; ``quadx.py`` lines 213-220 capture every ``physics_hz / camera_fps``
 = 240 / 10 = 24 physics steps and lines 544-545 capture in ``update_last``, one
 ``getCameraImage`` (RGBA, depth and segmentation: ``PyFlyt/core/abstractions/camera.py``
 line 166). ``agent_hz=10``: one env step is 12 aviary steps of 2 physics steps at 240 Hz.

@@ -98,7 +98,7 @@ def main() -> None:
             print(f"{dev:<7}{workers:>12}{(warm - START) / (t1 - t0):>21.0f}{args.steps / learn:>13.1f}"
                   f"{(t.updates - u0) / learn:>18.1f}", flush=True)
         print(f"[{dev}] learning: train_freq {cfg.train_freq}, batch {cfg.batch_size}, {cfg.envs} envs; "
-              f"bare batch-32 gradient step {bare_gradient_ms(dev):.1f} ms")
+              f"bare batch-32 gradient step of the camera's QNetwork {bare_gradient_ms(dev):.1f} ms")
 
 
 if __name__ == "__main__":
