@@ -25,7 +25,7 @@ import argparse
 import json
 import tempfile
 
-from deepflight.cli import add_forest_option
+from deepflight.cli.options import add_forest_option
 from deepflight.common.seeds import EVAL_SEED_BASE
 
 

@@ -29,7 +29,7 @@ import subprocess
 import sys
 import time
 
-from deepflight.cli import add_forest_option
+from deepflight.cli.options import add_forest_option
 from deepflight.harness.sitl_eval import free_udp_port
 
 # Linux's SO_TIMESTAMPNS (= SCM_TIMESTAMPNS); the socket module names it only from Python 3.14.
