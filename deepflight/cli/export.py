@@ -42,7 +42,10 @@ def main(args) -> int:
     except (ModelFileError, ExportError) as e:
         print(f"deepflight export: error: {e}", file=sys.stderr)
         return 2
-    int8 = report.get("dqn_int8.ts", {}).get("written", True)
-    print(f"wrote {args.out}/dqn.ts, {'dqn_int8.ts, ' if int8 else ''}dqn.onnx and export.json"
-          + ("" if int8 else " (no dqn_int8.ts: it missed its argmax gate, see export.json)"))
+    from deepflight.policy.export import INT8_FILE, ONNX_FILE, TS_FILE
+
+    int8 = report.get(INT8_FILE, {}).get("written", True)
+    files = [TS_FILE] + ([INT8_FILE] if int8 else []) + [ONNX_FILE]
+    print(f"wrote {args.out}/{', '.join(files)} and export.json"
+          + ("" if int8 else f" (no {INT8_FILE}: it missed its argmax gate, see export.json)"))
     return 0
