@@ -1,5 +1,6 @@
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,13 +138,17 @@ def test_infer_benchmark_feeds_each_folder_the_sensor_its_files_record(sensor_mo
     for name in ("dqn.ts", "dqn.onnx", "export.json"):
         shutil.copy(sensor_models["laser"][1] / name, no_int8 / name)
     lines, rows = _infer_benchmark(sensor_models["depth"][1], no_int8, "--sensors", "laser", "depth")
+    # the shipped depth model's int8 missed its gate (docs/sensors.md): its folder has none
+    root = Path(__file__).resolve().parents[2]
+    depth_int8 = "depth" not in SENSOR_MODELS or (root / SENSOR_MODELS["depth"]).with_name("dqn_int8.ts").exists()
     assert [(r[0], r[1], r[-3]) for r in rows] == (
         [("depth", "given", f) for f in ("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx")]
         + [("laser", "given", "dqn.ts"), ("laser", "given", "dqn.onnx")]
         + [("laser", "shipped", f) for f in ("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx")]
         + [("depth", "shipped" if "depth" in SENSOR_MODELS else "untrained", f)
-           for f in ("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx")])
-    assert sum("dqn_int8.ts" in line and "no such file here" in line for line in lines) == 2
+           for f in (("dqn.ts", "dqn_int8.ts", "dqn_int8.ts", "dqn.onnx") if depth_int8 else ("dqn.ts", "dqn.onnx"))])
+    # each folder without an int8 file says so once per engine
+    assert sum("dqn_int8.ts" in line and "no such file here" in line for line in lines) == (2 if depth_int8 else 4)
     assert all(0 < float(r[-2]) <= float(r[-1]) for r in rows)
     if "depth" not in SENSOR_MODELS:
         assert any(line.startswith("depth: none shipped; a seeded untrained depth network") for line in lines)
